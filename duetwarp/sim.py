@@ -102,6 +102,8 @@ class RobotLayout:
     """Foot sphere radius [m] (4,)."""
     arm_bodies: np.ndarray
     """Body indices of the arm (base, links, fingers)."""
+    shape_category: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int32))
+    """Per local shape: 0 foot sphere, 1 trunk/leg collider, 2 arm collider, -1 non-colliding (sites)."""
     body_names: list[str] = field(default_factory=list)
     """Local body names (label suffixes), index = local body index."""
 
@@ -171,9 +173,12 @@ def build_robot_builder(spec: RobotSpec, cfg: SimConfig) -> tuple[newton.ModelBu
             b.joint_target_q[c] = float(q0[k])
 
     # Initial base pose: standing height, identity orientation.
-    root = int(q_start[_index_by_suffix(b.joint_label, ["root"], "joint")[0]]) if any(
-        _suffix(l) == "root" for l in b.joint_label
-    ) else 0
+    free = [j for j, t in enumerate(b.joint_type) if int(t) == int(newton.JointType.FREE)]
+    if len(free) != 1:
+        raise ValueError(f"{spec.name}: expected exactly one free (floating-base) joint, found {len(free)}")
+    root = int(q_start[free[0]])
+    if root != 0 or int(qd_start[free[0]]) != 0:
+        raise ValueError(f"{spec.name}: the floating-base joint must come first in the MJCF")
     b.joint_q[root : root + 7] = [0.0, 0.0, float(spec.init_base_height), 0.0, 0.0, 0.0, 1.0]
 
     base = int(_index_by_suffix(b.body_label, [spec.base_body], "body")[0])
@@ -184,6 +189,19 @@ def build_robot_builder(spec: RobotSpec, cfg: SimConfig) -> tuple[newton.ModelBu
     foot_radius = np.array([float(b.shape_scale[s][0]) for s in foot_shape], dtype=np.float32)
     arm_names = [n for n in (_suffix(l) for l in b.body_label) if n.startswith("arm_")]
     arm_bodies = _index_by_suffix(b.body_label, arm_names, "body")
+    collide_bit = int(newton.ShapeFlags.COLLIDE_SHAPES)
+    arm_set = set(int(i) for i in arm_bodies)
+    foot_set = set(int(i) for i in foot_shape)
+    shape_category = np.full(b.shape_count, -1, dtype=np.int32)
+    for s_idx in range(b.shape_count):
+        if not (int(b.shape_flags[s_idx]) & collide_bit):
+            continue  # sites and visuals
+        if s_idx in foot_set:
+            shape_category[s_idx] = 0
+        elif int(b.shape_body[s_idx]) in arm_set:
+            shape_category[s_idx] = 2
+        else:
+            shape_category[s_idx] = 1
 
     layout = RobotLayout(
         coord_count=b.joint_coord_count,
@@ -203,6 +221,7 @@ def build_robot_builder(spec: RobotSpec, cfg: SimConfig) -> tuple[newton.ModelBu
         foot_offset=foot_offset,
         foot_radius=foot_radius,
         arm_bodies=arm_bodies,
+        shape_category=shape_category,
         body_names=[_suffix(l) for l in b.body_label],
     )
     return b, layout

@@ -1,0 +1,480 @@
+"""DuetEnv: the RoboDuet loco-manipulation environment on Newton state, as one captured step.
+
+Per step (``step()``): actions -> PD targets (+ guidance -> pitch/roll commands) -> base pushes ->
+``decimation`` physics substeps -> contact sensing -> state, rewards and terminations -> masked
+reset (``solver.reset`` + joint state + masked FK) -> command timers/resampling -> observations.
+On CUDA and on CPU the whole sequence is one Warp graph replayed by ``step()``; torch reads
+observations, rewards and dones as zero-copy views and writes actions in place.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+import newton
+from newton.sensors import SensorContact
+
+from duetwarp.env_config import EnvConfig
+from duetwarp.kernels import env_kernels as K
+from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT
+from duetwarp.rewards import TERM_COUNT, TERM_NAMES, stage_weights
+from duetwarp.robot_spec import RobotSpec, get_robot
+from duetwarp.sim import DuetSim
+
+
+@dataclass
+class EnvTorchViews:
+    """Zero-copy torch views of the env's Warp buffers (same device, no copies)."""
+
+    loco_obs: "object"
+    arm_obs: "object"
+    priv_obs: "object"
+    rew_loco: "object"
+    rew_arm: "object"
+    dones: "object"
+    time_outs: "object"
+    leg_actions: "object"
+    arm_actions: "object"
+
+
+class DuetEnv:
+    """Vectorised Go1/Go2/A1 + ARX5 environment with both RoboDuet policies' observations and rewards."""
+
+    LOCO_OBS_DIM = K.LOCO_OBS
+    ARM_OBS_DIM = K.ARM_OBS
+    PRIV_OBS_DIM = K.PRIV_OBS
+    LEG_ACTION_DIM = K.LEG_COUNT
+    ARM_ACTION_DIM = K.ARM_ACTION_COUNT
+    BASE_STATE = ("x", "y", "z", "roll", "pitch", "yaw", "vx_b", "vy_b", "vz_b", "wx_b", "wy_b", "wz_b",
+                  "gx_b", "gy_b", "gz_b", "vy_yaw")
+    """Columns of ``base_state``: world position [m], ZYX roll/pitch/yaw [rad], body-frame velocity
+    [m/s] and angular velocity [rad/s], projected gravity [-], lateral velocity in the yaw frame [m/s]."""
+
+    def __init__(self, robot: str | RobotSpec = "go1_arx5", num_envs: int = 16, *, device: str | None = None,
+                 cfg: EnvConfig | None = None, stage: int = 1, capture: bool = True) -> None:
+        """Build the simulation, allocate every buffer once, reset all envs and capture the step graph."""
+        self.cfg = cfg or EnvConfig()
+        self.cfg.validate()
+        self.spec = robot if isinstance(robot, RobotSpec) else get_robot(robot)
+        self.sim = DuetSim(self.spec, num_envs, device=device, cfg=self.cfg.sim)
+        self.device = self.sim.device
+        self.num_envs = num_envs
+        self.dt = self.cfg.sim.dt * self.cfg.sim.decimation
+        self.max_episode_steps = int(round(self.cfg.episode_length_s / self.dt))
+        self._rng_np = np.random.default_rng(self.cfg.seed)
+        with wp.ScopedDevice(self.device):
+            self._allocate()
+            self._setup_contacts()
+            self._randomize_start()
+            self.set_stage(stage)
+            self.reset_all()
+            self.graph = None
+            if capture:
+                self.graph = self.sim.capture(self._step_impl)
+                # the capture ran two real steps; start from a fresh reset
+                self.reset_all()
+
+    # ------------------------------------------------------------------ setup
+    def _allocate(self) -> None:
+        """Allocate all per-env buffers (nothing is allocated after this)."""
+        n, spec, lay = self.num_envs, self.spec, self.sim.layout
+        f32, i32 = wp.float32, wp.int32
+        z = lambda *shape, dtype=f32: wp.zeros(shape, dtype=dtype)  # noqa: E731
+        self.leg_actions = z(n, K.LEG_COUNT)
+        self.arm_actions = z(n, K.ARM_ACTION_COUNT)
+        self.last_leg_actions = z(n, K.LEG_COUNT)
+        self.last_last_leg_actions = z(n, K.LEG_COUNT)
+        self.last_arm_actions = z(n, K.ARM_ACTION_COUNT)
+        self.leg_target = z(n, K.LEG_COUNT)
+        self.motor_offset = z(n, K.LEG_COUNT)
+        self.last_dof_vel = z(n, K.LEG_COUNT + K.ARM_COUNT)
+        self.last_contacts = z(n, K.FOOT_COUNT, dtype=i32)
+        self.foot_contact = z(n, K.FOOT_COUNT, dtype=i32)
+        self.collision_flag = z(n, dtype=i32)
+        self.commands = z(n, 5)
+        self.ee_target = z(n, 6)
+        self.ee_target_6d = z(n, 6)
+        self.ee_target_rpy = z(n, 3)
+        self.gait_phase = z(n)
+        self.vel_timer = z(n, dtype=i32)
+        self.ee_timer = z(n, dtype=i32)
+        self.episode_step = z(n, dtype=i32)
+        self.ep_len_before = z(n, dtype=i32)
+        self.base_state = z(n, len(self.BASE_STATE))
+        self.ee_state = z(n, 12)
+        self.term_values = z(n, TERM_COUNT)
+        self.episode_sums = z(n, TERM_COUNT)
+        self.finished_sums = z(TERM_COUNT)
+        self.finished_count = z(1, dtype=i32)
+        self.finished_length = z(1)
+        self.nan_count = z(1, dtype=i32)
+        self.rew_loco = z(n)
+        self.rew_arm = z(n)
+        self.dones = z(n)
+        self.time_outs = z(n)
+        self.reset_env = z(n, dtype=i32)
+        self.world_mask = z(n + 1, dtype=wp.bool)
+        self.art_mask = z(n, dtype=wp.bool)
+        self.loco_obs = z(n, K.LOCO_OBS)
+        self.arm_obs = z(n, K.ARM_OBS)
+        self.priv_obs = z(n, K.PRIV_OBS)
+        self.push_force = z(n, 3)
+        self.push_steps = z(n, dtype=i32)
+        self.stage_arr = wp.array([1], dtype=i32)
+        self.freeze_commands = wp.array([0], dtype=i32)
+        self.weights = wp.array(stage_weights(1), dtype=f32)
+        seeds = self._rng_np.integers(0, 2**31 - 1, size=n, dtype=np.int64)
+        self.rng = wp.array(self._seed_states(seeds), dtype=wp.uint32)
+
+        self.default_leg_q = wp.array(np.asarray(spec.default_leg_q, np.float32))
+        self.default_arm_q = wp.array(np.asarray(spec.default_arm_q, np.float32))
+        self.default_grip_q = wp.array(np.asarray(spec.default_gripper_q, np.float32))
+        leg_scale = np.full(K.LEG_COUNT, self.cfg.leg_action_scale, np.float32)
+        leg_scale[0::3] *= self.cfg.hip_scale_reduction
+        self.leg_scale = wp.array(leg_scale)
+        lo = np.concatenate([spec.leg_q_lower, spec.arm_q_lower]).astype(np.float32)
+        hi = np.concatenate([spec.leg_q_upper, spec.arm_q_upper]).astype(np.float32)
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        self.q_lower, self.q_upper = wp.array(lo), wp.array(hi)
+        self.soft_lower, self.soft_upper = wp.array(mid - 0.9 * half), wp.array(mid + 0.9 * half)
+        self.leg_coord = wp.array(lay.leg_coord.astype(np.int32))
+        self.arm_coord = wp.array(lay.arm_coord.astype(np.int32))
+        self.grip_coord = wp.array(lay.gripper_coord.astype(np.int32))
+
+        # per-world randomized physical parameters (set in _randomize_start)
+        self.friction = z(n)
+        self.added_mass = z(n)
+        self.motor_strength = wp.array(np.ones(n, np.float32))
+
+        rp = K.RewardParams()
+        rp.dt = self.dt
+        rp.sigma_neg = self.cfg.reward_sigma_neg
+        rp.lin_vel_sigma = 0.25
+        rp.ang_vel_sigma = 0.25
+        rp.gait_force_sigma = 100.0
+        rp.gait_vel_sigma = 10.0
+        rp.foot_clearance = self.cfg.foot_clearance
+        rp.stance_length = self.cfg.stance_length
+        rp.stance_width = self.cfg.stance_width
+        rp.gait_frequency = self.cfg.gait_frequency
+        rp.ee_w = self.cfg.ee_tracking_w
+        r = self.cfg.ranges
+        rp.k_lpy = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.l, r.p, r.y)))
+        rp.k_abg = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.alpha, r.beta, r.gamma)))
+        rp.frame_height = self.cfg.ee_frame_height
+        self.reward_params = rp
+
+        cp = K.CommandParams()
+        cp.vx, cp.vy, cp.wz = wp.vec2(*r.vx), wp.vec2(*r.vy), wp.vec2(*r.wz)
+        cp.pitch, cp.roll = wp.vec2(*r.pitch), wp.vec2(*r.roll)
+        cp.l, cp.p, cp.y = wp.vec2(*r.l), wp.vec2(*r.p), wp.vec2(*r.y)
+        cp.ee_roll, cp.ee_pitch, cp.ee_yaw = wp.vec2(*r.alpha), wp.vec2(*r.beta), wp.vec2(*r.gamma)
+        cp.vel_period = max(1, int(round(self.cfg.vel_resample_s / self.dt)))
+        cp.ee_hold = wp.vec2(self.cfg.ee_resample_s[0] / self.dt, self.cfg.ee_resample_s[1] / self.dt)
+        cp.zero_share = self.cfg.zero_command_share
+        self.command_params = cp
+
+    @staticmethod
+    def _seed_states(seeds: np.ndarray) -> np.ndarray:
+        """Per-env uint32 RNG states (distinct seeds; Warp's PCG advances them in the kernels)."""
+        return (seeds.astype(np.uint64) * np.uint64(2654435761) % np.uint64(2**32)).astype(np.uint32)
+
+    def _setup_contacts(self) -> None:
+        """Contact sensing on every colliding robot shape (feet, trunk/legs, arm) via CONTACT_F observables."""
+        lay, n = self.sim.layout, self.num_envs
+        sensed = np.nonzero(lay.shape_category >= 0)[0]
+        self.sensed_local = sensed
+        global_idx = (np.arange(n)[:, None] * lay.shape_count + sensed[None, :]).reshape(-1).tolist()
+        self.collision_pipeline = newton.CollisionPipeline(
+            self.sim.model, rigid_contact_max=self.sim.solver.get_max_contact_count(), soft_contact_max=0)
+        self.contacts = self.collision_pipeline.contacts()
+        self.contact_sensor = SensorContact(self.sim.model, sensing_shapes=global_idx,
+                                            request_contact_attributes=False)
+        kinds = set(self.contact_sensor.solver_observable_kinds) | {self.sim.solver.ObservableKind.OVERFLOW}
+        self.observables = self.sim.solver.observables(kinds, contacts=self.contacts)
+        pos = {int(s): k for k, s in enumerate(sensed)}
+        idx = K.EnvIndex()
+        idx.coord_count = lay.coord_count
+        idx.dof_count = lay.dof_count
+        idx.body_count = lay.body_count
+        idx.shape_count = len(sensed)
+        idx.base_body = lay.base_body
+        idx.ee_body = lay.ee_body
+        idx.leg_coord = self.leg_coord
+        idx.leg_dof = wp.array(lay.leg_dof.astype(np.int32))
+        idx.arm_coord = self.arm_coord
+        idx.arm_dof = wp.array(lay.arm_dof.astype(np.int32))
+        idx.foot_body = wp.array(lay.foot_body.astype(np.int32))
+        idx.foot_shape = wp.array(np.array([pos[int(s)] for s in lay.foot_shape], np.int32))
+        idx.foot_offset = wp.array(lay.foot_offset.astype(np.float32), dtype=wp.vec3)
+        idx.foot_radius = wp.array(lay.foot_radius.astype(np.float32))
+        idx.shape_category = wp.array(lay.shape_category[sensed].astype(np.int32))
+        idx.ee_offset = wp.vec3(*self.spec.ee_offset)
+        self.index = idx
+
+    def _randomize_start(self) -> None:
+        """Sample per-world friction, added trunk mass and motor strength once, and notify the solver."""
+        n, lay, model, cfg = self.num_envs, self.sim.layout, self.sim.model, self.cfg
+        rng = self._rng_np
+        if cfg.randomize:
+            mu = rng.uniform(*cfg.friction_range, size=n)
+            dm = rng.uniform(*cfg.added_mass_range, size=n)
+            ks = rng.uniform(*cfg.motor_strength_range, size=n)
+        else:
+            mu = np.full(n, cfg.sim.ground_friction)
+            dm = np.zeros(n)
+            ks = np.ones(n)
+        self.friction.assign(mu.astype(np.float32))
+        self.added_mass.assign(dm.astype(np.float32))
+        self.motor_strength.assign(ks.astype(np.float32))
+        # friction: every robot shape of world w (the ground keeps its own; MuJoCo takes the max)
+        shape_mu = model.shape_material_mu.numpy()
+        shape_world = model.shape_world.numpy()
+        robot_shapes = shape_world >= 0
+        shape_mu[robot_shapes] = mu[shape_world[robot_shapes]]
+        ground = shape_world < 0
+        shape_mu[ground] = min(cfg.friction_range[0], cfg.sim.ground_friction) if cfg.randomize else shape_mu[ground]
+        model.shape_material_mu.assign(shape_mu.astype(np.float32))
+        # added mass on the trunk (inertia scaled with it to keep the radius of gyration)
+        mass = model.body_mass.numpy()
+        inertia = model.body_inertia.numpy()
+        trunk = np.arange(n) * lay.body_count + lay.base_body
+        m0 = mass[trunk].copy()
+        m1 = np.maximum(m0 + dm, 0.2 * m0)
+        mass[trunk] = m1
+        inertia[trunk] *= (m1 / m0)[:, None, None]
+        model.body_mass.assign(mass)
+        model.body_inertia.assign(inertia)
+        inv_mass = model.body_inv_mass.numpy()
+        inv_mass[trunk] = 1.0 / m1
+        model.body_inv_mass.assign(inv_mass)
+        inv_inertia = model.body_inv_inertia.numpy()
+        inv_inertia[trunk] = np.linalg.inv(inertia[trunk])
+        model.body_inv_inertia.assign(inv_inertia)
+        # motor strength: scale every actuated joint's PD gains of world w
+        ke = model.joint_target_ke.numpy().reshape(n, lay.dof_count)
+        kd = model.joint_target_kd.numpy().reshape(n, lay.dof_count)
+        act = np.concatenate([lay.leg_dof, lay.arm_dof])
+        ke[:, act] *= ks[:, None]
+        kd[:, act] *= ks[:, None]
+        model.joint_target_ke.assign(ke.reshape(-1))
+        model.joint_target_kd.assign(kd.reshape(-1))
+        flags = newton.ModelFlags
+        self.sim.solver.notify_model_changed(
+            flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES)
+
+    # ------------------------------------------------------------------ stage / weights
+    def set_stage(self, stage: int) -> None:
+        """Switch stage (1: loco only, arm held; 2: arm active + guidance) by writing device arrays."""
+        if stage not in (1, 2):
+            raise ValueError(f"stage must be 1 or 2, got {stage}")
+        self.stage = stage
+        self.stage_arr.assign(np.array([stage], np.int32))
+        self.set_reward_weights(stage_weights(stage))
+        # force command resampling at the next step so targets match the stage
+        self.vel_timer.zero_()
+        self.ee_timer.zero_()
+
+    def set_reward_weights(self, weights: np.ndarray) -> None:
+        """Overwrite the (2, TERM_COUNT) raw reward weights in place (no recapture)."""
+        w = np.asarray(weights, np.float32)
+        if w.shape != (2, TERM_COUNT):
+            raise ValueError(f"weights must have shape (2, {TERM_COUNT}), got {w.shape}")
+        self.weights.assign(w)
+
+    # ------------------------------------------------------------------ the step
+    def _physics(self) -> None:
+        """Decimation substeps; contact forces are exported on the last one."""
+        sim = self.sim
+        for i in range(sim.cfg.decimation):
+            last = i == sim.cfg.decimation - 1
+            sim.state_0.clear_forces()
+            sim.solver.step(sim.state_0, sim.state_1, sim.control, self.contacts if last else None, sim.cfg.dt,
+                            observables=self.observables if last else None)
+            sim.state_0, sim.state_1 = sim.state_1, sim.state_0
+
+    def _apply_actions(self) -> None:
+        """Launch the action and push kernels."""
+        cfg, n, lay = self.cfg, self.num_envs, self.sim.layout
+        wp.launch(K.apply_actions_kernel, dim=n, inputs=[
+            self.leg_actions, self.arm_actions, self.stage_arr, self.leg_coord, self.arm_coord, self.grip_coord,
+            self.default_leg_q, self.default_arm_q, self.default_grip_q, self.leg_scale, cfg.arm_action_scale,
+            cfg.clip_actions, self.motor_offset, self.q_lower, self.q_upper, cfg.guidance_scale,
+            cfg.guidance_pitch_clip[0], cfg.guidance_pitch_clip[1], cfg.guidance_roll_clip[0],
+            cfg.guidance_roll_clip[1], lay.coord_count, self.commands, self.leg_target,
+            self.sim.control.joint_target_q])
+        push_period = int(round(cfg.push_interval_s / self.dt)) if cfg.push_interval_s > 0 else 0
+        wp.launch(K.random_push_kernel, dim=n, inputs=[
+            push_period, int(round(cfg.push_duration_s / self.dt)), cfg.push_force_range[0], cfg.push_force_range[1],
+            self.episode_step, self.rng, self.push_force, self.push_steps])
+        wp.launch(K.push_kernel, dim=n, inputs=[self.push_force, self.push_steps, lay.dof_count,
+                                                self.sim.control.joint_f])
+
+    def _post_physics(self) -> None:
+        """Rewards and terminations on the new state, then masked resets, commands and observations."""
+        sim, n, lay, cfg = self.sim, self.num_envs, self.sim.layout, self.cfg
+        self.contact_sensor.update(None, self.contacts, observables=self.observables)
+        s = sim.state_0
+        model = sim.model
+        wp.launch(K.post_physics_kernel, dim=n, inputs=[
+            self.index, self.reward_params, s.joint_q, s.joint_qd, s.body_q, s.body_qd, model.body_com,
+            model.joint_target_ke, model.joint_target_kd, model.joint_effort_limit, sim.control.joint_target_q,
+            self.contact_sensor.total_force, self.default_leg_q, self.soft_lower, self.soft_upper, self.leg_scale,
+            cfg.arm_action_scale, self.commands, self.ee_target, self.gait_phase, self.leg_actions,
+            self.last_leg_actions, self.last_last_leg_actions, self.arm_actions, self.last_arm_actions,
+            self.last_dof_vel, self.last_contacts, self.weights,
+            self.base_state, self.ee_state, self.foot_contact, self.collision_flag, self.term_values,
+            self.episode_sums, self.rew_loco, self.rew_arm])
+        wp.launch(K.advance_kernel, dim=n, inputs=[
+            self.dt, cfg.gait_frequency, self.leg_actions, self.last_leg_actions, self.last_last_leg_actions,
+            self.arm_actions, self.last_arm_actions, self.foot_contact, self.last_contacts, self.gait_phase])
+        wp.launch(K.termination_kernel, dim=n, inputs=[
+            lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, self.rew_loco, self.rew_arm,
+            cfg.terminal_height, self.max_episode_steps, self.episode_step, self.dones, self.time_outs,
+            self.reset_env, self.world_mask, self.art_mask, self.nan_count])
+        self._masked_reset()
+        self._commands_and_obs()
+
+    def _masked_reset(self) -> None:
+        """solver.reset on flagged worlds, new joint state, masked FK (flags already in reset_env/masks)."""
+        sim, n, lay, cfg, spec = self.sim, self.num_envs, self.sim.layout, self.cfg, self.spec
+        s = sim.state_0
+        sim.solver.reset(s, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
+        wp.launch(K.reset_kernel, dim=n, inputs=[
+            lay.coord_count, lay.dof_count, self.leg_coord, self.arm_coord, self.grip_coord, self.default_leg_q,
+            self.default_arm_q, self.default_grip_q, self.q_lower, self.q_upper, float(spec.init_base_height),
+            cfg.init_joint_scale[0], cfg.init_joint_scale[1], cfg.init_base_vel, cfg.motor_offset_range[0],
+            cfg.motor_offset_range[1], self.reset_env, self.rng, s.joint_q, s.joint_qd, self.episode_step,
+            self.gait_phase, self.motor_offset, self.leg_actions, self.last_leg_actions, self.last_last_leg_actions,
+            self.arm_actions, self.last_arm_actions, self.last_dof_vel, self.last_contacts, self.push_steps,
+            self.episode_sums, self.finished_sums, self.finished_count, self.finished_length, self.ep_len_before])
+        newton.eval_fk(sim.model, s.joint_q, s.joint_qd, s, mask=self.art_mask)
+
+    def _commands_and_obs(self) -> None:
+        """Command timers/resampling, then all observations."""
+        n = self.num_envs
+        s = self.sim.state_0
+        wp.launch(K.command_kernel, dim=n, inputs=[
+            self.command_params, self.stage_arr, self.reset_env, self.vel_timer, self.ee_timer, self.rng,
+            self.commands, self.ee_target, self.ee_target_6d, self.ee_target_rpy, self.freeze_commands])
+        self._observe(s)
+
+    def _observe(self, s) -> None:
+        """Launch the observation kernel on state s."""
+        wp.launch(K.observation_kernel, dim=self.num_envs, inputs=[
+            self.index, s.joint_q, s.joint_qd, self.default_leg_q, self.default_arm_q, self.base_state, self.ee_state,
+            self.commands, self.ee_target, self.ee_target_6d, self.gait_phase, self.last_leg_actions,
+            self.last_arm_actions, self.foot_contact, self.collision_flag, self.friction, self.added_mass,
+            self.motor_strength, self.cfg.obs_clip, self.loco_obs, self.arm_obs, self.priv_obs])
+
+    def _step_impl(self) -> None:
+        """The whole env step (captured as one graph)."""
+        self._apply_actions()
+        self._physics()
+        self._post_physics()
+
+    def step(self) -> None:
+        """Advance every env by one policy step using the actions currently in ``leg_actions``/``arm_actions``."""
+        with wp.ScopedDevice(self.device):
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            else:
+                self._step_impl()
+
+    # ------------------------------------------------------------------ resets
+    def reset_all(self) -> None:
+        """Reset every env (eager, outside the graph): new initial state, commands and observations."""
+        with wp.ScopedDevice(self.device):
+            self.reset_env.fill_(1)
+            self.world_mask.fill_(True)
+            self.art_mask.fill_(True)
+            self._masked_reset()
+            # state quantities for the first observation (no physics step yet)
+            self._refresh_state()
+            self._commands_and_obs()
+            self.reset_env.zero_()
+            self.world_mask.zero_()
+            self.art_mask.zero_()
+            self.finished_sums.zero_()
+            self.finished_count.zero_()
+            self.finished_length.zero_()
+            self.dones.zero_()
+            self.time_outs.zero_()
+
+    def _refresh_state(self) -> None:
+        """Recompute base/EE state buffers from the current (reset) state without rewarding anything."""
+        sim, n = self.sim, self.num_envs
+        s = sim.state_0
+        model = sim.model
+        scratch_w = wp.zeros((2, TERM_COUNT), dtype=wp.float32)
+        scratch_sums = wp.zeros((n, TERM_COUNT), dtype=wp.float32)
+        scratch_r = wp.zeros(n, dtype=wp.float32)
+        wp.launch(K.post_physics_kernel, dim=n, inputs=[
+            self.index, self.reward_params, s.joint_q, s.joint_qd, s.body_q, s.body_qd, model.body_com,
+            model.joint_target_ke, model.joint_target_kd, model.joint_effort_limit, sim.control.joint_target_q,
+            self.contact_sensor.total_force, self.default_leg_q, self.soft_lower, self.soft_upper, self.leg_scale,
+            self.cfg.arm_action_scale, self.commands, self.ee_target, self.gait_phase, self.leg_actions,
+            self.last_leg_actions, self.last_last_leg_actions, self.arm_actions, self.last_arm_actions,
+            self.last_dof_vel, self.last_contacts, scratch_w,
+            self.base_state, self.ee_state, self.foot_contact, self.collision_flag, self.term_values,
+            scratch_sums, scratch_r, wp.zeros(n, dtype=wp.float32)])
+        self.last_dof_vel.zero_()
+
+    # ------------------------------------------------------------------ evaluation helpers
+    def set_commands(self, velocity: np.ndarray | None = None, ee_lpy_rpy: np.ndarray | None = None,
+                     *, freeze: bool = True) -> None:
+        """Set velocity commands (N, 3: vx [m/s], vy [m/s], wz [rad/s]) and/or EE targets (N, 6: l [m], p, y,
+        roll, pitch, yaw [rad]); with freeze the env stops resampling them."""
+        with wp.ScopedDevice(self.device):
+            if velocity is not None:
+                c = self.commands.numpy()
+                c[:, :3] = np.asarray(velocity, np.float32).reshape(self.num_envs, 3)
+                self.commands.assign(c)
+            if ee_lpy_rpy is not None:
+                arr = wp.array(np.asarray(ee_lpy_rpy, np.float32).reshape(self.num_envs, 6), dtype=wp.float32)
+                wp.launch(K.set_ee_target_kernel, dim=self.num_envs,
+                          inputs=[arr, self.ee_target, self.ee_target_6d, self.ee_target_rpy])
+            self.freeze_commands.assign(np.array([1 if freeze else 0], np.int32))
+            self._observe(self.sim.state_0)
+
+    def set_push(self, force: np.ndarray, duration_s: float) -> None:
+        """Apply a world-frame force (N, 3) [N] on each base COM for duration_s seconds."""
+        with wp.ScopedDevice(self.device):
+            self.push_force.assign(np.asarray(force, np.float32).reshape(self.num_envs, 3))
+            self.push_steps.fill_(int(round(duration_s / self.dt)))
+
+    # ------------------------------------------------------------------ torch + logging
+    def torch(self) -> EnvTorchViews:
+        """Zero-copy torch views of observations, rewards, dones and action buffers."""
+        t = wp.to_torch
+        return EnvTorchViews(t(self.loco_obs), t(self.arm_obs), t(self.priv_obs), t(self.rew_loco), t(self.rew_arm),
+                             t(self.dones), t(self.time_outs), t(self.leg_actions), t(self.arm_actions))
+
+    def pop_episode_stats(self) -> dict[str, float]:
+        """Mean per-term episode sums and length of episodes finished since the last call (one host sync)."""
+        count = int(self.finished_count.numpy()[0])
+        out: dict[str, float] = {"episodes": float(count), "nan_resets": float(self.nan_count.numpy()[0])}
+        if count > 0:
+            sums = self.finished_sums.numpy() / count
+            out.update({f"rew_{n}": float(v) for n, v in zip(TERM_NAMES, sums)})
+            out["episode_length_s"] = float(self.finished_length.numpy()[0]) / count * self.dt
+        self.finished_sums.zero_()
+        self.finished_count.zero_()
+        self.finished_length.zero_()
+        return out
+
+    @property
+    def layouts(self) -> dict:
+        """Observation layouts (name, size, scale, unit per block) of the three observation vectors."""
+        return {"loco": LOCO_OBS_LAYOUT, "arm": ARM_OBS_LAYOUT, "priv": PRIV_OBS_LAYOUT}
+
+
+def policy_dt(cfg: EnvConfig) -> float:
+    """Policy step [s] = dt * decimation."""
+    return cfg.sim.dt * cfg.sim.decimation
+
+
+__all__ = ["DuetEnv", "EnvTorchViews", "policy_dt"]

@@ -1,0 +1,134 @@
+"""DuetEnv configuration: control, command ranges, resampling, terminations, domain randomization."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from duetwarp.sim import SimConfig
+
+
+@dataclass(frozen=True)
+class CommandRanges:
+    """Uniform sampling ranges of the commands (the paper's range table, training column)."""
+
+    vx: tuple[float, float] = (-1.0, 1.0)
+    """Forward velocity command in the base yaw frame [m/s]."""
+    vy: tuple[float, float] = (-0.6, 0.6)
+    """Lateral velocity command [m/s] (not in the paper's table; the original's range)."""
+    wz: tuple[float, float] = (-0.6, 0.6)
+    """Yaw-rate command [rad/s]."""
+    pitch: tuple[float, float] = (-0.4, 0.4)
+    """Stage-1 base pitch command [rad] (the original's body-orientation range)."""
+    roll: tuple[float, float] = (-0.4, 0.4)
+    """Stage-1 base roll command [rad]."""
+    l: tuple[float, float] = (0.3, 0.7)
+    """EE target radius about the yaw frame origin [m]."""
+    p: tuple[float, float] = (-0.45 * math.pi, 0.45 * math.pi)
+    """EE target latitude [rad]."""
+    y: tuple[float, float] = (-0.5 * math.pi, 0.5 * math.pi)
+    """EE target longitude [rad]."""
+    alpha: tuple[float, float] = (-0.45 * math.pi, 0.45 * math.pi)
+    """Range of the sampled EE roll (Z-Y-X Euler) [rad]; the table's alpha row (see docs)."""
+    beta: tuple[float, float] = (-0.33 * math.pi, 0.33 * math.pi)
+    """Range of the sampled EE pitch [rad]; the table's beta row."""
+    gamma: tuple[float, float] = (-0.42 * math.pi, 0.42 * math.pi)
+    """Range of the sampled EE yaw [rad]; the table's gamma row."""
+
+    def validate(self) -> None:
+        """Raise ValueError with one line if any range is empty, inverted or non-finite."""
+        for name in ("vx", "vy", "wz", "pitch", "roll", "l", "p", "y", "alpha", "beta", "gamma"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                raise ValueError(f"invalid command range {name}=({lo}, {hi}): need finite low <= high")
+        if self.l[0] < 0.0:
+            raise ValueError(f"invalid command range l={self.l}: radius must be >= 0")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything DuetEnv needs besides the robot."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    """Physics settings (dt 5 ms, decimation 4 -> 50 Hz control)."""
+    episode_length_s: float = 20.0
+    """Episode timeout [s]."""
+    leg_action_scale: float = 0.25
+    """Leg target = default + scale * action [rad per unit action]."""
+    hip_scale_reduction: float = 0.5
+    """Hip action scale factor (hips get 0.25 * 0.5 = 0.125)."""
+    arm_action_scale: float = 0.25
+    """Arm target = default + scale * action [rad per unit action]."""
+    clip_actions: float = 10.0
+    """Actions are clipped to +-clip_actions before scaling."""
+    guidance_scale: float = 0.4
+    """Guidance command = clip(scale * a_G) [rad per unit action]."""
+    guidance_pitch_clip: tuple[float, float] = (-0.4, 0.3)
+    """Clip of the guidance pitch command [rad] (the original's plan())."""
+    guidance_roll_clip: tuple[float, float] = (-0.4, 0.4)
+    """Clip of the guidance roll command [rad]."""
+    ranges: CommandRanges = field(default_factory=CommandRanges)
+    """Command sampling ranges."""
+    vel_resample_s: float = 10.0
+    """Velocity command resampling period [s]."""
+    ee_resample_s: tuple[float, float] = (2.0, 3.0)
+    """EE target hold time, uniform in this range [s]."""
+    zero_command_share: float = 0.1
+    """Share of velocity resamples that are exactly zero."""
+    ee_frame_height: float = 0.38
+    """Height of the EE target frame origin above the ground [m]."""
+    ee_tracking_w: float = 3.0
+    """Weight w of the position part of r_chi (the original: 3)."""
+    gait_frequency: float = 3.0
+    """Trot stepping frequency [Hz]."""
+    gait_offsets: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    """Timing offsets theta_1..3 between pairs of feet."""
+    stance_fraction: float = 0.5
+    """Share of a gait cycle a foot is in stance."""
+    foot_clearance: float = 0.06
+    """Commanded swing-foot apex height above the ground contact [m]."""
+    stance_length: float = 0.45
+    """Raibert nominal stance length s_x [m]."""
+    stance_width: float = 0.30
+    """Raibert nominal stance width s_y [m]."""
+    terminal_height: float = 0.28
+    """Terminate when the trunk origin is lower than this above the ground [m]."""
+    reward_sigma_neg: float = 0.02
+    """Negative-part scale of the original's combined reward r = r_pos * exp(r_neg / sigma)."""
+    obs_clip: float = 100.0
+    """Observations are clipped to +-obs_clip."""
+    init_joint_scale: tuple[float, float] = (0.5, 1.5)
+    """Reset leg joints to default * U(range) (multiplicative, as the original)."""
+    init_base_vel: float = 0.5
+    """Reset base linear/angular velocity components uniformly in +-init_base_vel [m/s, rad/s]."""
+    friction_range: tuple[float, float] = (0.1, 3.0)
+    """Per-world friction coefficient sampled at start [-]."""
+    added_mass_range: tuple[float, float] = (-1.0, 2.0)
+    """Per-world mass added to the trunk at start [kg]."""
+    motor_strength_range: tuple[float, float] = (0.9, 1.1)
+    """Per-world factor on the PD gains sampled at start [-]."""
+    motor_offset_range: tuple[float, float] = (-0.02, 0.02)
+    """Per-env leg joint target offset resampled at reset [rad]."""
+    randomize: bool = True
+    """Apply the domain randomization above (off: nominal values)."""
+    push_interval_s: float = 0.0
+    """Random base push every this many seconds per env (0 = off) during training."""
+    push_force_range: tuple[float, float] = (10.0, 20.0)
+    """Magnitude of a push force on the base [N] (horizontal, random direction)."""
+    push_duration_s: float = 2.0
+    """Duration of a push [s]."""
+    seed: int = 0
+    """Seed of the per-env Warp RNG and of the start-time randomization."""
+
+    def validate(self) -> None:
+        """Raise ValueError with one line for inconsistent settings."""
+        self.ranges.validate()
+        for name in ("ee_resample_s", "friction_range", "added_mass_range", "motor_strength_range",
+                     "motor_offset_range", "init_joint_scale", "push_force_range"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
+        if self.episode_length_s <= 0:
+            raise ValueError("episode_length_s must be > 0")
+        if not 0.0 <= self.zero_command_share <= 1.0:
+            raise ValueError("zero_command_share must be in [0, 1]")

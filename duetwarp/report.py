@@ -1,0 +1,185 @@
+"""Markdown tables laying our metrics beside the paper's (ablation and transfer tables) and atomic JSON.
+
+"Ours" metric dicts use the keys of duetwarp.metrics.summarize_metrics in SI units (m/s, rad/s, m, rad,
+m^3, survival in %); each value may be a float, a (mean, std) pair or {"mean": .., "std": ..}.  They are
+shown with the paper's per-row scaling (ablation table: printed = SI / 10^-2, survival unscaled).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from duetwarp.paper_results import ABLATION, ABLATION_ROWS, MODES, ROBOTS, TRANSFER, TRANSFER_SCALE, VARIANTS
+
+__all__ = [
+    "as_mean_std",
+    "format_mean_std",
+    "ablation_table_markdown",
+    "transfer_table_markdown",
+    "write_json",
+]
+
+_DASH = "–"
+
+
+def as_mean_std(value: Any) -> tuple[float | None, float | None]:
+    """Read a metric value (float, (mean, std), {"mean", "std"} or None) as (mean, std-or-None)."""
+    if value is None:
+        return None, None
+    if isinstance(value, Mapping):
+        mean = value.get("mean")
+        std = value.get("std")
+        return (None if mean is None else float(mean)), (None if std is None else float(std))
+    if isinstance(value, (tuple, list, np.ndarray)) and np.ndim(value) == 1:
+        if len(value) == 2:
+            return float(value[0]), float(value[1])
+        if len(value) == 1:
+            return float(value[0]), None
+        raise ValueError(f"metric value must be a scalar or a (mean, std) pair, got {value!r}")
+    return float(value), None
+
+
+def format_mean_std(mean: float | None, std: float | None, decimals: int = 2) -> str:
+    """Format "mean±std" (or "mean" without std; "–" for missing / non-finite mean)."""
+    if mean is None or not math.isfinite(mean):
+        return _DASH
+    if std is None or not math.isfinite(std):
+        return f"{mean:.{decimals}f}"
+    return f"{mean:.{decimals}f}±{std:.{decimals}f}"
+
+
+def _scaled(value: Any, scale: float, decimals: int) -> str:
+    """Format an SI metric value divided by the paper's print scale."""
+    mean, std = as_mean_std(value)
+    return format_mean_std(
+        None if mean is None else mean / scale, None if std is None else std / scale, decimals
+    )
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """Render a GitHub-flavoured markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def ablation_table_markdown(
+    ours: Mapping[str, Any],
+    variant: str = "RoboDuet",
+    mode: str | Sequence[str] = MODES,
+    paper_variants: Sequence[str] = VARIANTS,
+    decimals: int = 2,
+) -> str:
+    """Markdown version of the paper's ablation table with our `variant` column beside the paper's.
+
+    mode: "still" or "move" (then `ours` is one metrics dict) or a sequence of modes (then `ours` is
+    {mode: metrics dict}).  Every row uses the paper's scaling (errors and workspace x10^2 of SI,
+    survival in %), so our numbers read like the paper's.  `paper_variants` picks the paper columns
+    (all four by default; the paper's column for `variant`, if any, is always included).
+    """
+    modes = [mode] if isinstance(mode, str) else list(mode)
+    for m in modes:
+        if m not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {m!r}")
+    ours_by_mode: Mapping[str, Any] = {modes[0]: ours} if isinstance(mode, str) else ours
+    cols = [v for v in paper_variants if v in VARIANTS]
+    if variant in VARIANTS and variant not in cols:
+        cols.append(variant)
+    header = ["Metrics", ""]
+    for m in modes:
+        header += [f"{m.capitalize()}: {v} (paper)" for v in cols] + [f"{m.capitalize()}: {variant} (ours)"]
+    rows = []
+    for row in ABLATION_ROWS:
+        cells = [row.group + (" ↓" if row.lower_is_better else " ↑"), f"{row.label} ({row.unit})"]
+        for m in modes:
+            for v in cols:
+                cells.append(format_mean_std(*ABLATION[m][row.key][v], decimals=decimals))
+            cells.append(_scaled((ours_by_mode.get(m) or {}).get(row.key), row.scale, decimals))
+        rows.append(cells)
+    caption = (
+        "Ablation results (scaled by 10⁻²: printed = SI value × 100; survival rate in %, unscaled). "
+        "Still = all velocity commands zero, Move = random velocity commands."
+    )
+    return caption + "\n\n" + _table(header, rows) + "\n"
+
+
+def transfer_table_markdown(
+    ours: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+    robots: Sequence[str] = ROBOTS,
+) -> str:
+    """Markdown version of the paper's transfer table (workspace m^3, survival %) with ours beside it.
+
+    ours[robot][mode] is a metrics dict with "workspace" (m^3) and "survival" (%), mode in still/move;
+    missing entries print as "–".  Robots not in the paper get "–" in the paper columns.
+    """
+    ours = ours or {}
+    header = ["X+ARX"]
+    for key, name in (("workspace", "Workspace (m³)"), ("survival", "Survival Rate (%)")):
+        for m in MODES:
+            header += [f"{name} {m.capitalize()} (paper)", f"{name} {m.capitalize()} (ours)"]
+    rows = []
+    for robot in robots:
+        cells = [robot]
+        for key, decimals in (("workspace", 4), ("survival", 2)):
+            for m in MODES:
+                paper = TRANSFER.get(robot, {}).get(key, {}).get(m)
+                cells.append(format_mean_std(paper, None, decimals))
+                value = (ours.get(robot, {}).get(m) or {}).get(key)
+                cells.append(_scaled(value, TRANSFER_SCALE[key], decimals))
+        rows.append(cells)
+    caption = "Workspaces and survival rates of zero-shot policy transfer (policy trained on Go1+ARX5)."
+    return caption + "\n\n" + _table(header, rows) + "\n"
+
+
+def _jsonable(obj: Any) -> Any:
+    """Convert numpy types/arrays, tuples, paths and non-finite floats (-> None) to JSON values."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path: str | os.PathLike[str], payload: Any) -> Path:
+    """Atomically write payload as JSON (temp file in the same folder + fsync + os.replace).
+
+    numpy scalars/arrays and tuples become plain JSON; NaN/inf become null.  Parent folders are
+    created.  Returns the final path.
+    """
+    dest = Path(path)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_jsonable(payload), indent=2, sort_keys=False, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
+    try:
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; give the result ordinary file permissions
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, dest)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return dest

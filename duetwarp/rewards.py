@@ -1,0 +1,102 @@
+"""Reward terms of both policies and their per-stage weights (the paper's reward table + the original's set).
+
+The env computes every term's *raw* value per env in one kernel; the reward of each policy is
+``sum_i w[policy, i] * value_i * dt`` combined in the original's positive/negative form (see
+``kernels/env_kernels.py``). Weights live in a device array, so a stage switch (or a blend) writes
+new numbers and never changes code or the captured graph.
+
+Stage 1 = the original's "pretrained" scales (walk-these-ways set without body-height tracking, plus
+the paper's energy term). Stage 2 applies the paper's reward table: the Raibert term is replaced by
+the hip constraint, velocity tracking is halved (paper: 1.0 -> 0.5 and 0.5 -> 0.25; the original code
+uses 0.7 for v_xy — we follow the paper), and the EE tracking, arm smoothness and guidance terms
+switch on. Terms the paper does not list keep the original's stage-2 values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """One reward term: name, raw weights in stage 1 and stage 2, and which policies receive it."""
+
+    name: str
+    """Term name (also the logging key)."""
+    stage1: float
+    """Raw weight in stage 1 (multiplied by the policy dt = 0.02 s in the env)."""
+    stage2: float
+    """Raw weight in stage 2."""
+    loco: bool = True
+    """Whether the loco policy's reward includes the term."""
+    arm: bool = True
+    """Whether the arm policy's reward includes the term (the original gives the arm every term but
+    velocity tracking)."""
+    doc: str = ""
+    """Formula, frame and units of the raw value."""
+
+
+REWARD_TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("tracking_lin_vel", 1.0, 0.5, arm=False,
+               doc="exp(-|v_xy - v_xy_cmd|^2 / 0.25); v in the base yaw frame [m/s]"),
+    RewardTerm("tracking_ang_vel", 0.5, 0.25, arm=False,
+               doc="exp(-(w_z - w_z_cmd)^2 / 0.25); w_z base yaw rate [rad/s]"),
+    RewardTerm("tracking_contacts_shaped_force", 4.0, 4.0,
+               doc="-sum_feet (1 - desired_contact) * (1 - exp(-|F_foot|^2 / 100)); F [N]"),
+    RewardTerm("tracking_contacts_shaped_vel", 4.0, 4.0,
+               doc="-sum_feet desired_contact * (1 - exp(-|v_foot|^2 / 10)); v [m/s]"),
+    RewardTerm("lin_vel_z", -0.02, -0.02, doc="v_z^2 of the base in the body frame [m^2/s^2]"),
+    RewardTerm("ang_vel_xy", -0.001, -0.001, doc="|w_xy|^2 of the base in the body frame [rad^2/s^2]"),
+    RewardTerm("orientation_control", -5.0, -10.0,
+               doc="|g_xy(body) - g_xy(commanded pitch, roll)|^2, projected gravity [-]"),
+    RewardTerm("torques", -1e-4, -1e-4, doc="sum_legs tau^2 [N^2 m^2]"),
+    RewardTerm("dof_vel", -1e-4, -1e-4, doc="sum_legs qd^2 [rad^2/s^2]"),
+    RewardTerm("dof_acc", -2.5e-7, -2.5e-7, doc="sum_legs ((qd - qd_prev)/dt)^2 [rad^2/s^4]"),
+    RewardTerm("action_rate", -0.01, -0.01, doc="sum_legs (a_t - a_{t-1})^2 [-]"),
+    RewardTerm("action_smoothness_1", -0.1, -0.1, doc="sum_legs (target_t - target_{t-1})^2 [rad^2]"),
+    RewardTerm("action_smoothness_2", -0.1, -0.1,
+               doc="sum_legs (target_t - 2 target_{t-1} + target_{t-2})^2 [rad^2]"),
+    RewardTerm("collision", -5.0, -5.0,
+               doc="count of trunk/thigh/calf/arm shapes in contact (> 0.1 N), feet excluded [-]"),
+    RewardTerm("dof_pos_limits", -10.0, -10.0,
+               doc="sum over legs+arm of the excursion beyond 90 % of the joint range [rad]"),
+    RewardTerm("feet_slip", -0.04, -0.04, doc="sum_feet contact * |v_foot_xy|^2 [m^2/s^2]"),
+    RewardTerm("feet_clearance_cmd_linear", -30.0, -30.0,
+               doc="sum_feet (z_foot - z_target(phase))^2 * (1 - desired_contact); z [m], target 0.06 m"),
+    RewardTerm("raibert_heuristic", -10.0, 0.0,
+               doc="|p_foot_xy - p_foot_xy_cmd(s_cmd = [0.45, 0.3], v_cmd, phase)|^2 in the base yaw frame [m^2]"),
+    RewardTerm("loco_energy", -4e-5, -4e-5, doc="sum_legs |tau * qd|^2 [W^2] (paper: -0.00004)"),
+    RewardTerm("hip_action_l2", 0.0, -0.05, doc="sum_hips a_t^2 [-]"),
+    RewardTerm("ee_tracking", 0.0, 1.0,
+               doc="exp(-w sum_{l,p,y} k_u|u - u*|) * exp(-sum_{alpha,beta,gamma} k_u|u - u*|), k_u = 1/range [-]"),
+    RewardTerm("arm_smoothness", 0.0, -0.1, doc="|a_arm_{t-1} - a_arm_t|^2 over the 8 arm actions [-]"),
+    RewardTerm("arm_guidance", 0.0, -10.0,
+               doc="|phi_t - a_G_t|_1: base (pitch, roll) vs the guidance commands [rad]"),
+    RewardTerm("arm_dof_vel", 0.0, -1e-3, doc="sum_arm qd^2 [rad^2/s^2]"),
+    RewardTerm("arm_dof_acc", 0.0, -2.5e-6, doc="sum_arm ((qd - qd_prev)/dt)^2 [rad^2/s^4]"),
+    RewardTerm("arm_energy", 0.0, -4e-5, doc="sum_arm |tau * qd|^2 [W^2]"),
+)
+
+TERM_NAMES: tuple[str, ...] = tuple(t.name for t in REWARD_TERMS)
+TERM_INDEX: dict[str, int] = {n: i for i, n in enumerate(TERM_NAMES)}
+TERM_COUNT: int = len(REWARD_TERMS)
+
+
+def stage_weights(stage: int) -> np.ndarray:
+    """Raw weight matrix (2, TERM_COUNT) for stage 1 or 2: row 0 loco policy, row 1 arm policy."""
+    if stage not in (1, 2):
+        raise ValueError(f"stage must be 1 or 2, got {stage}")
+    w = np.zeros((2, TERM_COUNT), dtype=np.float32)
+    for i, t in enumerate(REWARD_TERMS):
+        v = t.stage1 if stage == 1 else t.stage2
+        w[0, i] = v if t.loco else 0.0
+        w[1, i] = v if t.arm else 0.0
+    return w
+
+
+def blended_weights(progress: float) -> np.ndarray:
+    """Weights linearly blended from stage 1 (progress 0) to stage 2 (progress 1)."""
+    p = float(np.clip(progress, 0.0, 1.0))
+    return (1.0 - p) * stage_weights(1) + p * stage_weights(2)

@@ -1,0 +1,812 @@
+"""Per-env Warp kernels of DuetEnv: actions, disturbances, state extraction, rewards, terminations,
+resets, command resampling and observations. One thread per env; world w owns the contiguous slices
+``[w * coord_count, (w + 1) * coord_count)`` of ``joint_q`` etc.
+
+Frames: "world" is z-up with the ground at z = 0; "body" is the trunk frame; "yaw frame" follows the
+base heading only, origin at the base xy and ``ee_frame_height`` above the ground. Quaternions xyzw.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from duetwarp.kernels import rewards_math as rm
+
+LEG_COUNT = 12
+ARM_COUNT = 6
+ARM_ACTION_COUNT = 8
+FOOT_COUNT = 4
+LOCO_OBS = 47
+ARM_OBS = 31
+PRIV_OBS = 24
+
+
+# ----------------------------------------------------------------------------------------------
+# actions -> PD targets (coordinate layout), guidance -> loco pitch/roll commands
+# ----------------------------------------------------------------------------------------------
+@wp.kernel
+def apply_actions_kernel(
+    leg_actions: wp.array2d(dtype=wp.float32),  # (N, 12) raw leg actions [-]
+    arm_actions: wp.array2d(dtype=wp.float32),  # (N, 8) raw arm actions [-] (6 joints + 2 guidance)
+    stage: wp.array(dtype=wp.int32),  # (1,) 1 or 2
+    leg_coord: wp.array(dtype=wp.int32),  # (12,) local coord index per leg joint
+    arm_coord: wp.array(dtype=wp.int32),  # (6,)
+    grip_coord: wp.array(dtype=wp.int32),  # (2,)
+    default_leg_q: wp.array(dtype=wp.float32),  # (12,) [rad]
+    default_arm_q: wp.array(dtype=wp.float32),  # (6,) [rad]
+    default_grip_q: wp.array(dtype=wp.float32),  # (2,) [m]
+    leg_scale: wp.array(dtype=wp.float32),  # (12,) [rad per unit action]
+    arm_scale: float,
+    clip_actions: float,
+    motor_offset: wp.array2d(dtype=wp.float32),  # (N, 12) [rad]
+    q_lower: wp.array(dtype=wp.float32),  # (20,) legs then arm, joint lower limits [rad]
+    q_upper: wp.array(dtype=wp.float32),  # (20,)
+    guidance_scale: float,
+    pitch_lo: float,
+    pitch_hi: float,
+    roll_lo: float,
+    roll_hi: float,
+    coord_count: int,
+    commands: wp.array2d(dtype=wp.float32),  # (N, 5) vx, vy, wz, pitch, roll -> pitch/roll overwritten in stage 2
+    leg_target: wp.array2d(dtype=wp.float32),  # (N, 12) out: leg PD targets [rad]
+    joint_target_q: wp.array(dtype=wp.float32),  # (N * coord_count,) Newton control targets (coord layout)
+):
+    """Write leg/arm/gripper PD targets; in stage 2 turn the arm's 2 guidance actions into pitch/roll commands."""
+    e = wp.tid()
+    base = e * coord_count
+    for j in range(LEG_COUNT):
+        a = wp.clamp(leg_actions[e, j], -clip_actions, clip_actions)
+        t = default_leg_q[j] + leg_scale[j] * a + motor_offset[e, j]
+        t = wp.clamp(t, q_lower[j], q_upper[j])
+        leg_target[e, j] = t
+        joint_target_q[base + leg_coord[j]] = t
+    arm_on = stage[0] == 2
+    for j in range(ARM_COUNT):
+        t = default_arm_q[j]
+        if arm_on:
+            a = wp.clamp(arm_actions[e, j], -clip_actions, clip_actions)
+            t = wp.clamp(t + arm_scale * a, q_lower[LEG_COUNT + j], q_upper[LEG_COUNT + j])
+        joint_target_q[base + arm_coord[j]] = t
+    for j in range(2):
+        joint_target_q[base + grip_coord[j]] = default_grip_q[j]
+    if arm_on:
+        commands[e, 3] = wp.clamp(guidance_scale * arm_actions[e, 6], pitch_lo, pitch_hi)
+        commands[e, 4] = wp.clamp(guidance_scale * arm_actions[e, 7], roll_lo, roll_hi)
+
+
+@wp.kernel
+def push_kernel(
+    push_force: wp.array2d(dtype=wp.float32),  # (N, 3) world-frame force on the base COM [N]
+    push_steps: wp.array(dtype=wp.int32),  # (N,) remaining policy steps of the push
+    dof_count: int,
+    joint_f: wp.array(dtype=wp.float32),  # (N * dof_count,) generalized forces; free-joint slots 0..5
+):
+    """Write the (persistent) base push wrench into the free-joint slots of control.joint_f."""
+    e = wp.tid()
+    on = push_steps[e] > 0
+    for k in range(3):
+        f = float(0.0)
+        if on:
+            f = push_force[e, k]
+        joint_f[e * dof_count + k] = f
+        joint_f[e * dof_count + 3 + k] = 0.0
+    if on:
+        push_steps[e] = push_steps[e] - 1
+
+
+@wp.kernel
+def random_push_kernel(
+    period_steps: int,
+    duration_steps: int,
+    f_lo: float,
+    f_hi: float,
+    episode_step: wp.array(dtype=wp.int32),
+    rng: wp.array(dtype=wp.uint32),
+    push_force: wp.array2d(dtype=wp.float32),
+    push_steps: wp.array(dtype=wp.int32),
+):
+    """Start a random horizontal push of magnitude U(f_lo, f_hi) every period_steps (training option)."""
+    e = wp.tid()
+    if period_steps <= 0:
+        return
+    if episode_step[e] > 0 and episode_step[e] % period_steps == 0:
+        s = rng[e]
+        mag = f_lo + (f_hi - f_lo) * wp.randf(s)
+        ang = 2.0 * wp.pi * wp.randf(s)
+        push_force[e, 0] = mag * wp.cos(ang)
+        push_force[e, 1] = mag * wp.sin(ang)
+        push_force[e, 2] = 0.0
+        push_steps[e] = duration_steps
+        rng[e] = s
+
+
+# ----------------------------------------------------------------------------------------------
+# state extraction + rewards + terminations (one thread per env)
+# ----------------------------------------------------------------------------------------------
+@wp.struct
+class EnvIndex:
+    """Per-world layout constants (local indices) passed to the kernels."""
+
+    coord_count: int
+    dof_count: int
+    body_count: int
+    shape_count: int
+    base_body: int
+    ee_body: int
+    leg_coord: wp.array(dtype=wp.int32)
+    leg_dof: wp.array(dtype=wp.int32)
+    arm_coord: wp.array(dtype=wp.int32)
+    arm_dof: wp.array(dtype=wp.int32)
+    foot_body: wp.array(dtype=wp.int32)
+    foot_shape: wp.array(dtype=wp.int32)
+    foot_offset: wp.array(dtype=wp.vec3)
+    foot_radius: wp.array(dtype=wp.float32)
+    shape_category: wp.array(dtype=wp.int32)  # (shape_count,) 0 foot, 1 trunk/leg, 2 arm, -1 ignored
+    ee_offset: wp.vec3
+
+
+@wp.struct
+class RewardParams:
+    """Constants of the reward terms (SI units)."""
+
+    dt: float  # policy step [s]
+    sigma_neg: float
+    lin_vel_sigma: float
+    ang_vel_sigma: float
+    gait_force_sigma: float
+    gait_vel_sigma: float
+    foot_clearance: float
+    stance_length: float
+    stance_width: float
+    gait_frequency: float
+    ee_w: float
+    k_lpy: wp.vec3
+    k_abg: wp.vec3
+    frame_height: float
+
+
+@wp.kernel
+def post_physics_kernel(
+    idx: EnvIndex,
+    rp: RewardParams,
+    joint_q: wp.array(dtype=wp.float32),
+    joint_qd: wp.array(dtype=wp.float32),
+    body_q: wp.array(dtype=wp.transform),
+    body_qd: wp.array(dtype=wp.spatial_vector),
+    body_com: wp.array(dtype=wp.vec3),
+    joint_target_ke: wp.array(dtype=wp.float32),
+    joint_target_kd: wp.array(dtype=wp.float32),
+    joint_effort_limit: wp.array(dtype=wp.float32),
+    joint_target_q: wp.array(dtype=wp.float32),
+    shape_force: wp.array(dtype=wp.vec3),  # (N * shape_count,) total contact force per shape [N]
+    default_leg_q: wp.array(dtype=wp.float32),
+    soft_lower: wp.array(dtype=wp.float32),  # (18,) legs + arm soft limits [rad]
+    soft_upper: wp.array(dtype=wp.float32),
+    leg_scale: wp.array(dtype=wp.float32),
+    arm_scale: float,
+    commands: wp.array2d(dtype=wp.float32),  # (N, 5)
+    ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) l, p, y, alpha, beta, gamma
+    gait_phase: wp.array(dtype=wp.float32),  # (N,) in [0, 1)
+    leg_actions: wp.array2d(dtype=wp.float32),
+    last_leg_actions: wp.array2d(dtype=wp.float32),
+    last_last_leg_actions: wp.array2d(dtype=wp.float32),
+    arm_actions: wp.array2d(dtype=wp.float32),
+    last_arm_actions: wp.array2d(dtype=wp.float32),
+    last_dof_vel: wp.array2d(dtype=wp.float32),  # (N, 18) legs + arm [rad/s]
+    last_contacts: wp.array2d(dtype=wp.int32),  # (N, 4)
+    weights: wp.array2d(dtype=wp.float32),  # (2, T)
+    # outputs
+    base_state: wp.array2d(dtype=wp.float32),  # (N, 16) see DuetEnv.BASE_STATE
+    ee_state: wp.array2d(dtype=wp.float32),  # (N, 12) l, p, y, alpha, beta, gamma, 6D current
+    foot_contact: wp.array2d(dtype=wp.int32),  # (N, 4)
+    collision_flag: wp.array(dtype=wp.int32),  # (N,) 1 if an arm shape touches anything this step
+    term_values: wp.array2d(dtype=wp.float32),  # (N, T) raw values
+    episode_sums: wp.array2d(dtype=wp.float32),  # (N, T) sum of weighted loco contributions
+    rew_loco: wp.array(dtype=wp.float32),
+    rew_arm: wp.array(dtype=wp.float32),
+):
+    """Compute base/EE/foot state, every reward term and both policies' rewards for env e."""
+    e = wp.tid()
+    qb = e * idx.coord_count
+    db = e * idx.dof_count
+    bb = e * idx.body_count
+    sb = e * idx.shape_count
+
+    # --- base
+    X_base = body_q[bb + idx.base_body]
+    p_base = wp.transform_get_translation(X_base)
+    q_base = wp.transform_get_rotation(X_base)
+    v_com = wp.spatial_top(body_qd[bb + idx.base_body])
+    w_world = wp.spatial_bottom(body_qd[bb + idx.base_body])
+    r_com = wp.quat_rotate(q_base, body_com[bb + idx.base_body])
+    v_origin = v_com - wp.cross(w_world, r_com)
+    v_body = wp.quat_rotate_inv(q_base, v_origin)
+    w_body = wp.quat_rotate_inv(q_base, w_world)
+    g_body = wp.quat_rotate_inv(q_base, wp.vec3(0.0, 0.0, -1.0))
+    rpy = rm.quat_to_rpy(q_base)
+    q_yaw = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), rpy[2])
+    base_state[e, 0] = p_base[0]
+    base_state[e, 1] = p_base[1]
+    base_state[e, 2] = p_base[2]
+    base_state[e, 3] = rpy[0]
+    base_state[e, 4] = rpy[1]
+    base_state[e, 5] = rpy[2]
+    for k in range(3):
+        base_state[e, 6 + k] = v_body[k]
+        base_state[e, 9 + k] = w_body[k]
+        base_state[e, 12 + k] = g_body[k]
+    v_yaw = wp.quat_rotate_inv(q_yaw, v_origin)
+    base_state[e, 15] = v_yaw[1]
+
+    # --- EE in the yaw frame
+    X_ee = body_q[bb + idx.ee_body]
+    p_ee = wp.transform_point(X_ee, idx.ee_offset)
+    origin = wp.vec3(p_base[0], p_base[1], rp.frame_height)
+    p_rel = wp.quat_rotate_inv(q_yaw, p_ee - origin)
+    lpy = rm.lpy_from_point(p_rel)
+    R_rel = wp.quat_to_matrix(wp.quat_inverse(q_yaw) * wp.transform_get_rotation(X_ee))
+    abg = rm.included_angles(R_rel)
+    for k in range(3):
+        ee_state[e, k] = lpy[k]
+        ee_state[e, 3 + k] = abg[k]
+    for k in range(3):
+        ee_state[e, 6 + k] = R_rel[k, 0]
+        ee_state[e, 9 + k] = R_rel[k, 1]
+
+    # --- contacts
+    n_coll = float(0.0)
+    arm_touch = int(0)
+    for s in range(idx.shape_count):
+        cat = idx.shape_category[s]
+        if cat > 0:
+            if wp.length(shape_force[sb + s]) > 0.1:
+                n_coll += 1.0
+                if cat == 2:
+                    arm_touch = 1
+    collision_flag[e] = arm_touch
+
+    # --- gait
+    phase = gait_phase[e]
+    cmd_vx = commands[e, 0]
+    cmd_vy = commands[e, 1]
+    cmd_wz = commands[e, 2]
+    standing = rm.is_standing(cmd_vx, cmd_vy, cmd_wz)
+
+    r_force = float(0.0)
+    r_fvel = float(0.0)
+    r_slip = float(0.0)
+    r_clear = float(0.0)
+    r_raibert = float(0.0)
+    for f in range(FOOT_COUNT):
+        fb = bb + idx.foot_body[f]
+        X_f = body_q[fb]
+        p_f = wp.transform_point(X_f, idx.foot_offset[f])
+        v_f = wp.spatial_top(body_qd[fb]) + wp.cross(
+            wp.spatial_bottom(body_qd[fb]), p_f - wp.transform_point(X_f, body_com[fb])
+        )
+        F = shape_force[sb + idx.foot_shape[f]]
+        fmag = wp.length(F)
+        c = int(0)
+        if F[2] > 1.0:
+            c = 1
+        foot_contact[e, f] = c
+        c_filt = float(0.0)
+        if c == 1 or last_contacts[e, f] == 1:
+            c_filt = 1.0
+        fi = rm.foot_phase(phase, f)
+        if standing:
+            fi = 0.25
+        desired = rm.desired_contact(fi)
+        r_force += -(1.0 - desired) * (1.0 - wp.exp(-fmag * fmag / rp.gait_force_sigma))
+        r_fvel += -desired * (1.0 - wp.exp(-wp.dot(v_f, v_f) / rp.gait_vel_sigma))
+        r_slip += c_filt * (v_f[0] * v_f[0] + v_f[1] * v_f[1])
+        swing = 1.0 - wp.abs(1.0 - wp.clamp(fi * 2.0 - 1.0, 0.0, 1.0) * 2.0)
+        z_target = rp.foot_clearance * swing + idx.foot_radius[f]
+        r_clear += (z_target - p_f[2]) * (z_target - p_f[2]) * (1.0 - desired)
+        # Raibert heuristic foot placement in the yaw frame relative to the base
+        p_fy = wp.quat_rotate_inv(q_yaw, p_f - p_base)
+        des = rm.raibert_target(f, fi, cmd_vx, cmd_wz, rp.stance_length, rp.stance_width, rp.gait_frequency)
+        dx = des[0] - p_fy[0]
+        dy = des[1] - p_fy[1]
+        r_raibert += dx * dx + dy * dy
+
+    # --- joints
+    tau2 = float(0.0)
+    energy = float(0.0)
+    arm_energy = float(0.0)
+    qd2 = float(0.0)
+    arm_qd2 = float(0.0)
+    acc2 = float(0.0)
+    arm_acc2 = float(0.0)
+    lim = float(0.0)
+    a_rate = float(0.0)
+    smooth1 = float(0.0)
+    smooth2 = float(0.0)
+    hip2 = float(0.0)
+    for j in range(LEG_COUNT + ARM_COUNT):
+        c = int(0)
+        d = int(0)
+        if j < LEG_COUNT:
+            c = idx.leg_coord[j]
+            d = idx.leg_dof[j]
+        else:
+            c = idx.arm_coord[j - LEG_COUNT]
+            d = idx.arm_dof[j - LEG_COUNT]
+        q = joint_q[qb + c]
+        qd = joint_qd[db + d]
+        tau = joint_target_ke[db + d] * (joint_target_q[qb + c] - q) - joint_target_kd[db + d] * qd
+        tl = joint_effort_limit[db + d]
+        tau = wp.clamp(tau, -tl, tl)
+        acc = (qd - last_dof_vel[e, j]) / rp.dt
+        last_dof_vel[e, j] = qd
+        lim += -wp.min(q - soft_lower[j], 0.0) + wp.max(q - soft_upper[j], 0.0)
+        if j < LEG_COUNT:
+            tau2 += tau * tau
+            energy += (tau * qd) * (tau * qd)
+            qd2 += qd * qd
+            acc2 += acc * acc
+        else:
+            arm_energy += (tau * qd) * (tau * qd)
+            arm_qd2 += qd * qd
+            arm_acc2 += acc * acc
+    for j in range(LEG_COUNT):
+        a = leg_actions[e, j]
+        la = last_leg_actions[e, j]
+        lla = last_last_leg_actions[e, j]
+        a_rate += (a - la) * (a - la)
+        s1 = leg_scale[j] * (a - la)
+        s2 = leg_scale[j] * (a - 2.0 * la + lla)
+        smooth1 += s1 * s1
+        smooth2 += s2 * s2
+        if j % 3 == 0:
+            hip2 += a * a
+    arm_smooth = float(0.0)
+    for j in range(ARM_ACTION_COUNT):
+        da = last_arm_actions[e, j] - arm_actions[e, j]
+        arm_smooth += da * da
+
+    # --- tracking
+    dvx = v_body[0] - cmd_vx
+    dvy = v_body[1] - cmd_vy
+    r_lin = wp.exp(-(dvx * dvx + dvy * dvy) / rp.lin_vel_sigma)
+    dwz = w_body[2] - cmd_wz
+    r_ang = wp.exp(-(dwz * dwz) / rp.ang_vel_sigma)
+    g_des = rm.desired_gravity(commands[e, 3], commands[e, 4])
+    o0 = g_body[0] - g_des[0]
+    o1 = g_body[1] - g_des[1]
+    r_orient = o0 * o0 + o1 * o1
+    lpy_t = wp.vec3(ee_target[e, 0], ee_target[e, 1], ee_target[e, 2])
+    abg_t = wp.vec3(ee_target[e, 3], ee_target[e, 4], ee_target[e, 5])
+    r_ee = rm.ee_tracking_reward(lpy, lpy_t, abg, abg_t, rp.k_lpy, rp.k_abg, rp.ee_w)
+    r_guide = wp.abs(rpy[1] - commands[e, 3]) + wp.abs(rpy[0] - commands[e, 4])
+
+    # --- term table (order = duetwarp.rewards.REWARD_TERMS)
+    term_values[e, 0] = r_lin
+    term_values[e, 1] = r_ang
+    term_values[e, 2] = r_force / 4.0
+    term_values[e, 3] = r_fvel / 4.0
+    term_values[e, 4] = v_body[2] * v_body[2]
+    term_values[e, 5] = w_body[0] * w_body[0] + w_body[1] * w_body[1]
+    term_values[e, 6] = r_orient
+    term_values[e, 7] = tau2
+    term_values[e, 8] = qd2
+    term_values[e, 9] = acc2
+    term_values[e, 10] = a_rate
+    term_values[e, 11] = smooth1
+    term_values[e, 12] = smooth2
+    term_values[e, 13] = n_coll
+    term_values[e, 14] = lim
+    term_values[e, 15] = r_slip
+    term_values[e, 16] = r_clear
+    term_values[e, 17] = r_raibert
+    term_values[e, 18] = energy
+    term_values[e, 19] = hip2
+    term_values[e, 20] = r_ee
+    term_values[e, 21] = arm_smooth
+    term_values[e, 22] = r_guide
+    term_values[e, 23] = arm_qd2
+    term_values[e, 24] = arm_acc2
+    term_values[e, 25] = arm_energy
+    pos0 = float(0.0)
+    neg0 = float(0.0)
+    pos1 = float(0.0)
+    neg1 = float(0.0)
+    for i in range(term_values.shape[1]):
+        v = term_values[e, i]
+        if not wp.isfinite(v):
+            v = 0.0
+        term_values[e, i] = v
+        c0 = weights[0, i] * v * rp.dt
+        c1 = weights[1, i] * v * rp.dt
+        episode_sums[e, i] = episode_sums[e, i] + c0
+        if c0 > 0.0:
+            pos0 += c0
+        else:
+            neg0 += c0
+        if c1 > 0.0:
+            pos1 += c1
+        else:
+            neg1 += c1
+    rew_loco[e] = pos0 * wp.exp(neg0 / rp.sigma_neg)
+    rew_arm[e] = pos1 * wp.exp(neg1 / rp.sigma_neg)
+
+
+@wp.kernel
+def termination_kernel(
+    coord_count: int,
+    dof_count: int,
+    joint_q: wp.array(dtype=wp.float32),
+    joint_qd: wp.array(dtype=wp.float32),
+    base_state: wp.array2d(dtype=wp.float32),
+    rew_loco: wp.array(dtype=wp.float32),
+    rew_arm: wp.array(dtype=wp.float32),
+    terminal_height: float,
+    max_episode_steps: int,
+    episode_step: wp.array(dtype=wp.int32),
+    dones: wp.array(dtype=wp.float32),  # (N,) out 1.0 if the episode ended this step
+    time_outs: wp.array(dtype=wp.float32),  # (N,) out 1.0 if it ended by timeout only
+    reset_env: wp.array(dtype=wp.int32),  # (N,) out
+    world_mask: wp.array(dtype=wp.bool),  # (N + 1,) out for solver.reset
+    art_mask: wp.array(dtype=wp.bool),  # (N,) out for eval_fk
+    nan_count: wp.array(dtype=wp.int32),  # (1,) accumulated non-finite resets
+):
+    """Flag envs to reset: fallen base, timeout, or any non-finite state (counted); zero their rewards if non-finite."""
+    e = wp.tid()
+    finite = True
+    for c in range(coord_count):
+        if not wp.isfinite(joint_q[e * coord_count + c]):
+            finite = False
+    for d in range(dof_count):
+        if not wp.isfinite(joint_qd[e * dof_count + d]):
+            finite = False
+    if not (wp.isfinite(rew_loco[e]) and wp.isfinite(rew_arm[e])):
+        finite = False
+    step = episode_step[e] + 1
+    episode_step[e] = step
+    fell = base_state[e, 2] < terminal_height
+    timeout = step >= max_episode_steps
+    done = fell or timeout or (not finite)
+    if not finite:
+        wp.atomic_add(nan_count, 0, 1)
+        rew_loco[e] = 0.0
+        rew_arm[e] = 0.0
+    d = float(0.0)
+    t = float(0.0)
+    r = int(0)
+    if done:
+        d = 1.0
+        r = 1
+        if timeout and finite and (not fell):
+            t = 1.0
+    dones[e] = d
+    time_outs[e] = t
+    reset_env[e] = r
+    world_mask[e] = done
+    art_mask[e] = done
+
+
+@wp.kernel
+def reset_kernel(
+    coord_count: int,
+    dof_count: int,
+    leg_coord: wp.array(dtype=wp.int32),
+    arm_coord: wp.array(dtype=wp.int32),
+    grip_coord: wp.array(dtype=wp.int32),
+    default_leg_q: wp.array(dtype=wp.float32),
+    default_arm_q: wp.array(dtype=wp.float32),
+    default_grip_q: wp.array(dtype=wp.float32),
+    q_lower: wp.array(dtype=wp.float32),
+    q_upper: wp.array(dtype=wp.float32),
+    init_height: float,
+    init_lo: float,
+    init_hi: float,
+    init_vel: float,
+    offset_lo: float,
+    offset_hi: float,
+    reset_env: wp.array(dtype=wp.int32),
+    rng: wp.array(dtype=wp.uint32),
+    joint_q: wp.array(dtype=wp.float32),
+    joint_qd: wp.array(dtype=wp.float32),
+    episode_step: wp.array(dtype=wp.int32),
+    gait_phase: wp.array(dtype=wp.float32),
+    motor_offset: wp.array2d(dtype=wp.float32),
+    leg_actions: wp.array2d(dtype=wp.float32),
+    last_leg_actions: wp.array2d(dtype=wp.float32),
+    last_last_leg_actions: wp.array2d(dtype=wp.float32),
+    arm_actions: wp.array2d(dtype=wp.float32),
+    last_arm_actions: wp.array2d(dtype=wp.float32),
+    last_dof_vel: wp.array2d(dtype=wp.float32),
+    last_contacts: wp.array2d(dtype=wp.int32),
+    push_steps: wp.array(dtype=wp.int32),
+    episode_sums: wp.array2d(dtype=wp.float32),
+    finished_sums: wp.array(dtype=wp.float32),  # (T,) accumulated episode sums of finished episodes
+    finished_count: wp.array(dtype=wp.int32),  # (1,)
+    finished_length: wp.array(dtype=wp.float32),  # (1,) accumulated episode lengths [steps]
+    ep_len_before: wp.array(dtype=wp.int32),  # (N,) episode length at reset (for logging)
+):
+    """Masked reset of env e: random yaw, standing height, default*U joints, random base velocity."""
+    e = wp.tid()
+    if reset_env[e] == 0:
+        return
+    s = rng[e]
+    qb = e * coord_count
+    db = e * dof_count
+    yaw = wp.pi * (2.0 * wp.randf(s) - 1.0)
+    qy = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), yaw)
+    joint_q[qb + 0] = 0.0
+    joint_q[qb + 1] = 0.0
+    joint_q[qb + 2] = init_height
+    joint_q[qb + 3] = qy[0]
+    joint_q[qb + 4] = qy[1]
+    joint_q[qb + 5] = qy[2]
+    joint_q[qb + 6] = qy[3]
+    for k in range(6):
+        joint_qd[db + k] = init_vel * (2.0 * wp.randf(s) - 1.0)
+    for d in range(6, dof_count):
+        joint_qd[db + d] = 0.0
+    for j in range(LEG_COUNT):
+        q = default_leg_q[j] * (init_lo + (init_hi - init_lo) * wp.randf(s))
+        joint_q[qb + leg_coord[j]] = wp.clamp(q, q_lower[j], q_upper[j])
+        motor_offset[e, j] = offset_lo + (offset_hi - offset_lo) * wp.randf(s)
+        leg_actions[e, j] = 0.0
+        last_leg_actions[e, j] = 0.0
+        last_last_leg_actions[e, j] = 0.0
+    for j in range(ARM_COUNT):
+        joint_q[qb + arm_coord[j]] = default_arm_q[j]
+    for j in range(2):
+        joint_q[qb + grip_coord[j]] = default_grip_q[j]
+    for j in range(ARM_ACTION_COUNT):
+        arm_actions[e, j] = 0.0
+        last_arm_actions[e, j] = 0.0
+    for j in range(LEG_COUNT + ARM_COUNT):
+        last_dof_vel[e, j] = 0.0
+    for f in range(FOOT_COUNT):
+        last_contacts[e, f] = 0
+    ep_len_before[e] = episode_step[e]
+    wp.atomic_add(finished_count, 0, 1)
+    wp.atomic_add(finished_length, 0, float(episode_step[e]))
+    for i in range(episode_sums.shape[1]):
+        wp.atomic_add(finished_sums, i, episode_sums[e, i])
+        episode_sums[e, i] = 0.0
+    episode_step[e] = 0
+    gait_phase[e] = 0.0
+    push_steps[e] = 0
+    rng[e] = s
+
+
+@wp.kernel
+def advance_kernel(
+    dt: float,
+    gait_frequency: float,
+    leg_actions: wp.array2d(dtype=wp.float32),
+    last_leg_actions: wp.array2d(dtype=wp.float32),
+    last_last_leg_actions: wp.array2d(dtype=wp.float32),
+    arm_actions: wp.array2d(dtype=wp.float32),
+    last_arm_actions: wp.array2d(dtype=wp.float32),
+    foot_contact: wp.array2d(dtype=wp.int32),
+    last_contacts: wp.array2d(dtype=wp.int32),
+    gait_phase: wp.array(dtype=wp.float32),
+):
+    """Shift action histories, store contacts and advance the gait phase by dt * frequency (mod 1)."""
+    e = wp.tid()
+    for j in range(LEG_COUNT):
+        last_last_leg_actions[e, j] = last_leg_actions[e, j]
+        last_leg_actions[e, j] = leg_actions[e, j]
+    for j in range(ARM_ACTION_COUNT):
+        last_arm_actions[e, j] = arm_actions[e, j]
+    for f in range(FOOT_COUNT):
+        last_contacts[e, f] = foot_contact[e, f]
+    ph = gait_phase[e] + dt * gait_frequency
+    gait_phase[e] = ph - wp.floor(ph)
+
+
+@wp.struct
+class CommandParams:
+    """Sampling ranges (low, high) and resampling periods of the commands."""
+
+    vx: wp.vec2
+    vy: wp.vec2
+    wz: wp.vec2
+    pitch: wp.vec2
+    roll: wp.vec2
+    l: wp.vec2
+    p: wp.vec2
+    y: wp.vec2
+    ee_roll: wp.vec2
+    ee_pitch: wp.vec2
+    ee_yaw: wp.vec2
+    vel_period: int  # [policy steps]
+    ee_hold: wp.vec2  # [policy steps] low, high
+    zero_share: float
+
+
+@wp.func
+def _uniform(s: wp.uint32, r: wp.vec2) -> float:
+    """Uniform sample in [r[0], r[1]] (advances the RNG state)."""
+    return r[0] + (r[1] - r[0]) * wp.randf(s)
+
+
+@wp.kernel
+def command_kernel(
+    cp: CommandParams,
+    stage: wp.array(dtype=wp.int32),
+    reset_env: wp.array(dtype=wp.int32),
+    vel_timer: wp.array(dtype=wp.int32),
+    ee_timer: wp.array(dtype=wp.int32),
+    rng: wp.array(dtype=wp.uint32),
+    commands: wp.array2d(dtype=wp.float32),  # (N, 5)
+    ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) l, p, y, alpha, beta, gamma
+    ee_target_6d: wp.array2d(dtype=wp.float32),  # (N, 6)
+    ee_target_rpy: wp.array2d(dtype=wp.float32),  # (N, 3) sampled Z-Y-X Euler roll, pitch, yaw [rad]
+    freeze: wp.array(dtype=wp.int32),  # (1,) 1 = never resample (evaluation sets commands itself)
+):
+    """Resample velocity commands every vel_period and EE targets every U(ee_hold) steps, or at reset."""
+    e = wp.tid()
+    if freeze[0] == 1:
+        return
+    s = rng[e]
+    rst = reset_env[e] == 1
+    vt = vel_timer[e] - 1
+    if rst or vt <= 0:
+        vt = cp.vel_period
+        if wp.randf(s) < cp.zero_share:
+            commands[e, 0] = 0.0
+            commands[e, 1] = 0.0
+            commands[e, 2] = 0.0
+        else:
+            commands[e, 0] = _uniform(s, cp.vx)
+            commands[e, 1] = _uniform(s, cp.vy)
+            commands[e, 2] = _uniform(s, cp.wz)
+        if stage[0] == 1:
+            commands[e, 3] = _uniform(s, cp.pitch)
+            commands[e, 4] = _uniform(s, cp.roll)
+    vel_timer[e] = vt
+    et = ee_timer[e] - 1
+    if stage[0] == 1:
+        for k in range(6):
+            ee_target[e, k] = 0.0
+            ee_target_6d[e, k] = 0.0
+        for k in range(3):
+            ee_target_rpy[e, k] = 0.0
+        ee_timer[e] = 0
+    else:
+        if rst or et <= 0:
+            et = int(_uniform(s, cp.ee_hold))
+            l = _uniform(s, cp.l)
+            p = _uniform(s, cp.p)
+            y = _uniform(s, cp.y)
+            roll = _uniform(s, cp.ee_roll)
+            pitch = _uniform(s, cp.ee_pitch)
+            yaw = _uniform(s, cp.ee_yaw)
+            set_ee_target(e, l, p, y, roll, pitch, yaw, ee_target, ee_target_6d, ee_target_rpy)
+        ee_timer[e] = et
+    rng[e] = s
+
+
+@wp.func
+def set_ee_target(
+    e: int,
+    l: float,
+    p: float,
+    y: float,
+    roll: float,
+    pitch: float,
+    yaw: float,
+    ee_target: wp.array2d(dtype=wp.float32),
+    ee_target_6d: wp.array2d(dtype=wp.float32),
+    ee_target_rpy: wp.array2d(dtype=wp.float32),
+):
+    """Store an EE target given spherical position (m, rad) and Z-Y-X Euler orientation (rad)."""
+    R = rm.euler_zyx_to_mat(roll, pitch, yaw)
+    abg = rm.included_angles(R)
+    ee_target[e, 0] = l
+    ee_target[e, 1] = p
+    ee_target[e, 2] = y
+    for k in range(3):
+        ee_target[e, 3 + k] = abg[k]
+        ee_target_6d[e, k] = R[k, 0]
+        ee_target_6d[e, 3 + k] = R[k, 1]
+    ee_target_rpy[e, 0] = roll
+    ee_target_rpy[e, 1] = pitch
+    ee_target_rpy[e, 2] = yaw
+
+
+@wp.kernel
+def set_ee_target_kernel(
+    lpy_rpy: wp.array2d(dtype=wp.float32),  # (N, 6) l [m], p, y, roll, pitch, yaw [rad]
+    ee_target: wp.array2d(dtype=wp.float32),
+    ee_target_6d: wp.array2d(dtype=wp.float32),
+    ee_target_rpy: wp.array2d(dtype=wp.float32),
+):
+    """Set EE targets for every env from explicit values (evaluation, scripted play)."""
+    e = wp.tid()
+    set_ee_target(e, lpy_rpy[e, 0], lpy_rpy[e, 1], lpy_rpy[e, 2], lpy_rpy[e, 3], lpy_rpy[e, 4], lpy_rpy[e, 5],
+                  ee_target, ee_target_6d, ee_target_rpy)
+
+
+@wp.kernel
+def observation_kernel(
+    idx: EnvIndex,
+    joint_q: wp.array(dtype=wp.float32),
+    joint_qd: wp.array(dtype=wp.float32),
+    default_leg_q: wp.array(dtype=wp.float32),
+    default_arm_q: wp.array(dtype=wp.float32),
+    base_state: wp.array2d(dtype=wp.float32),
+    ee_state: wp.array2d(dtype=wp.float32),
+    commands: wp.array2d(dtype=wp.float32),
+    ee_target: wp.array2d(dtype=wp.float32),
+    ee_target_6d: wp.array2d(dtype=wp.float32),
+    gait_phase: wp.array(dtype=wp.float32),
+    last_leg_actions: wp.array2d(dtype=wp.float32),
+    last_arm_actions: wp.array2d(dtype=wp.float32),
+    foot_contact: wp.array2d(dtype=wp.int32),
+    collision_flag: wp.array(dtype=wp.int32),
+    friction: wp.array(dtype=wp.float32),  # (N,) per-world friction [-]
+    added_mass: wp.array(dtype=wp.float32),  # (N,) [kg]
+    motor_strength: wp.array(dtype=wp.float32),  # (N,) [-]
+    obs_clip: float,
+    loco_obs: wp.array2d(dtype=wp.float32),  # (N, 47)
+    arm_obs: wp.array2d(dtype=wp.float32),  # (N, 31)
+    priv_obs: wp.array2d(dtype=wp.float32),  # (N, 24)
+):
+    """Fill the loco (47), arm (31) and privileged (24) observations; layouts in duetwarp.obs_layout."""
+    e = wp.tid()
+    qb = e * idx.coord_count
+    db = e * idx.dof_count
+    for j in range(LEG_COUNT):
+        loco_obs[e, j] = joint_q[qb + idx.leg_coord[j]] - default_leg_q[j]
+        loco_obs[e, 12 + j] = 0.05 * joint_qd[db + idx.leg_dof[j]]
+        loco_obs[e, 35 + j] = wp.clamp(last_leg_actions[e, j], -obs_clip, obs_clip)
+    loco_obs[e, 24] = base_state[e, 3]
+    loco_obs[e, 25] = base_state[e, 4]
+    loco_obs[e, 26] = 2.0 * commands[e, 0]
+    loco_obs[e, 27] = 2.0 * commands[e, 1]
+    loco_obs[e, 28] = 0.25 * commands[e, 2]
+    loco_obs[e, 29] = commands[e, 3]
+    loco_obs[e, 30] = commands[e, 4]
+    standing = rm.is_standing(commands[e, 0], commands[e, 1], commands[e, 2])
+    for f in range(FOOT_COUNT):
+        c = float(1.0)
+        if not standing:
+            c = wp.sin(2.0 * wp.pi * rm.foot_phase(gait_phase[e], f))
+        loco_obs[e, 31 + f] = c
+    for j in range(ARM_COUNT):
+        arm_obs[e, j] = joint_q[qb + idx.arm_coord[j]] - default_arm_q[j]
+        arm_obs[e, 6 + j] = 0.05 * joint_qd[db + idx.arm_dof[j]]
+    for k in range(3):
+        arm_obs[e, 12 + k] = ee_target[e, k]
+    for k in range(6):
+        arm_obs[e, 15 + k] = ee_target_6d[e, k]
+    arm_obs[e, 21] = base_state[e, 3]
+    arm_obs[e, 22] = base_state[e, 4]
+    for j in range(ARM_ACTION_COUNT):
+        arm_obs[e, 23 + j] = wp.clamp(last_arm_actions[e, j], -obs_clip, obs_clip)
+    for k in range(3):
+        priv_obs[e, k] = 2.0 * base_state[e, 6 + k]
+        priv_obs[e, 3 + k] = 0.25 * base_state[e, 9 + k]
+        priv_obs[e, 6 + k] = base_state[e, 12 + k]
+    priv_obs[e, 9] = base_state[e, 2]
+    priv_obs[e, 10] = friction[e]
+    priv_obs[e, 11] = added_mass[e]
+    priv_obs[e, 12] = motor_strength[e] - 1.0
+    for f in range(FOOT_COUNT):
+        priv_obs[e, 13 + f] = float(foot_contact[e, f])
+    for k in range(6):
+        priv_obs[e, 17 + k] = ee_state[e, k]
+    priv_obs[e, 23] = float(collision_flag[e])
+    # sanitize: never hand a non-finite value to the learner
+    for k in range(LOCO_OBS):
+        v = loco_obs[e, k]
+        if not wp.isfinite(v):
+            v = 0.0
+        loco_obs[e, k] = wp.clamp(v, -obs_clip, obs_clip)
+    for k in range(ARM_OBS):
+        v = arm_obs[e, k]
+        if not wp.isfinite(v):
+            v = 0.0
+        arm_obs[e, k] = wp.clamp(v, -obs_clip, obs_clip)
+    for k in range(PRIV_OBS):
+        v = priv_obs[e, k]
+        if not wp.isfinite(v):
+            v = 0.0
+        priv_obs[e, k] = wp.clamp(v, -obs_clip, obs_clip)

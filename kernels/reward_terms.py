@@ -1,0 +1,862 @@
+"""RoboDuet / walk-these-ways reward terms as pure typed Warp functions of per-env quantities (float32).
+
+Every term returns the *unweighted* value; the env multiplies by the stage's weight (and by dt, as
+the original does) outside.  Penalties return a non-negative magnitude (weight < 0), except the two
+WTW contact-shaping terms which keep the original's sign (value in [-1, 0], weight +4).
+
+Data layout.  Variable-length per-env vectors are read from 1-D Warp arrays as ``n`` consecutive
+entries starting at ``start``.  An env kernel can pass either a flat array (e.g. Newton's
+``state.joint_qd`` with ``start = env * dofs_per_env + leg_offset``) or one row of a 2-D array
+(``arr2d[env]`` with ``start = 0``).  All arrays of one call share the same ``start`` unless stated.
+Per-foot 3-vectors (positions, velocities, contact forces) are 4 consecutive ``wp.vec3`` entries in
+foot order FR, FL, RR, RL; per-foot scalars from the gait (phases, desired contacts) are ``wp.vec4``.
+Leg joint order is FR, FL, RR, RL x (hip, thigh, calf), so the hips are entries 0, 3, 6, 9.
+
+Each ``@wp.func`` also has a thin batched kernel (prefix ``_k_``) and Python wrapper (suffix
+``_batch``) taking (N, ...) numpy / torch / Warp arrays on "cpu" or "cuda" and returning an (N,)
+float32 Warp array.
+
+Choices where the paper and the original code differ (the paper wins):
+
+* Orientation control: the commanded (pitch, roll) are the desired Z-Y-X base pitch/roll (same sign
+  as the measured base pitch/roll used by the guidance term).  The original builds its desired base
+  quaternion as quat(x, -roll_cmd) * quat(y, -pitch_cmd), i.e. the opposite sign and X-then-Y order.
+* Foot clearance target: paper footswing height 0.06 m, target = 0.06 * swing_phase + 0.02 (foot
+  radius).  The original uses 0.04 * swing_phase + 0.02 (peak foot-centre height 0.06 m).
+* EE tracking r_chi: angle differences (p, y, alpha, beta, gamma) are wrapped to [-pi, pi]; the
+  original does not wrap.
+* Guidance r_guide = |pitch - a_p| + |roll - a_r| (paper, weight -10 in stage 2); the original has no
+  such term and instead uses orientation_control (weight -10) with the guidance as the command.
+"""
+
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from duetwarp.kernels.math import as_warp, launch_map, world_to_yaw_frame
+
+wp.set_module_options({"enable_backward": False})
+
+# ----------------------------------------------------------------------------------------------
+# constants (paper / original values)
+# ----------------------------------------------------------------------------------------------
+
+TRACKING_SIGMA = wp.constant(0.25)
+"""sigma (m^2/s^2) of the xy linear-velocity tracking kernel."""
+TRACKING_SIGMA_YAW = wp.constant(0.25)
+"""sigma (rad^2/s^2) of the yaw-rate tracking kernel."""
+GAIT_FORCE_SIGMA = wp.constant(100.0)
+"""sigma (N^2) of the swing-foot contact-force shaping term."""
+GAIT_VEL_SIGMA = wp.constant(10.0)
+"""sigma (m^2/s^2) of the stance-foot velocity shaping term."""
+SOFT_DOF_POS_LIMIT = wp.constant(0.9)
+"""Fraction of each joint range inside which dof_pos_limits is zero."""
+FOOTSWING_HEIGHT = wp.constant(0.06)
+"""Paper footswing height command (m); the original uses 0.04."""
+FOOT_RADIUS = wp.constant(0.02)
+"""Foot sphere radius (m) added to the clearance target (foot heights are sphere-centre z)."""
+STANCE_LENGTH = wp.constant(0.45)
+"""Raibert nominal front-rear foot distance s_x (m), paper s_cmd = [0.45, 0.3]."""
+STANCE_WIDTH = wp.constant(0.30)
+"""Raibert nominal left-right foot distance s_y (m)."""
+FOOT_CONTACT_FORCE = wp.constant(1.0)
+"""Vertical force (N) above which a foot counts as in contact (feet_slip)."""
+COLLISION_FORCE = wp.constant(0.1)
+"""Contact force norm (N) above which a penalised body counts as colliding."""
+EE_TRACK_W = wp.constant(3.0)
+"""Original's position weight w in r_chi (manip_weight_lpy); orientation weight is 1."""
+
+
+# ----------------------------------------------------------------------------------------------
+# small helpers
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.func
+def wrap_to_pi(x: float) -> float:
+    """Angle x (rad) wrapped to [-pi, pi)."""
+    two_pi = 6.28318530718
+    return x - two_pi * wp.floor((x + 3.14159265359) / two_pi)
+
+
+@wp.func
+def sum_sq(a: wp.array(dtype=float), start: int, n: int) -> float:
+    """Sum of squares of a[start : start + n]."""
+    s = float(0.0)
+    for i in range(n):
+        v = a[start + i]
+        s += v * v
+    return s
+
+
+@wp.func
+def sum_sq_diff(a: wp.array(dtype=float), b: wp.array(dtype=float), start: int, n: int) -> float:
+    """Sum over i of (b[start+i] - a[start+i])^2."""
+    s = float(0.0)
+    for i in range(n):
+        d = b[start + i] - a[start + i]
+        s += d * d
+    return s
+
+
+@wp.func
+def foot_contacts(foot_force: wp.array(dtype=wp.vec3), start: int, threshold: float) -> wp.vec4:
+    """Per-foot contact flags (1.0/0.0) [FR, FL, RR, RL]: world contact force z (N) > threshold (FOOT_CONTACT_FORCE)."""
+    c = wp.vec4(0.0)
+    for k in range(4):
+        if foot_force[start + k][2] > threshold:
+            c[k] = 1.0
+    return c
+
+
+# ----------------------------------------------------------------------------------------------
+# locomotion tracking
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.func
+def r_tracking_lin_vel(v_xy: wp.vec2, cmd_xy: wp.vec2, sigma: float) -> float:
+    """exp(-|v_xy - v_cmd|^2 / sigma); v_xy base-frame linear velocity (m/s), v_cmd base-frame command (m/s), sigma 0.25."""
+    d = v_xy - cmd_xy
+    return wp.exp(-wp.dot(d, d) / sigma)
+
+
+@wp.func
+def r_tracking_ang_vel(wz: float, cmd_wz: float, sigma: float) -> float:
+    """exp(-(w_yaw - w_cmd)^2 / sigma); w_yaw base-frame z angular velocity (rad/s), sigma 0.25."""
+    d = wz - cmd_wz
+    return wp.exp(-d * d / sigma)
+
+
+@wp.func
+def r_tracking_contacts_shaped_force(
+    foot_force: wp.array(dtype=wp.vec3), start: int, desired_contact: wp.vec4, sigma: float
+) -> float:
+    """WTW: -(1/4) sum_i (1 - C_i) (1 - exp(-|F_i|^2 / sigma)); F_i foot contact force (N), C_i desired contact, sigma 100. In [-1, 0]."""
+    s = float(0.0)
+    for k in range(4):
+        f = foot_force[start + k]
+        s -= (1.0 - desired_contact[k]) * (1.0 - wp.exp(-wp.dot(f, f) / sigma))
+    return s / 4.0
+
+
+@wp.func
+def r_tracking_contacts_shaped_vel(
+    foot_vel: wp.array(dtype=wp.vec3), start: int, desired_contact: wp.vec4, sigma: float
+) -> float:
+    """WTW: -(1/4) sum_i C_i (1 - exp(-|v_i|^2 / sigma)); v_i world foot linear velocity (m/s), sigma 10. In [-1, 0]."""
+    s = float(0.0)
+    for k in range(4):
+        v = foot_vel[start + k]
+        s -= desired_contact[k] * (1.0 - wp.exp(-wp.dot(v, v) / sigma))
+    return s / 4.0
+
+
+# ----------------------------------------------------------------------------------------------
+# base motion / orientation
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.func
+def r_lin_vel_z(vz: float) -> float:
+    """v_z^2; v_z base-frame vertical linear velocity (m/s)."""
+    return vz * vz
+
+
+@wp.func
+def r_ang_vel_xy(wx: float, wy: float) -> float:
+    """w_x^2 + w_y^2; base-frame roll/pitch rates (rad/s)."""
+    return wx * wx + wy * wy
+
+
+@wp.func
+def desired_projected_gravity(pitch_cmd: float, roll_cmd: float, gravity_dir: wp.vec3) -> wp.vec3:
+    """gravity_dir (unit, world) seen from a base with Z-Y-X pitch_cmd, roll_cmd (rad) and zero yaw: (Ry(p) Rx(r))^T g."""
+    q = wp.mul(
+        wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), pitch_cmd),
+        wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), roll_cmd),
+    )
+    return wp.quat_rotate_inv(q, gravity_dir)
+
+
+@wp.func
+def r_orientation_control(proj_grav: wp.vec3, pitch_cmd: float, roll_cmd: float, gravity_dir: wp.vec3) -> float:
+    """sum_{x,y} (g_b - g_des)^2: base-frame projected gravity g_b vs that of a base at the commanded Z-Y-X pitch/roll (rad).
+
+    Original (WTW/RoboDuet ``_reward_orientation_control``): same squared xy difference of projected
+    gravity, but with desired quaternion quat(x, -roll_cmd) * quat(y, -pitch_cmd) (opposite sign
+    convention).  Here commands use the measured-pitch/roll sign, so base pitch = pitch_cmd and
+    roll = roll_cmd give exactly 0.  gravity_dir is the unit world gravity direction, normally (0, 0, -1).
+    """
+    gd = desired_projected_gravity(pitch_cmd, roll_cmd, gravity_dir)
+    dx = proj_grav[0] - gd[0]
+    dy = proj_grav[1] - gd[1]
+    return dx * dx + dy * dy
+
+
+@wp.func
+def r_arm_guidance(roll: float, pitch: float, guide_pitch: float, guide_roll: float) -> float:
+    """Paper r_guide = |phi_t - a^G_t| (L1): |pitch - a_p| + |roll - a_r|; base Z-Y-X roll/pitch and guidance commands in rad."""
+    return wp.abs(pitch - guide_pitch) + wp.abs(roll - guide_roll)
+
+
+@wp.func
+def r_orientation_heuristic(pitch: float, delta_z: float, threshold: float) -> float:
+    """Original-only stage-2 term: (pitch - 0.4)^2 if delta_z < -thr, (pitch + 0.3)^2 if delta_z > thr + 0.3, else 0 (rad, m; thr 0.1)."""
+    if delta_z < -threshold:
+        return (pitch - 0.4) * (pitch - 0.4)
+    if delta_z > threshold + 0.3:
+        return (pitch + 0.3) * (pitch + 0.3)
+    return 0.0
+
+
+@wp.func
+def r_guidance_limits(guide_pitch: float, guide_roll: float, pitch_lo: float, pitch_hi: float, roll_lo: float,
+                      roll_hi: float) -> float:  # fmt: skip
+    """Original-only ``arm_control_limits``: total excursion (rad) of the guidance pitch/roll outside [lo, hi] (orig. +-0.4)."""
+    return (
+        wp.max(pitch_lo - guide_pitch, 0.0)
+        + wp.max(guide_pitch - pitch_hi, 0.0)
+        + wp.max(roll_lo - guide_roll, 0.0)
+        + wp.max(guide_roll - roll_hi, 0.0)
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# joint-space regularisers
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.func
+def r_torques(tau: wp.array(dtype=float), start: int, n: int) -> float:
+    """sum tau_i^2 over n joints (N m)."""
+    return sum_sq(tau, start, n)
+
+
+@wp.func
+def r_dof_vel(qd: wp.array(dtype=float), start: int, n: int) -> float:
+    """sum qd_i^2 over n joints (rad/s)."""
+    return sum_sq(qd, start, n)
+
+
+@wp.func
+def r_dof_acc(qd: wp.array(dtype=float), qd_last: wp.array(dtype=float), start: int, n: int, dt: float) -> float:
+    """sum ((qd_last_i - qd_i) / dt)^2 over n joints; qd in rad/s, dt policy step (s, 0.02)."""
+    return sum_sq_diff(qd, qd_last, start, n) / (dt * dt)
+
+
+@wp.func
+def r_action_rate(a: wp.array(dtype=float), a_last: wp.array(dtype=float), start: int, n: int) -> float:
+    """sum (a_last_i - a_i)^2 over n raw policy actions."""
+    return sum_sq_diff(a, a_last, start, n)
+
+
+@wp.func
+def r_arm_smoothness(a: wp.array(dtype=float), a_last: wp.array(dtype=float), start: int, n: int) -> float:
+    """Paper r_smooth = |a_{t-1} - a_t|^2 over n arm actions (paper leaves open which: joints, guidance or all 8)."""
+    return sum_sq_diff(a, a_last, start, n)
+
+
+@wp.func
+def r_action_smoothness_1(
+    tgt: wp.array(dtype=float), tgt_last: wp.array(dtype=float), a_last: wp.array(dtype=float), start: int, n: int
+) -> float:
+    """WTW: sum (q*_t - q*_{t-1})^2 of joint position targets (rad), entry skipped where a_last == 0 (first step)."""
+    s = float(0.0)
+    for i in range(n):
+        if a_last[start + i] != 0.0:
+            d = tgt[start + i] - tgt_last[start + i]
+            s += d * d
+    return s
+
+
+@wp.func
+def r_action_smoothness_2(
+    tgt: wp.array(dtype=float),
+    tgt_last: wp.array(dtype=float),
+    tgt_last_last: wp.array(dtype=float),
+    a_last: wp.array(dtype=float),
+    a_last_last: wp.array(dtype=float),
+    start: int,
+    n: int,
+) -> float:
+    """WTW: sum (q*_t - 2 q*_{t-1} + q*_{t-2})^2 of joint targets (rad), skipped where a_last == 0 or a_last_last == 0."""
+    s = float(0.0)
+    for i in range(n):
+        if a_last[start + i] != 0.0 and a_last_last[start + i] != 0.0:
+            d = tgt[start + i] - 2.0 * tgt_last[start + i] + tgt_last_last[start + i]
+            s += d * d
+    return s
+
+
+@wp.func
+def r_dof_pos_limits(
+    q: wp.array(dtype=float),
+    q_start: int,
+    lower: wp.array(dtype=float),
+    upper: wp.array(dtype=float),
+    lim_start: int,
+    n: int,
+    soft: float,
+) -> float:
+    """sum over n joints of the excursion (rad) of q outside the soft range m -/+ soft * (upper - lower) / 2 (soft 0.9)."""
+    s = float(0.0)
+    for i in range(n):
+        lo = lower[lim_start + i]
+        hi = upper[lim_start + i]
+        m = 0.5 * (lo + hi)
+        h = 0.5 * (hi - lo) * soft
+        x = q[q_start + i]
+        s += wp.max(m - h - x, 0.0) + wp.max(x - (m + h), 0.0)
+    return s
+
+
+@wp.func
+def r_energy(tau: wp.array(dtype=float), qd: wp.array(dtype=float), start: int, n: int) -> float:
+    """Paper r_energy (without its -0.00004 weight): sum |tau_i qd_i|^2 over n joints (W^2)."""
+    s = float(0.0)
+    for i in range(n):
+        p = tau[start + i] * qd[start + i]
+        s += p * p
+    return s
+
+
+@wp.func
+def r_hip_action_l2(a: wp.array(dtype=float), start: int) -> float:
+    """Paper r_hip = sum_hip a_t^2: squared raw actions of the 4 hips at a[start + 0, 3, 6, 9] (FR, FL, RR, RL)."""
+    s = float(0.0)
+    for k in range(4):
+        v = a[start + 3 * k]
+        s += v * v
+    return s
+
+
+# ----------------------------------------------------------------------------------------------
+# feet
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.func
+def r_feet_slip(foot_vel: wp.array(dtype=wp.vec3), start: int, contact_filt: wp.vec4) -> float:
+    """WTW: sum_i c_i |v_xy,i|^2; world foot velocity (m/s), c_i = contact now OR last step (1/0, see foot_contacts)."""
+    s = float(0.0)
+    for k in range(4):
+        v = foot_vel[start + k]
+        s += contact_filt[k] * (v[0] * v[0] + v[1] * v[1])
+    return s
+
+
+@wp.func
+def swing_height_phase(phi: float) -> float:
+    """WTW swing-height profile of a raw foot phase (cycles): 0 in stance [0, 0.5], rising to 1 at 0.75, 0 at 1."""
+    return 1.0 - wp.abs(1.0 - wp.clamp(phi * 2.0 - 1.0, 0.0, 1.0) * 2.0)
+
+
+@wp.func
+def r_feet_clearance_cmd_linear(
+    foot_pos: wp.array(dtype=wp.vec3),
+    start: int,
+    foot_phase: wp.vec4,
+    desired_contact: wp.vec4,
+    swing_height: float,
+    foot_radius: float,
+) -> float:
+    """WTW: sum_i (h_cmd * swing_phase_i + r_foot - z_i)^2 (1 - C_i); z_i world foot-centre height (m), h_cmd 0.06 (paper)."""
+    s = float(0.0)
+    for k in range(4):
+        target = swing_height * swing_height_phase(foot_phase[k]) + foot_radius
+        d = target - foot_pos[start + k][2]
+        s += d * d * (1.0 - desired_contact[k])
+    return s
+
+
+@wp.func
+def raibert_offset_phase(phi: float) -> float:
+    """WTW Raibert phase |1 - 2 phi| - 0.5 of a raw foot phase (cycles): +0.5 at 0 and 1, -0.5 at mid-cycle."""
+    return wp.abs(1.0 - 2.0 * phi) - 0.5
+
+
+@wp.func
+def r_raibert_heuristic(
+    foot_pos: wp.array(dtype=wp.vec3),
+    start: int,
+    base_pos: wp.vec3,
+    base_quat: wp.quat,
+    foot_phase: wp.vec4,
+    vx_cmd: float,
+    wz_cmd: float,
+    freq: float,
+    stance_length: float,
+    stance_width: float,
+) -> float:
+    """WTW Raibert heuristic: sum_i |p_xy,i - p*_xy,i|^2 of feet in the yaw-only base frame (m), paper s_cmd = [0.45, 0.3].
+
+    Nominal [FR, FL, RR, RL]: x = +-L/2 (front +), y = -+W/2 (left +).  Offsets per foot with
+    phase_i = |1 - 2 phi_i| - 0.5: dx = phase_i vx_cmd (0.5 / f), dy = phase_i (wz_cmd L/2) (0.5 / f),
+    dy negated for the rear feet.  foot_pos world foot-centre positions (m), base_pos world (m),
+    vx_cmd m/s, wz_cmd rad/s, freq Hz (3).
+    """
+    s = float(0.0)
+    half_l = 0.5 * stance_length
+    half_w = 0.5 * stance_width
+    scale = 0.5 / freq
+    for k in range(4):
+        rel = world_to_yaw_frame(base_quat, foot_pos[start + k] - base_pos)
+        ph = raibert_offset_phase(foot_phase[k])
+        x_nom = half_l
+        y_sign = -1.0
+        if k >= 2:
+            x_nom = -half_l
+        if k == 1 or k == 3:
+            y_sign = 1.0
+        y_off = ph * wz_cmd * half_l * scale
+        if k >= 2:
+            y_off = -y_off
+        dx = x_nom + ph * vx_cmd * scale - rel[0]
+        dy = y_sign * half_w + y_off - rel[1]
+        s += dx * dx + dy * dy
+    return s
+
+
+# ----------------------------------------------------------------------------------------------
+# arm / EE
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.func
+def ee_pos_error_weighted(lpy: wp.vec3, lpy_cmd: wp.vec3, k_lpy: wp.vec3) -> float:
+    """Delta(l, p, y) = k_l |l - l*| + k_p |wrap(p - p*)| + k_y |wrap(y - y*)|; k_u = 1 / sampling range (1/m, 1/rad)."""
+    return (
+        k_lpy[0] * wp.abs(lpy[0] - lpy_cmd[0])
+        + k_lpy[1] * wp.abs(wrap_to_pi(lpy[1] - lpy_cmd[1]))
+        + k_lpy[2] * wp.abs(wrap_to_pi(lpy[2] - lpy_cmd[2]))
+    )
+
+
+@wp.func
+def ee_ori_error_weighted(abg: wp.vec3, abg_cmd: wp.vec3, k_abg: wp.vec3) -> float:
+    """Delta(alpha, beta, gamma) = sum_u k_u |wrap(u - u*)| over the included angles (rad); k_u = 1 / sampling range."""
+    return (
+        k_abg[0] * wp.abs(wrap_to_pi(abg[0] - abg_cmd[0]))
+        + k_abg[1] * wp.abs(wrap_to_pi(abg[1] - abg_cmd[1]))
+        + k_abg[2] * wp.abs(wrap_to_pi(abg[2] - abg_cmd[2]))
+    )
+
+
+@wp.func
+def r_ee_tracking(
+    lpy: wp.vec3, lpy_cmd: wp.vec3, abg: wp.vec3, abg_cmd: wp.vec3, w: float, k_lpy: wp.vec3, k_abg: wp.vec3
+) -> float:
+    """Paper r_chi = exp(-w Delta(l, p, y)) exp(-Delta(alpha, beta, gamma)) in (0, 1]; 1 at perfect tracking (angles wrapped)."""
+    return wp.exp(-w * ee_pos_error_weighted(lpy, lpy_cmd, k_lpy) - ee_ori_error_weighted(abg, abg_cmd, k_abg))
+
+
+@wp.func
+def r_collision(force: wp.array(dtype=wp.vec3), start: int, n: int, threshold: float) -> float:
+    """Number of the n bodies force[start : start + n] whose contact force norm (N) exceeds threshold (0.1)."""
+    c = float(0.0)
+    for j in range(n):
+        if wp.length(force[start + j]) > threshold:
+            c += 1.0
+    return c
+
+
+@wp.func
+def r_collision_masked(
+    force: wp.array(dtype=wp.vec3), start: int, n: int, penalize: wp.array(dtype=wp.int32), threshold: float
+) -> float:
+    """Count of bodies j < n with penalize[j] != 0 and |force[start + j]| (N) > threshold; mask shared by all envs."""
+    c = float(0.0)
+    for j in range(n):
+        if penalize[j] != 0:
+            if wp.length(force[start + j]) > threshold:
+                c += 1.0
+    return c
+
+
+# ----------------------------------------------------------------------------------------------
+# batched kernels (one env per thread; 2-D arrays are (N, n) rows)
+# ----------------------------------------------------------------------------------------------
+
+
+@wp.kernel
+def _k_tracking_lin_vel(v: wp.array(dtype=wp.vec2), cmd: wp.array(dtype=wp.vec2), sigma: float,
+                        out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_tracking_lin_vel."""
+    i = wp.tid()
+    out[i] = r_tracking_lin_vel(v[i], cmd[i], sigma)
+
+
+@wp.kernel
+def _k_tracking_ang_vel(wz: wp.array(dtype=float), cmd: wp.array(dtype=float), sigma: float,
+                        out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_tracking_ang_vel."""
+    i = wp.tid()
+    out[i] = r_tracking_ang_vel(wz[i], cmd[i], sigma)
+
+
+@wp.kernel
+def _k_contacts_shaped_force(f: wp.array2d(dtype=wp.vec3), c: wp.array(dtype=wp.vec4), sigma: float,
+                             out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_tracking_contacts_shaped_force."""
+    i = wp.tid()
+    out[i] = r_tracking_contacts_shaped_force(f[i], 0, c[i], sigma)
+
+
+@wp.kernel
+def _k_contacts_shaped_vel(v: wp.array2d(dtype=wp.vec3), c: wp.array(dtype=wp.vec4), sigma: float,
+                           out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_tracking_contacts_shaped_vel."""
+    i = wp.tid()
+    out[i] = r_tracking_contacts_shaped_vel(v[i], 0, c[i], sigma)
+
+
+@wp.kernel
+def _k_lin_vel_z(v: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
+    """Batched r_lin_vel_z of base-frame linear velocities."""
+    i = wp.tid()
+    out[i] = r_lin_vel_z(v[i][2])
+
+
+@wp.kernel
+def _k_ang_vel_xy(w: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
+    """Batched r_ang_vel_xy of base-frame angular velocities."""
+    i = wp.tid()
+    out[i] = r_ang_vel_xy(w[i][0], w[i][1])
+
+
+@wp.kernel
+def _k_orientation_control(g: wp.array(dtype=wp.vec3), pr_cmd: wp.array(dtype=wp.vec2), gdir: wp.vec3,
+                           out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_orientation_control; pr_cmd rows (pitch_cmd, roll_cmd) rad."""
+    i = wp.tid()
+    out[i] = r_orientation_control(g[i], pr_cmd[i][0], pr_cmd[i][1], gdir)
+
+
+@wp.kernel
+def _k_arm_guidance(rp: wp.array(dtype=wp.vec2), guide_pr: wp.array(dtype=wp.vec2), out: wp.array(dtype=float)):
+    """Batched r_arm_guidance; rp rows (roll, pitch), guide_pr rows (a_pitch, a_roll), rad."""
+    i = wp.tid()
+    out[i] = r_arm_guidance(rp[i][0], rp[i][1], guide_pr[i][0], guide_pr[i][1])
+
+
+@wp.kernel
+def _k_orientation_heuristic(pitch: wp.array(dtype=float), dz: wp.array(dtype=float), thr: float,
+                             out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_orientation_heuristic."""
+    i = wp.tid()
+    out[i] = r_orientation_heuristic(pitch[i], dz[i], thr)
+
+
+@wp.kernel
+def _k_guidance_limits(g: wp.array(dtype=wp.vec2), lim: wp.vec4, out: wp.array(dtype=float)):
+    """Batched r_guidance_limits; g rows (a_pitch, a_roll), lim = (pitch_lo, pitch_hi, roll_lo, roll_hi)."""
+    i = wp.tid()
+    out[i] = r_guidance_limits(g[i][0], g[i][1], lim[0], lim[1], lim[2], lim[3])
+
+
+@wp.kernel
+def _k_sum_sq(a: wp.array2d(dtype=float), out: wp.array(dtype=float)):
+    """Batched r_torques / r_dof_vel over full rows."""
+    i = wp.tid()
+    out[i] = r_torques(a[i], 0, a.shape[1])
+
+
+@wp.kernel
+def _k_dof_acc(qd: wp.array2d(dtype=float), qd_last: wp.array2d(dtype=float), dt: float, out: wp.array(dtype=float)):
+    """Batched r_dof_acc over full rows."""
+    i = wp.tid()
+    out[i] = r_dof_acc(qd[i], qd_last[i], 0, qd.shape[1], dt)
+
+
+@wp.kernel
+def _k_action_rate(a: wp.array2d(dtype=float), a_last: wp.array2d(dtype=float), out: wp.array(dtype=float)):
+    """Batched r_action_rate / r_arm_smoothness over full rows."""
+    i = wp.tid()
+    out[i] = r_action_rate(a[i], a_last[i], 0, a.shape[1])
+
+
+@wp.kernel
+def _k_action_smoothness_1(t: wp.array2d(dtype=float), t1: wp.array2d(dtype=float), a1: wp.array2d(dtype=float),
+                           out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_action_smoothness_1 over full rows."""
+    i = wp.tid()
+    out[i] = r_action_smoothness_1(t[i], t1[i], a1[i], 0, t.shape[1])
+
+
+@wp.kernel
+def _k_action_smoothness_2(t: wp.array2d(dtype=float), t1: wp.array2d(dtype=float), t2: wp.array2d(dtype=float),
+                           a1: wp.array2d(dtype=float), a2: wp.array2d(dtype=float), out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_action_smoothness_2 over full rows."""
+    i = wp.tid()
+    out[i] = r_action_smoothness_2(t[i], t1[i], t2[i], a1[i], a2[i], 0, t.shape[1])
+
+
+@wp.kernel
+def _k_dof_pos_limits(q: wp.array2d(dtype=float), lo: wp.array(dtype=float), hi: wp.array(dtype=float), soft: float,
+                      out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_dof_pos_limits; limits (n,) shared by all envs."""
+    i = wp.tid()
+    out[i] = r_dof_pos_limits(q[i], 0, lo, hi, 0, q.shape[1], soft)
+
+
+@wp.kernel
+def _k_energy(tau: wp.array2d(dtype=float), qd: wp.array2d(dtype=float), out: wp.array(dtype=float)):
+    """Batched r_energy over full rows."""
+    i = wp.tid()
+    out[i] = r_energy(tau[i], qd[i], 0, tau.shape[1])
+
+
+@wp.kernel
+def _k_hip_action_l2(a: wp.array2d(dtype=float), out: wp.array(dtype=float)):
+    """Batched r_hip_action_l2 of (N, 12) leg actions."""
+    i = wp.tid()
+    out[i] = r_hip_action_l2(a[i], 0)
+
+
+@wp.kernel
+def _k_feet_slip(v: wp.array2d(dtype=wp.vec3), c: wp.array(dtype=wp.vec4), out: wp.array(dtype=float)):
+    """Batched r_feet_slip."""
+    i = wp.tid()
+    out[i] = r_feet_slip(v[i], 0, c[i])
+
+
+@wp.kernel
+def _k_foot_contacts(f: wp.array2d(dtype=wp.vec3), thr: float, out: wp.array(dtype=wp.vec4)):
+    """Batched foot_contacts."""
+    i = wp.tid()
+    out[i] = foot_contacts(f[i], 0, thr)
+
+
+@wp.kernel
+def _k_feet_clearance(p: wp.array2d(dtype=wp.vec3), ph: wp.array(dtype=wp.vec4), c: wp.array(dtype=wp.vec4),
+                      h: float, r: float, out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_feet_clearance_cmd_linear."""
+    i = wp.tid()
+    out[i] = r_feet_clearance_cmd_linear(p[i], 0, ph[i], c[i], h, r)
+
+
+@wp.kernel
+def _k_raibert(p: wp.array2d(dtype=wp.vec3), bpos: wp.array(dtype=wp.vec3), bquat: wp.array(dtype=wp.quat),
+               ph: wp.array(dtype=wp.vec4), cmd: wp.array(dtype=wp.vec2), freq: float, length: float, width: float,
+               out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_raibert_heuristic; cmd rows (vx_cmd m/s, wz_cmd rad/s)."""
+    i = wp.tid()
+    out[i] = r_raibert_heuristic(p[i], 0, bpos[i], bquat[i], ph[i], cmd[i][0], cmd[i][1], freq, length, width)
+
+
+@wp.kernel
+def _k_ee_tracking(lpy: wp.array(dtype=wp.vec3), lpy_cmd: wp.array(dtype=wp.vec3), abg: wp.array(dtype=wp.vec3),
+                   abg_cmd: wp.array(dtype=wp.vec3), w: float, k_lpy: wp.vec3, k_abg: wp.vec3,
+                   out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_ee_tracking."""
+    i = wp.tid()
+    out[i] = r_ee_tracking(lpy[i], lpy_cmd[i], abg[i], abg_cmd[i], w, k_lpy, k_abg)
+
+
+@wp.kernel
+def _k_collision(f: wp.array2d(dtype=wp.vec3), thr: float, out: wp.array(dtype=float)):
+    """Batched r_collision over full rows of body contact forces."""
+    i = wp.tid()
+    out[i] = r_collision(f[i], 0, f.shape[1], thr)
+
+
+@wp.kernel
+def _k_collision_masked(f: wp.array2d(dtype=wp.vec3), mask: wp.array(dtype=wp.int32), thr: float,
+                        out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_collision_masked."""
+    i = wp.tid()
+    out[i] = r_collision_masked(f[i], 0, f.shape[1], mask, thr)
+
+
+# ----------------------------------------------------------------------------------------------
+# Python wrappers: (N, ...) inputs -> (N,) float32 Warp arrays
+# ----------------------------------------------------------------------------------------------
+
+
+def _run(kernel: Any, first: wp.array, inputs: list, device: str, out_dtype: Any = float) -> wp.array:
+    """Launch kernel over first.shape[0] envs with inputs and return its single output."""
+    return launch_map(kernel, first.shape[0], inputs, [out_dtype], device)[0]
+
+
+def _vec3(v: Any) -> wp.vec3:
+    """Host tuple -> wp.vec3."""
+    return wp.vec3(*[float(x) for x in v])
+
+
+def tracking_lin_vel_batch(v_xy: Any, cmd_xy: Any, sigma: float = 0.25, device: str = "cpu") -> wp.array:
+    """r_tracking_lin_vel of (N, 2) base-frame velocities and commands (m/s)."""
+    a = as_warp(v_xy, wp.vec2, device)
+    return _run(_k_tracking_lin_vel, a, [a, as_warp(cmd_xy, wp.vec2, device), float(sigma)], device)
+
+
+def tracking_ang_vel_batch(wz: Any, cmd_wz: Any, sigma: float = 0.25, device: str = "cpu") -> wp.array:
+    """r_tracking_ang_vel of (N,) yaw rates and commands (rad/s)."""
+    a = as_warp(wz, float, device)
+    return _run(_k_tracking_ang_vel, a, [a, as_warp(cmd_wz, float, device), float(sigma)], device)
+
+
+def tracking_contacts_shaped_force_batch(foot_force: Any, desired: Any, sigma: float = 100.0,
+                                         device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_tracking_contacts_shaped_force of (N, 4, 3) foot contact forces (N) and (N, 4) desired contacts."""
+    a = as_warp(foot_force, wp.vec3, device)
+    return _run(_k_contacts_shaped_force, a, [a, as_warp(desired, wp.vec4, device), float(sigma)], device)
+
+
+def tracking_contacts_shaped_vel_batch(foot_vel: Any, desired: Any, sigma: float = 10.0,
+                                       device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_tracking_contacts_shaped_vel of (N, 4, 3) foot velocities (m/s) and (N, 4) desired contacts."""
+    a = as_warp(foot_vel, wp.vec3, device)
+    return _run(_k_contacts_shaped_vel, a, [a, as_warp(desired, wp.vec4, device), float(sigma)], device)
+
+
+def lin_vel_z_batch(base_lin_vel: Any, device: str = "cpu") -> wp.array:
+    """r_lin_vel_z of (N, 3) base-frame linear velocities (m/s)."""
+    a = as_warp(base_lin_vel, wp.vec3, device)
+    return _run(_k_lin_vel_z, a, [a], device)
+
+
+def ang_vel_xy_batch(base_ang_vel: Any, device: str = "cpu") -> wp.array:
+    """r_ang_vel_xy of (N, 3) base-frame angular velocities (rad/s)."""
+    a = as_warp(base_ang_vel, wp.vec3, device)
+    return _run(_k_ang_vel_xy, a, [a], device)
+
+
+def orientation_control_batch(proj_grav: Any, pitch_roll_cmd: Any, gravity_dir: tuple = (0.0, 0.0, -1.0),
+                              device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_orientation_control of (N, 3) projected gravity and (N, 2) rows (pitch_cmd, roll_cmd) rad."""
+    a = as_warp(proj_grav, wp.vec3, device)
+    return _run(_k_orientation_control, a, [a, as_warp(pitch_roll_cmd, wp.vec2, device), _vec3(gravity_dir)], device)
+
+
+def arm_guidance_batch(roll_pitch: Any, guide_pitch_roll: Any, device: str = "cpu") -> wp.array:
+    """r_arm_guidance of (N, 2) base (roll, pitch) and (N, 2) guidance (a_pitch, a_roll), rad."""
+    a = as_warp(roll_pitch, wp.vec2, device)
+    return _run(_k_arm_guidance, a, [a, as_warp(guide_pitch_roll, wp.vec2, device)], device)
+
+
+def orientation_heuristic_batch(pitch: Any, delta_z: Any, threshold: float = 0.1, device: str = "cpu") -> wp.array:
+    """r_orientation_heuristic of (N,) base pitch (rad) and target height offsets delta_z (m)."""
+    a = as_warp(pitch, float, device)
+    return _run(_k_orientation_heuristic, a, [a, as_warp(delta_z, float, device), float(threshold)], device)
+
+
+def guidance_limits_batch(guide_pitch_roll: Any, limits: tuple = (-0.4, 0.4, -0.4, 0.4),
+                          device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_guidance_limits of (N, 2) guidance (a_pitch, a_roll) rad with limits (pitch_lo, pitch_hi, roll_lo, roll_hi)."""
+    a = as_warp(guide_pitch_roll, wp.vec2, device)
+    return _run(_k_guidance_limits, a, [a, wp.vec4(*[float(x) for x in limits])], device)
+
+
+def torques_batch(tau: Any, device: str = "cpu") -> wp.array:
+    """r_torques of (N, n) joint torques (N m)."""
+    a = as_warp(tau, float, device)
+    return _run(_k_sum_sq, a, [a], device)
+
+
+def dof_vel_batch(qd: Any, device: str = "cpu") -> wp.array:
+    """r_dof_vel of (N, n) joint velocities (rad/s)."""
+    a = as_warp(qd, float, device)
+    return _run(_k_sum_sq, a, [a], device)
+
+
+def dof_acc_batch(qd: Any, qd_last: Any, dt: float = 0.02, device: str = "cpu") -> wp.array:
+    """r_dof_acc of (N, n) current and previous joint velocities (rad/s), policy dt (s)."""
+    a = as_warp(qd, float, device)
+    return _run(_k_dof_acc, a, [a, as_warp(qd_last, float, device), float(dt)], device)
+
+
+def action_rate_batch(a: Any, a_last: Any, device: str = "cpu") -> wp.array:
+    """r_action_rate of (N, n) current and previous raw actions."""
+    x = as_warp(a, float, device)
+    return _run(_k_action_rate, x, [x, as_warp(a_last, float, device)], device)
+
+
+def arm_smoothness_batch(a: Any, a_last: Any, device: str = "cpu") -> wp.array:
+    """r_arm_smoothness of (N, n) current and previous arm actions."""
+    return action_rate_batch(a, a_last, device)
+
+
+def action_smoothness_1_batch(tgt: Any, tgt_last: Any, a_last: Any, device: str = "cpu") -> wp.array:
+    """r_action_smoothness_1 of (N, n) joint targets (rad) at t, t-1 and the (N, n) previous actions (mask)."""
+    x = as_warp(tgt, float, device)
+    return _run(_k_action_smoothness_1, x, [x, as_warp(tgt_last, float, device), as_warp(a_last, float, device)], device)
+
+
+def action_smoothness_2_batch(tgt: Any, tgt_last: Any, tgt_last_last: Any, a_last: Any, a_last_last: Any,
+                              device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_action_smoothness_2 of (N, n) joint targets at t, t-1, t-2 and previous actions at t-1, t-2 (masks)."""
+    x = as_warp(tgt, float, device)
+    ins = [x] + [as_warp(v, float, device) for v in (tgt_last, tgt_last_last, a_last, a_last_last)]
+    return _run(_k_action_smoothness_2, x, ins, device)
+
+
+def dof_pos_limits_batch(q: Any, lower: Any, upper: Any, soft: float = 0.9, device: str = "cpu") -> wp.array:
+    """r_dof_pos_limits of (N, n) joint positions (rad) with (n,) hard limits shared by all envs."""
+    x = as_warp(q, float, device)
+    return _run(_k_dof_pos_limits, x, [x, as_warp(lower, float, device), as_warp(upper, float, device), float(soft)],
+                device)  # fmt: skip
+
+
+def energy_batch(tau: Any, qd: Any, device: str = "cpu") -> wp.array:
+    """r_energy of (N, n) joint torques (N m) and velocities (rad/s)."""
+    x = as_warp(tau, float, device)
+    return _run(_k_energy, x, [x, as_warp(qd, float, device)], device)
+
+
+def hip_action_l2_batch(leg_actions: Any, device: str = "cpu") -> wp.array:
+    """r_hip_action_l2 of (N, 12) leg actions in FR, FL, RR, RL x (hip, thigh, calf) order."""
+    x = as_warp(leg_actions, float, device)
+    return _run(_k_hip_action_l2, x, [x], device)
+
+
+def feet_slip_batch(foot_vel: Any, contact_filt: Any, device: str = "cpu") -> wp.array:
+    """r_feet_slip of (N, 4, 3) world foot velocities (m/s) and (N, 4) filtered contact flags."""
+    x = as_warp(foot_vel, wp.vec3, device)
+    return _run(_k_feet_slip, x, [x, as_warp(contact_filt, wp.vec4, device)], device)
+
+
+def foot_contacts_batch(foot_force: Any, threshold: float = 1.0, device: str = "cpu") -> wp.array:
+    """foot_contacts (N,) vec4 of (N, 4, 3) world foot contact forces (N)."""
+    x = as_warp(foot_force, wp.vec3, device)
+    return _run(_k_foot_contacts, x, [x, float(threshold)], device, wp.vec4)
+
+
+def feet_clearance_cmd_linear_batch(foot_pos: Any, foot_phase: Any, desired: Any, swing_height: float = 0.06,
+                                    foot_radius: float = 0.02, device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_feet_clearance_cmd_linear of (N, 4, 3) world foot positions (m), (N, 4) raw phases and desired contacts."""
+    x = as_warp(foot_pos, wp.vec3, device)
+    ins = [x, as_warp(foot_phase, wp.vec4, device), as_warp(desired, wp.vec4, device), float(swing_height),
+           float(foot_radius)]  # fmt: skip
+    return _run(_k_feet_clearance, x, ins, device)
+
+
+def raibert_heuristic_batch(foot_pos: Any, base_pos: Any, base_quat: Any, foot_phase: Any, cmd_vx_wz: Any,
+                            freq: float = 3.0, stance_length: float = 0.45, stance_width: float = 0.30,
+                            device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_raibert_heuristic of (N, 4, 3) world foot positions, (N, 3) base pos, (N, 4) xyzw quats, (N, 4) phases, (N, 2) (vx, wz)."""
+    x = as_warp(foot_pos, wp.vec3, device)
+    ins = [x, as_warp(base_pos, wp.vec3, device), as_warp(base_quat, wp.quat, device),
+           as_warp(foot_phase, wp.vec4, device), as_warp(cmd_vx_wz, wp.vec2, device), float(freq),
+           float(stance_length), float(stance_width)]  # fmt: skip
+    return _run(_k_raibert, x, ins, device)
+
+
+def ee_tracking_batch(lpy: Any, lpy_cmd: Any, abg: Any, abg_cmd: Any, w: float, k_lpy: tuple, k_abg: tuple,
+                      device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_ee_tracking of (N, 3) measured / commanded (l, p, y) and (alpha, beta, gamma), weight w, 1/range vectors."""
+    x = as_warp(lpy, wp.vec3, device)
+    ins = [x, as_warp(lpy_cmd, wp.vec3, device), as_warp(abg, wp.vec3, device), as_warp(abg_cmd, wp.vec3, device),
+           float(w), _vec3(k_lpy), _vec3(k_abg)]  # fmt: skip
+    return _run(_k_ee_tracking, x, ins, device)
+
+
+def collision_batch(body_force: Any, threshold: float = 0.1, penalize_mask: Any = None,
+                    device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_collision (or r_collision_masked with an (n,) 0/1 mask) of (N, n, 3) body contact forces (N)."""
+    x = as_warp(body_force, wp.vec3, device)
+    if penalize_mask is None:
+        return _run(_k_collision, x, [x, float(threshold)], device)
+    m = wp.array(np.asarray(penalize_mask, dtype=np.int32), dtype=wp.int32, device=device)
+    return _run(_k_collision_masked, x, [x, m, float(threshold)], device)

@@ -1,0 +1,380 @@
+"""Tests for duetwarp.ppo: GAE, normalizer, adaptive lr, learning, resume exactness, DDP, unified model."""
+
+from __future__ import annotations
+
+import copy
+import os
+import socket
+import tempfile
+
+import numpy as np
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from duetwarp.ppo import (PPO, ActorCritic, CooperativePPO, EmpiricalNormalizer, RolloutStorage,
+                          UnifiedActorCritic, adaptive_lr, gaussian_kl, mix_advantages)
+
+torch.set_num_threads(1)  # tiny nets: threading only adds overhead
+
+
+# --------------------------------------------------------------------------- helpers
+def gae_reference(rewards, values, dones, timeouts, last_values, gamma, lam):
+    """Plain numpy GAE with time-out bootstrapping r += gamma * V(s_t); arrays [T, N]."""
+    T, N = rewards.shape
+    r = rewards + gamma * values * timeouts
+    adv = np.zeros((T, N))
+    for n in range(N):
+        running = 0.0
+        for t in reversed(range(T)):
+            nv = last_values[n] if t == T - 1 else values[t + 1, n]
+            nd = 1.0 - dones[t, n]
+            delta = r[t, n] + gamma * nv * nd - values[t, n]
+            running = delta + gamma * lam * nd * running
+            adv[t, n] = running
+    return adv, adv + values
+
+
+class PointMass:
+    """1-D point mass that must reach a random target: pos += 0.1*clip(a), reward = -|target - pos|."""
+
+    def __init__(self, num_envs: int, episode_len: int = 20, seed: int = 0) -> None:
+        """Allocate state and reset all envs."""
+        self.n = num_envs
+        self.episode_len = episode_len
+        self.g = torch.Generator().manual_seed(seed)
+        self.pos = torch.zeros(num_envs)
+        self.target = torch.zeros(num_envs)
+        self.t = torch.zeros(num_envs, dtype=torch.long)
+        self._reset(torch.ones(num_envs, dtype=torch.bool))
+
+    def _reset(self, mask: torch.Tensor) -> None:
+        """Resample position and target of the masked envs."""
+        k = int(mask.sum())
+        self.pos[mask] = torch.rand(k, generator=self.g) * 2 - 1
+        self.target[mask] = torch.rand(k, generator=self.g) * 2 - 1
+        self.t[mask] = 0
+
+    def obs(self) -> torch.Tensor:
+        """Observation [N, 2] = (pos, target - pos)."""
+        return torch.stack([self.pos, self.target - self.pos], dim=-1)
+
+    def step(self, actions: torch.Tensor):
+        """Advance one step; returns obs, reward, done, timeout."""
+        self.pos = self.pos + 0.1 * actions[:, 0].clamp(-1, 1)
+        reward = -(self.target - self.pos).abs()
+        self.t += 1
+        terminal = self.pos.abs() > 2.0
+        timeout = (self.t >= self.episode_len) & ~terminal
+        done = terminal | timeout
+        self._reset(done)
+        return self.obs(), reward, done, timeout
+
+
+def rollout(ppo: PPO, env: PointMass, num_steps: int) -> float:
+    """Fill ppo's storage with num_steps transitions; returns the mean reward."""
+    obs = env.obs()
+    total = 0.0
+    for _ in range(num_steps):
+        a = ppo.act(obs, obs)
+        obs, r, d, to = env.step(a)
+        ppo.process_env_step(r, d, to)
+        total += float(r.mean())
+    ppo.compute_returns(obs)
+    return total / num_steps
+
+
+def fill_random(ppo: PPO, num_envs: int, num_steps: int, gen: torch.Generator) -> None:
+    """Fill ppo's storage with random obs/rewards (actions sampled by the policy)."""
+    ac = ppo.actor_critic
+    K = ac.num_values
+    for _ in range(num_steps):
+        obs = torch.randn(num_envs, ac.num_actor_obs, generator=gen)
+        cobs = torch.randn(num_envs, ac.num_critic_obs, generator=gen)
+        ppo.act(obs, cobs)
+        shape = (num_envs,) if K == 1 else (num_envs, K)
+        r = torch.randn(*shape, generator=gen)
+        d = torch.rand(num_envs, generator=gen) < 0.1
+        to = d & (torch.rand(num_envs, generator=gen) < 0.5)
+        ppo.process_env_step(r, d, to)
+    ppo.compute_returns(torch.randn(num_envs, ac.num_critic_obs, generator=gen))
+
+
+# --------------------------------------------------------------------------- GAE
+def test_gae_matches_numpy_reference_with_dones_and_timeouts():
+    T, N, gamma, lam = 7, 5, 0.99, 0.95
+    rng = np.random.default_rng(0)
+    rewards = rng.normal(size=(T, N))
+    values = rng.normal(size=(T, N))
+    dones = (rng.random((T, N)) < 0.3).astype(np.float64)
+    dones[2, 1] = 1.0
+    dones[5, 3] = 1.0
+    timeouts = dones * (rng.random((T, N)) < 0.5)
+    timeouts[2, 1] = 1.0   # a guaranteed time-out
+    timeouts[5, 3] = 0.0   # a guaranteed termination
+    last_values = rng.normal(size=N)
+
+    st = RolloutStorage(N, T, 3, 4, 2, "cpu", gamma=gamma, lam=lam)
+    for t in range(T):
+        f = lambda x: torch.tensor(x, dtype=torch.float32)  # noqa: E731
+        st.add(torch.zeros(N, 3), torch.zeros(N, 4), torch.zeros(N, 2), f(rewards[t]),
+               f(dones[t]).bool(), f(values[t]), torch.zeros(N), torch.zeros(N, 2), torch.ones(N, 2),
+               f(timeouts[t]).bool())
+    st.compute_returns(torch.tensor(last_values, dtype=torch.float32))
+    adv_ref, ret_ref = gae_reference(rewards, values, dones, timeouts, last_values, gamma, lam)
+    np.testing.assert_allclose(st.advantages[..., 0].numpy(), adv_ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(st.returns[..., 0].numpy(), ret_ref, rtol=1e-5, atol=1e-5)
+    # time-out bootstrap really entered the stored reward
+    assert st.rewards[2, 1, 0].item() == pytest.approx(rewards[2, 1] + gamma * values[2, 1], abs=1e-5)
+    assert st.rewards[5, 3, 0].item() == pytest.approx(rewards[5, 3], abs=1e-6)
+
+
+def test_minibatch_generator_is_reproducible_and_covers_batch():
+    T, N = 4, 6
+    st = RolloutStorage(N, T, 1, 1, 1, "cpu")
+    for t in range(T):
+        ids = torch.arange(N, dtype=torch.float32) + N * t
+        st.add(ids[:, None], ids[:, None], ids[:, None], ids, torch.zeros(N), ids, ids, ids[:, None],
+               ids[:, None])
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    a = [mb.actor_obs[:, 0] for mb in st.mini_batch_generator(3, 2, g1)]
+    b = [mb.actor_obs[:, 0] for mb in st.mini_batch_generator(3, 2, g2)]
+    assert len(a) == 6 and all(torch.equal(x, y) for x, y in zip(a, b))
+    for epoch in range(2):
+        ids = torch.cat(a[3 * epoch:3 * epoch + 3]).sort().values
+        assert torch.equal(ids, torch.arange(T * N, dtype=torch.float32))
+    assert not torch.equal(torch.cat(a[:3]), torch.arange(T * N, dtype=torch.float32))
+
+
+# --------------------------------------------------------------------------- normalizer
+def test_normalizer_matches_numpy_mean_var():
+    rng = np.random.default_rng(1)
+    norm = EmpiricalNormalizer(3, eps=0.0, clip=1e9)
+    chunks = [rng.normal(loc=[1.0, -2.0, 5.0], scale=[0.5, 3.0, 0.01], size=(n, 3)) for n in (1, 7, 200, 33)]
+    for c in chunks:
+        norm.update(torch.tensor(c, dtype=torch.float32))
+    allx = np.concatenate(chunks).astype(np.float32).astype(np.float64)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-4, atol=1e-9)
+    assert norm.count.item() == allx.shape[0]
+    x = torch.tensor(allx[:5], dtype=torch.float32)
+    ref = (allx[:5] - allx.mean(0)) / allx.std(0)
+    np.testing.assert_allclose(norm(x).numpy(), ref, rtol=1e-3, atol=1e-3)
+    # clip and state_dict round trip
+    norm2 = EmpiricalNormalizer(3, clip=2.0)
+    norm2.load_state_dict(norm.state_dict())
+    assert torch.equal(norm2.mean, norm.mean)
+    assert norm2(torch.full((1, 3), 1e6)).max().item() == 2.0
+
+
+# --------------------------------------------------------------------------- adaptive lr
+def test_adaptive_lr_rule():
+    d = 0.01
+    cases = [  # (lr, kl, expected)
+        (1e-3, 0.03, 1e-3 / 1.5), (1e-3, 0.021, 1e-3 / 1.5), (1e-3, 0.02, 1e-3),
+        (1e-3, 0.01, 1e-3), (1e-3, 0.005, 1e-3), (1e-3, 0.004, 1.5e-3), (1e-3, 0.0, 1e-3),
+        (1.2e-5, 1.0, 1e-5), (8e-3, 1e-4, 1e-2), (1e-2, 1e-4, 1e-2), (1e-5, 1.0, 1e-5),
+    ]
+    for lr, kl, exp in cases:
+        out = adaptive_lr(torch.tensor(lr), torch.tensor(kl), d, 1e-5, 1e-2)
+        assert out.item() == pytest.approx(exp, rel=1e-5), (lr, kl)
+
+
+def test_gaussian_kl_closed_form():
+    torch.manual_seed(0)
+    mu0, mu1 = torch.randn(4, 3), torch.randn(4, 3)
+    s0, s1 = torch.rand(4, 3) + 0.5, torch.rand(4, 3) + 0.5
+    ref = torch.distributions.kl_divergence(torch.distributions.Normal(mu0, s0),
+                                            torch.distributions.Normal(mu1, s1)).sum(-1).mean()
+    assert gaussian_kl(mu0, s0, mu1, s1).item() == pytest.approx(ref.item(), rel=1e-5)
+
+
+def test_update_divides_lr_when_kl_large():
+    torch.manual_seed(0)
+    ac = ActorCritic(4, 5, 2, hidden=(16,), init_std=0.3)
+    ppo = PPO(ac, lr=5e-4, epochs=2, mini_batches=2)
+    ppo.init_storage(32, 4)
+    fill_random(ppo, 32, 4, torch.Generator().manual_seed(1))
+    with torch.no_grad():  # move the policy far from the rollout policy: KL >> 0.02 on every minibatch
+        ac.actor[-1].bias.add_(5.0)
+    stats = ppo.update()
+    assert stats["lr"] == pytest.approx(5e-4 / 1.5 ** 4, rel=1e-5)
+    assert stats["kl"] > 0.02
+
+
+# --------------------------------------------------------------------------- models
+def test_actor_critic_shapes_logprob_and_tanh():
+    torch.manual_seed(0)
+    ac = ActorCritic(10, 14, 8, hidden=(32, 16), init_std=0.5, tanh_last=2)
+    obs, cobs = torch.randn(6, 10) * 50, torch.randn(6, 14)
+    a, lp, mean, std = ac.act(obs)
+    assert a.shape == (6, 8) and lp.shape == (6,) and mean.shape == (6, 8) and std.shape == (6, 8)
+    assert mean[:, -2:].abs().max() <= 1.0 and mean[:, :-2].abs().max() > 1.0
+    ref = torch.distributions.Normal(mean, std).log_prob(a).sum(-1)
+    torch.testing.assert_close(lp, ref)
+    lp2, ent, v = ac.evaluate(obs, cobs, a)
+    torch.testing.assert_close(lp2, ref)
+    torch.testing.assert_close(ent, torch.distributions.Normal(mean, std).entropy().sum(-1))
+    assert v.shape == (6,)
+    torch.testing.assert_close(ac.act_inference(obs), mean)
+
+
+def test_unified_model_shapes_and_update():
+    torch.manual_seed(0)
+    ac = UnifiedActorCritic(20, 24, hidden=(64, 32, 16))
+    assert ac.num_actions == 18 and ac.num_heads == 2 and ac.num_values == 2
+    obs, cobs = torch.randn(5, 20), torch.randn(5, 24)
+    a, lp, mean, std = ac.act(obs)
+    assert a.shape == (5, 18) and lp.shape == (5, 2)
+    per_dim = torch.distributions.Normal(mean, std).log_prob(a)
+    torch.testing.assert_close(lp, torch.stack([per_dim[:, :12].sum(-1), per_dim[:, 12:].sum(-1)], -1))
+    assert ac.value(cobs).shape == (5, 2)
+    # default-size model has the paper's doubled trunk
+    big = UnifiedActorCritic(63, 72)
+    assert [m.out_features for m in big.actor_trunk if isinstance(m, torch.nn.Linear)] == [1024, 512, 256]
+    # mixing math
+    adv = torch.tensor([[1.0, 10.0], [-2.0, 4.0]])
+    torch.testing.assert_close(mix_advantages(adv, 0.5), torch.tensor([[6.0, 10.5], [0.0, 3.0]]))
+    # update with two reward streams and beta after the switch
+    ppo = PPO(ac, beta=0.5, epochs=2, mini_batches=2)
+    ppo.init_storage(16, 6)
+    before = {k: v.clone() for k, v in ac.state_dict().items()}
+    fill_random(ppo, 16, 6, torch.Generator().manual_seed(2))
+    stats = ppo.update()
+    assert set(stats) == {"surrogate", "value", "entropy", "kl", "lr"}
+    assert all(np.isfinite(v) for v in stats.values())
+    after = ac.state_dict()
+    for name in ("leg_head.weight", "arm_head.weight", "leg_critic.0.weight", "arm_critic.0.weight",
+                 "actor_trunk.0.weight", "log_std"):
+        assert not torch.equal(before[name], after[name]), name
+
+
+# --------------------------------------------------------------------------- learning
+def test_ppo_learns_point_mass_reaching():
+    torch.manual_seed(0)
+    env = PointMass(64, seed=0)
+    ac = ActorCritic(2, 2, 1, hidden=(32, 32), init_std=1.0)
+    ppo = PPO(ac, lr=1e-3, seed=0)
+    ppo.init_storage(64, 24)
+    rewards = []
+    for _ in range(30):
+        rewards.append(rollout(ppo, env, 24))
+        ppo.update()
+    first, last = np.mean(rewards[:3]), np.mean(rewards[-5:])
+    # random policy ~ -0.7; a good controller reaches the target in a few steps (~ -0.15)
+    assert last > first + 0.3, (first, last)
+    assert last > -0.3, rewards
+
+
+# --------------------------------------------------------------------------- resume exactness
+def _make_ppo(seed: int) -> PPO:
+    """Small PPO with normalizers for the resume test."""
+    torch.manual_seed(seed)
+    ac = ActorCritic(2, 2, 1, hidden=(16, 16), normalize_obs=True)
+    ppo = PPO(ac, lr=1e-3, seed=seed)
+    ppo.init_storage(32, 16)
+    return ppo
+
+
+def test_state_dict_round_trip_gives_identical_next_update():
+    ppo = _make_ppo(0)
+    env = PointMass(32, seed=0)
+    for _ in range(2):
+        rollout(ppo, env, 16)
+        ppo.update()
+    saved = copy.deepcopy(ppo.state_dict())
+    env_state = (env.pos.clone(), env.target.clone(), env.t.clone(), env.g.get_state())
+
+    torch.manual_seed(123)
+    rollout(ppo, env, 16)
+    stats_a = ppo.update()
+    params_a = torch.cat([p.detach().reshape(-1) for p in ppo.actor_critic.parameters()])
+
+    ppo2 = _make_ppo(7)  # different init, different RNG seed: everything must come from the checkpoint
+    ppo2.load_state_dict(saved)
+    env.pos, env.target, env.t = (x.clone() for x in env_state[:3])
+    env.g.set_state(env_state[3])
+    torch.manual_seed(123)
+    rollout(ppo2, env, 16)
+    stats_b = ppo2.update()
+    params_b = torch.cat([p.detach().reshape(-1) for p in ppo2.actor_critic.parameters()])
+    assert stats_a == stats_b
+    assert torch.equal(params_a, params_b)
+    assert ppo2.actor_critic.actor_obs_normalizer.count.item() == 3 * 32 * 16
+
+
+# --------------------------------------------------------------------------- cooperative wrapper
+def test_cooperative_stage1_updates_only_loco():
+    torch.manual_seed(0)
+    loco = PPO(ActorCritic(6, 7, 12, hidden=(16,)), epochs=1, mini_batches=2)
+    arm = PPO(ActorCritic(5, 6, 8, hidden=(16,), init_std=0.1, tanh_last=2), epochs=1, mini_batches=2)
+    coop = CooperativePPO(loco, arm, loco_active=True, arm_active=False)
+    coop.init_storage(8, 4)
+    g = torch.Generator().manual_seed(0)
+
+    def run_iter() -> dict:
+        """One rollout+update of the cooperative learner on random data."""
+        for _ in range(4):
+            aa = coop.act_arm(torch.randn(8, 5, generator=g), torch.randn(8, 6, generator=g))
+            la = coop.act_loco(torch.randn(8, 6, generator=g), torch.randn(8, 7, generator=g))
+            assert aa.shape == (8, 8) and la.shape == (8, 12)
+            coop.process_env_step(torch.randn(8, generator=g), torch.randn(8, generator=g),
+                                  torch.zeros(8, dtype=torch.bool))
+        coop.compute_returns(torch.randn(8, 7, generator=g), torch.randn(8, 6, generator=g))
+        return coop.update()
+
+    arm0 = copy.deepcopy(arm.actor_critic.state_dict())
+    loco0 = copy.deepcopy(loco.actor_critic.state_dict())
+    stats = run_iter()
+    assert set(stats) == {f"loco/{k}" for k in ("surrogate", "value", "entropy", "kl", "lr")}
+    assert all(torch.equal(arm0[k], v) for k, v in arm.actor_critic.state_dict().items())
+    assert not torch.equal(loco0["actor.0.weight"], loco.actor_critic.state_dict()["actor.0.weight"])
+    coop.set_active(arm=True)
+    stats = run_iter()
+    assert "arm/kl" in stats and "loco/kl" in stats
+    assert not torch.equal(arm0["actor.0.weight"], arm.actor_critic.state_dict()["actor.0.weight"])
+
+
+# --------------------------------------------------------------------------- distributed (gloo)
+def _free_port() -> int:
+    """A free TCP port on localhost."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
+    """One rank: different init seed and data; after one update saves its parameters."""
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    try:
+        torch.manual_seed(100 + rank)
+        ac = ActorCritic(4, 5, 2, hidden=(16, 16), normalize_obs=True)
+        ppo = PPO(ac, epochs=2, mini_batches=2, seed=rank)
+        init = torch.cat([p.detach().reshape(-1) for p in ac.parameters()]).clone()
+        ppo.init_storage(16, 4)
+        fill_random(ppo, 16, 4, torch.Generator().manual_seed(rank))
+        stats = ppo.update()
+        final = torch.cat([p.detach().reshape(-1) for p in ac.parameters()])
+        # the lr decision uses the rank-averaged KL: 0.001 (up) and 0.05 (down) average to 0.0255 (down)
+        ppo.lr = 1e-3
+        ppo.adapt_lr(torch.tensor(0.001 if rank == 0 else 0.05))
+        torch.save({"init": init, "final": final, "lr": stats["lr"], "lr_shared": ppo.lr,
+                    "norm_mean": ac.actor_obs_normalizer.mean.clone()},
+                   os.path.join(out_dir, f"rank{rank}.pt"))
+    finally:
+        dist.destroy_process_group()
+
+
+def test_two_rank_gloo_update_keeps_parameters_identical():
+    world = 2
+    with tempfile.TemporaryDirectory() as d:
+        mp.spawn(_ddp_worker, args=(world, _free_port(), d), nprocs=world, join=True)
+        r0, r1 = (torch.load(os.path.join(d, f"rank{r}.pt")) for r in range(world))
+    assert torch.equal(r0["init"], r1["init"])          # broadcast from rank 0
+    assert not torch.equal(r0["init"], r0["final"])     # the update did something
+    assert torch.equal(r0["final"], r1["final"])        # averaged grads + shared lr decision
+    assert r0["lr"] == r1["lr"]
+    assert r0["lr_shared"] == r1["lr_shared"] == pytest.approx(1e-3 / 1.5)
+    assert torch.equal(r0["norm_mean"], r1["norm_mean"])  # normalizer merged over ranks
