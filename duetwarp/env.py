@@ -89,6 +89,13 @@ class DuetEnv:
         self.last_last_leg_actions = z(n, K.LEG_COUNT)
         self.last_arm_actions = z(n, K.ARM_ACTION_COUNT)
         self.leg_target = z(n, K.LEG_COUNT)
+        self.last_leg_target = z(n, K.LEG_COUNT)
+        self.last_last_leg_target = z(n, K.LEG_COUNT)
+        nj = K.LEG_COUNT + K.ARM_COUNT
+        self.jq, self.jqd, self.tau = z(n * nj), z(n * nj), z(n * nj)
+        self.foot_pos = z(n * K.FOOT_COUNT, dtype=wp.vec3)
+        self.foot_vel = z(n * K.FOOT_COUNT, dtype=wp.vec3)
+        self.foot_force = z(n * K.FOOT_COUNT, dtype=wp.vec3)
         self.motor_offset = z(n, K.LEG_COUNT)
         self.last_dof_vel = z(n, K.LEG_COUNT + K.ARM_COUNT)
         self.last_contacts = z(n, K.FOOT_COUNT, dtype=i32)
@@ -126,6 +133,9 @@ class DuetEnv:
         self.stage_arr = wp.array([1], dtype=i32)
         self.freeze_commands = wp.array([0], dtype=i32)
         self.weights = wp.array(stage_weights(1), dtype=f32)
+        self._flat = {name: getattr(self, name).flatten() for name in (
+            "leg_actions", "last_leg_actions", "last_last_leg_actions", "leg_target", "last_leg_target",
+            "last_last_leg_target", "arm_actions", "last_arm_actions", "last_dof_vel")}
         seeds = self._rng_np.integers(0, 2**31 - 1, size=n, dtype=np.int64)
         self.rng = wp.array(self._seed_states(seeds), dtype=wp.uint32)
 
@@ -319,18 +329,10 @@ class DuetEnv:
         self.contact_sensor.update(None, self.contacts, observables=self.observables)
         s = sim.state_0
         model = sim.model
-        wp.launch(K.post_physics_kernel, dim=n, inputs=[
-            self.index, self.reward_params, s.joint_q, s.joint_qd, s.body_q, s.body_qd, model.body_com,
-            model.joint_target_ke, model.joint_target_kd, model.joint_effort_limit, sim.control.joint_target_q,
-            self.contact_sensor.total_force, self.default_leg_q, self.soft_lower, self.soft_upper, self.leg_scale,
-            cfg.arm_action_scale, self.commands, self.ee_target, self.gait_phase, self.leg_actions,
-            self.last_leg_actions, self.last_last_leg_actions, self.arm_actions, self.last_arm_actions,
-            self.last_dof_vel, self.last_contacts, self.weights,
-            self.base_state, self.ee_state, self.foot_contact, self.collision_flag, self.term_values,
-            self.episode_sums, self.rew_loco, self.rew_arm])
+        self._launch_post(self.weights, self.episode_sums, self.rew_loco, self.rew_arm)
         wp.launch(K.advance_kernel, dim=n, inputs=[
             self.dt, cfg.gait_frequency, self.leg_actions, self.last_leg_actions, self.last_last_leg_actions,
-            self.arm_actions, self.last_arm_actions, self.foot_contact, self.last_contacts, self.gait_phase])
+            self.leg_target, self.last_leg_target, self.last_last_leg_target, self.arm_actions, self.last_arm_actions, self.foot_contact, self.last_contacts, self.gait_phase])
         wp.launch(K.termination_kernel, dim=n, inputs=[
             lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, self.rew_loco, self.rew_arm,
             cfg.terminal_height, self.max_episode_steps, self.episode_step, self.dones, self.time_outs,
@@ -349,7 +351,8 @@ class DuetEnv:
             cfg.init_joint_scale[0], cfg.init_joint_scale[1], cfg.init_base_vel, cfg.motor_offset_range[0],
             cfg.motor_offset_range[1], self.reset_env, self.rng, s.joint_q, s.joint_qd, self.episode_step,
             self.gait_phase, self.motor_offset, self.leg_actions, self.last_leg_actions, self.last_last_leg_actions,
-            self.arm_actions, self.last_arm_actions, self.last_dof_vel, self.last_contacts, self.push_steps,
+            self.arm_actions, self.last_arm_actions, self.last_dof_vel, self.last_leg_target,
+            self.last_last_leg_target, self.last_contacts, self.push_steps,
             self.episode_sums, self.finished_sums, self.finished_count, self.finished_length, self.ep_len_before])
         newton.eval_fk(sim.model, s.joint_q, s.joint_qd, s, mask=self.art_mask)
 
@@ -404,23 +407,27 @@ class DuetEnv:
             self.dones.zero_()
             self.time_outs.zero_()
 
-    def _refresh_state(self) -> None:
-        """Recompute base/EE state buffers from the current (reset) state without rewarding anything."""
+    def _launch_post(self, weights, sums, rew_loco, rew_arm) -> None:
+        """Launch the state/reward kernel with the given weight, episode-sum and reward buffers."""
         sim, n = self.sim, self.num_envs
-        s = sim.state_0
-        model = sim.model
-        scratch_w = wp.zeros((2, TERM_COUNT), dtype=wp.float32)
-        scratch_sums = wp.zeros((n, TERM_COUNT), dtype=wp.float32)
-        scratch_r = wp.zeros(n, dtype=wp.float32)
+        s, model = sim.state_0, sim.model
         wp.launch(K.post_physics_kernel, dim=n, inputs=[
             self.index, self.reward_params, s.joint_q, s.joint_qd, s.body_q, s.body_qd, model.body_com,
             model.joint_target_ke, model.joint_target_kd, model.joint_effort_limit, sim.control.joint_target_q,
-            self.contact_sensor.total_force, self.default_leg_q, self.soft_lower, self.soft_upper, self.leg_scale,
-            self.cfg.arm_action_scale, self.commands, self.ee_target, self.gait_phase, self.leg_actions,
-            self.last_leg_actions, self.last_last_leg_actions, self.arm_actions, self.last_arm_actions,
-            self.last_dof_vel, self.last_contacts, scratch_w,
+            self.contact_sensor.total_force, self.q_lower, self.q_upper, self.commands, self.ee_target,
+            self.gait_phase, self._flat["leg_actions"], self._flat["last_leg_actions"],
+            self._flat["last_last_leg_actions"], self._flat["leg_target"], self._flat["last_leg_target"],
+            self._flat["last_last_leg_target"], self._flat["arm_actions"], self._flat["last_arm_actions"],
+            self._flat["last_dof_vel"], self.last_contacts, weights,
+            self.jq, self.jqd, self.tau, self.foot_pos, self.foot_vel, self.foot_force,
             self.base_state, self.ee_state, self.foot_contact, self.collision_flag, self.term_values,
-            scratch_sums, scratch_r, wp.zeros(n, dtype=wp.float32)])
+            sums, rew_loco, rew_arm])
+
+    def _refresh_state(self) -> None:
+        """Recompute base/EE state buffers from the current (reset) state without rewarding anything."""
+        n = self.num_envs
+        self._launch_post(wp.zeros((2, TERM_COUNT), dtype=wp.float32), wp.zeros((n, TERM_COUNT), dtype=wp.float32),
+                          wp.zeros(n, dtype=wp.float32), wp.zeros(n, dtype=wp.float32))
         self.last_dof_vel.zero_()
 
     # ------------------------------------------------------------------ evaluation helpers

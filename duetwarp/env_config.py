@@ -91,8 +91,10 @@ class EnvConfig:
     """Raibert nominal stance length s_x [m]."""
     stance_width: float = 0.30
     """Raibert nominal stance width s_y [m]."""
-    terminal_height: float = 0.28
-    """Terminate when the trunk origin is lower than this above the ground [m]."""
+    terminal_height: float = 0.25
+    """Terminate when the trunk origin is lower than this above the ground [m]. The original uses 0.28 m,
+    but our Go1 + ARX5 already sags to ~0.277 m under Kp 35 at zero action, so 0.28 would end almost every
+    early episode; 0.25 leaves room below the evaluation's 0.26 m survival threshold."""
     reward_sigma_neg: float = 0.02
     """Negative-part scale of the original's combined reward r = r_pos * exp(r_neg / sigma)."""
     obs_clip: float = 100.0

@@ -237,11 +237,16 @@ def _check_lengths(s: RobotSpec) -> None:
             raise ValueError(f"robot spec {s.name}: {field_name} has {got} entries, expected {n}")
 
 
-@functools.lru_cache(maxsize=None)
 def get_robot(name: str = DEFAULT_ROBOT) -> RobotSpec:
-    """Spec of a registered robot; raises :class:`UnknownRobotError` for any other name."""
+    """Spec of a registered robot (cached, one object per name); :class:`UnknownRobotError` otherwise."""
     if name not in ROBOT_NAMES:
         raise UnknownRobotError(f"unknown robot {name!r}; choose one of: {', '.join(ROBOT_NAMES)}")
+    return _load_spec(name)
+
+
+@functools.lru_cache(maxsize=None)
+def _load_spec(name: str) -> RobotSpec:
+    """Read ``robots/<name>.json`` into a validated :class:`RobotSpec`."""
     raw = json.loads(_resource(f"{name}.json").read_text())
     fields = {f for f in RobotSpec.__dataclass_fields__}
     kwargs = {k: _tuple(v) for k, v in raw.items() if k in fields}

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import warp as wp
 
-from duetwarp.kernels import rewards_math as rm
+from duetwarp.kernels import gait as kg
+from duetwarp.kernels import math as km
+from duetwarp.kernels import reward_terms as kr
 
 LEG_COUNT = 12
 ARM_COUNT = 6
@@ -169,33 +171,39 @@ class RewardParams:
 def post_physics_kernel(
     idx: EnvIndex,
     rp: RewardParams,
-    joint_q: wp.array(dtype=wp.float32),
-    joint_qd: wp.array(dtype=wp.float32),
-    body_q: wp.array(dtype=wp.transform),
-    body_qd: wp.array(dtype=wp.spatial_vector),
-    body_com: wp.array(dtype=wp.vec3),
-    joint_target_ke: wp.array(dtype=wp.float32),
-    joint_target_kd: wp.array(dtype=wp.float32),
-    joint_effort_limit: wp.array(dtype=wp.float32),
-    joint_target_q: wp.array(dtype=wp.float32),
-    shape_force: wp.array(dtype=wp.vec3),  # (N * shape_count,) total contact force per shape [N]
-    default_leg_q: wp.array(dtype=wp.float32),
-    soft_lower: wp.array(dtype=wp.float32),  # (18,) legs + arm soft limits [rad]
-    soft_upper: wp.array(dtype=wp.float32),
-    leg_scale: wp.array(dtype=wp.float32),
-    arm_scale: float,
-    commands: wp.array2d(dtype=wp.float32),  # (N, 5)
-    ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) l, p, y, alpha, beta, gamma
-    gait_phase: wp.array(dtype=wp.float32),  # (N,) in [0, 1)
-    leg_actions: wp.array2d(dtype=wp.float32),
-    last_leg_actions: wp.array2d(dtype=wp.float32),
-    last_last_leg_actions: wp.array2d(dtype=wp.float32),
-    arm_actions: wp.array2d(dtype=wp.float32),
-    last_arm_actions: wp.array2d(dtype=wp.float32),
-    last_dof_vel: wp.array2d(dtype=wp.float32),  # (N, 18) legs + arm [rad/s]
+    joint_q: wp.array(dtype=wp.float32),  # (N * coord_count,) [m, quat, rad]
+    joint_qd: wp.array(dtype=wp.float32),  # (N * dof_count,) [m/s, rad/s]
+    body_q: wp.array(dtype=wp.transform),  # world body frames
+    body_qd: wp.array(dtype=wp.spatial_vector),  # (v_com world [m/s], w world [rad/s])
+    body_com: wp.array(dtype=wp.vec3),  # COM in the body frame [m]
+    joint_target_ke: wp.array(dtype=wp.float32),  # per-world PD stiffness [N m/rad]
+    joint_target_kd: wp.array(dtype=wp.float32),  # per-world PD damping [N m s/rad]
+    joint_effort_limit: wp.array(dtype=wp.float32),  # [N m]
+    joint_target_q: wp.array(dtype=wp.float32),  # PD targets, coordinate layout [rad]
+    shape_force: wp.array(dtype=wp.vec3),  # (N * sensed,) total contact force per sensed shape, world [N]
+    q_lower: wp.array(dtype=wp.float32),  # (18,) legs + arm joint limits [rad]
+    q_upper: wp.array(dtype=wp.float32),
+    commands: wp.array2d(dtype=wp.float32),  # (N, 5) vx [m/s], vy [m/s], wz [rad/s], pitch, roll [rad]
+    ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) l [m], p, y, alpha, beta, gamma [rad]
+    gait_phase: wp.array(dtype=wp.float32),  # (N,) gait counter [cycles]
+    leg_actions: wp.array(dtype=wp.float32),  # (N * 12,) flat views of the action histories [-]
+    last_leg_actions: wp.array(dtype=wp.float32),
+    last_last_leg_actions: wp.array(dtype=wp.float32),
+    leg_target: wp.array(dtype=wp.float32),  # (N * 12,) PD targets this/last/last-last step [rad]
+    last_leg_target: wp.array(dtype=wp.float32),
+    last_last_leg_target: wp.array(dtype=wp.float32),
+    arm_actions: wp.array(dtype=wp.float32),  # (N * 8,)
+    last_arm_actions: wp.array(dtype=wp.float32),
+    last_dof_vel: wp.array(dtype=wp.float32),  # (N * 18,) legs + arm joint velocity of the last step [rad/s]
     last_contacts: wp.array2d(dtype=wp.int32),  # (N, 4)
-    weights: wp.array2d(dtype=wp.float32),  # (2, T)
-    # outputs
+    weights: wp.array2d(dtype=wp.float32),  # (2, T) raw weights: loco row, arm row
+    # outputs / scratch
+    jq: wp.array(dtype=wp.float32),  # (N * 18,) legs + arm joint positions [rad]
+    jqd: wp.array(dtype=wp.float32),  # (N * 18,) [rad/s]
+    tau: wp.array(dtype=wp.float32),  # (N * 18,) PD torque of the last substep's state [N m]
+    foot_pos: wp.array(dtype=wp.vec3),  # (N * 4,) world foot-sphere centres [m]
+    foot_vel: wp.array(dtype=wp.vec3),  # (N * 4,) world foot-centre velocity [m/s]
+    foot_force: wp.array(dtype=wp.vec3),  # (N * 4,) world foot contact force [N]
     base_state: wp.array2d(dtype=wp.float32),  # (N, 16) see DuetEnv.BASE_STATE
     ee_state: wp.array2d(dtype=wp.float32),  # (N, 12) l, p, y, alpha, beta, gamma, 6D current
     foot_contact: wp.array2d(dtype=wp.int32),  # (N, 4)
@@ -211,118 +219,77 @@ def post_physics_kernel(
     db = e * idx.dof_count
     bb = e * idx.body_count
     sb = e * idx.shape_count
+    jb = e * (LEG_COUNT + ARM_COUNT)
+    fb4 = e * FOOT_COUNT
 
-    # --- base
+    # --- base (trunk frame origin, not the COM)
     X_base = body_q[bb + idx.base_body]
     p_base = wp.transform_get_translation(X_base)
     q_base = wp.transform_get_rotation(X_base)
     v_com = wp.spatial_top(body_qd[bb + idx.base_body])
     w_world = wp.spatial_bottom(body_qd[bb + idx.base_body])
-    r_com = wp.quat_rotate(q_base, body_com[bb + idx.base_body])
-    v_origin = v_com - wp.cross(w_world, r_com)
+    v_origin = v_com - wp.cross(w_world, wp.quat_rotate(q_base, body_com[bb + idx.base_body]))
     v_body = wp.quat_rotate_inv(q_base, v_origin)
     w_body = wp.quat_rotate_inv(q_base, w_world)
-    g_body = wp.quat_rotate_inv(q_base, wp.vec3(0.0, 0.0, -1.0))
-    rpy = rm.quat_to_rpy(q_base)
-    q_yaw = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), rpy[2])
+    g_body = km.projected_gravity(q_base)
+    rpy = km.quat_to_rpy_zyx(q_base)
     base_state[e, 0] = p_base[0]
     base_state[e, 1] = p_base[1]
     base_state[e, 2] = p_base[2]
-    base_state[e, 3] = rpy[0]
-    base_state[e, 4] = rpy[1]
-    base_state[e, 5] = rpy[2]
     for k in range(3):
+        base_state[e, 3 + k] = rpy[k]
         base_state[e, 6 + k] = v_body[k]
         base_state[e, 9 + k] = w_body[k]
         base_state[e, 12 + k] = g_body[k]
-    v_yaw = wp.quat_rotate_inv(q_yaw, v_origin)
-    base_state[e, 15] = v_yaw[1]
+    base_state[e, 15] = km.world_to_yaw_frame(q_base, v_origin)[1]
 
     # --- EE in the yaw frame
     X_ee = body_q[bb + idx.ee_body]
     p_ee = wp.transform_point(X_ee, idx.ee_offset)
-    origin = wp.vec3(p_base[0], p_base[1], rp.frame_height)
-    p_rel = wp.quat_rotate_inv(q_yaw, p_ee - origin)
-    lpy = rm.lpy_from_point(p_rel)
-    R_rel = wp.quat_to_matrix(wp.quat_inverse(q_yaw) * wp.transform_get_rotation(X_ee))
-    abg = rm.included_angles(R_rel)
+    lpy, R_rel = km.ee_pose_in_yaw_frame(p_ee, wp.transform_get_rotation(X_ee), p_base, q_base, rp.frame_height)
+    abg = km.included_angles(R_rel)
     for k in range(3):
         ee_state[e, k] = lpy[k]
         ee_state[e, 3 + k] = abg[k]
-    for k in range(3):
         ee_state[e, 6 + k] = R_rel[k, 0]
         ee_state[e, 9 + k] = R_rel[k, 1]
 
-    # --- contacts
+    # --- contacts: feet, and every other collider (trunk/legs = 1, arm = 2)
     n_coll = float(0.0)
     arm_touch = int(0)
     for s in range(idx.shape_count):
         cat = idx.shape_category[s]
         if cat > 0:
-            if wp.length(shape_force[sb + s]) > 0.1:
+            if wp.length(shape_force[sb + s]) > kr.COLLISION_FORCE:
                 n_coll += 1.0
                 if cat == 2:
                     arm_touch = 1
     collision_flag[e] = arm_touch
+    for f in range(FOOT_COUNT):
+        fbody = bb + idx.foot_body[f]
+        X_f = body_q[fbody]
+        p_f = wp.transform_point(X_f, idx.foot_offset[f])
+        w_f = wp.spatial_bottom(body_qd[fbody])
+        foot_pos[fb4 + f] = p_f
+        foot_vel[fb4 + f] = wp.spatial_top(body_qd[fbody]) + wp.cross(w_f, p_f - wp.transform_point(X_f, body_com[fbody]))
+        foot_force[fb4 + f] = shape_force[sb + idx.foot_shape[f]]
+    contact = kr.foot_contacts(foot_force, fb4, kr.FOOT_CONTACT_FORCE)
+    contact_filt = wp.vec4(0.0)
+    for f in range(FOOT_COUNT):
+        foot_contact[e, f] = int(contact[f])
+        if contact[f] > 0.5 or last_contacts[e, f] == 1:
+            contact_filt[f] = 1.0
 
     # --- gait
-    phase = gait_phase[e]
     cmd_vx = commands[e, 0]
     cmd_vy = commands[e, 1]
     cmd_wz = commands[e, 2]
-    standing = rm.is_standing(cmd_vx, cmd_vy, cmd_wz)
+    phases = kg.foot_phases(gait_phase[e], kg.GAIT_THETA1, kg.GAIT_THETA2, kg.GAIT_THETA3)
+    standing = kg.is_standing(cmd_vx, cmd_vy, cmd_wz, kg.STAND_CMD_NORM)
+    eff_phases = kg.effective_phases(phases, standing)
+    desired = kg.desired_contact_states(phases, standing, kg.KAPPA_GAIT, kg.STANCE_FRACTION)
 
-    r_force = float(0.0)
-    r_fvel = float(0.0)
-    r_slip = float(0.0)
-    r_clear = float(0.0)
-    r_raibert = float(0.0)
-    for f in range(FOOT_COUNT):
-        fb = bb + idx.foot_body[f]
-        X_f = body_q[fb]
-        p_f = wp.transform_point(X_f, idx.foot_offset[f])
-        v_f = wp.spatial_top(body_qd[fb]) + wp.cross(
-            wp.spatial_bottom(body_qd[fb]), p_f - wp.transform_point(X_f, body_com[fb])
-        )
-        F = shape_force[sb + idx.foot_shape[f]]
-        fmag = wp.length(F)
-        c = int(0)
-        if F[2] > 1.0:
-            c = 1
-        foot_contact[e, f] = c
-        c_filt = float(0.0)
-        if c == 1 or last_contacts[e, f] == 1:
-            c_filt = 1.0
-        fi = rm.foot_phase(phase, f)
-        if standing:
-            fi = 0.25
-        desired = rm.desired_contact(fi)
-        r_force += -(1.0 - desired) * (1.0 - wp.exp(-fmag * fmag / rp.gait_force_sigma))
-        r_fvel += -desired * (1.0 - wp.exp(-wp.dot(v_f, v_f) / rp.gait_vel_sigma))
-        r_slip += c_filt * (v_f[0] * v_f[0] + v_f[1] * v_f[1])
-        swing = 1.0 - wp.abs(1.0 - wp.clamp(fi * 2.0 - 1.0, 0.0, 1.0) * 2.0)
-        z_target = rp.foot_clearance * swing + idx.foot_radius[f]
-        r_clear += (z_target - p_f[2]) * (z_target - p_f[2]) * (1.0 - desired)
-        # Raibert heuristic foot placement in the yaw frame relative to the base
-        p_fy = wp.quat_rotate_inv(q_yaw, p_f - p_base)
-        des = rm.raibert_target(f, fi, cmd_vx, cmd_wz, rp.stance_length, rp.stance_width, rp.gait_frequency)
-        dx = des[0] - p_fy[0]
-        dy = des[1] - p_fy[1]
-        r_raibert += dx * dx + dy * dy
-
-    # --- joints
-    tau2 = float(0.0)
-    energy = float(0.0)
-    arm_energy = float(0.0)
-    qd2 = float(0.0)
-    arm_qd2 = float(0.0)
-    acc2 = float(0.0)
-    arm_acc2 = float(0.0)
-    lim = float(0.0)
-    a_rate = float(0.0)
-    smooth1 = float(0.0)
-    smooth2 = float(0.0)
-    hip2 = float(0.0)
+    # --- joints (legs then arm), torques from the PD law MuJoCo applies (per-world gains, clipped)
     for j in range(LEG_COUNT + ARM_COUNT):
         c = int(0)
         d = int(0)
@@ -334,79 +301,51 @@ def post_physics_kernel(
             d = idx.arm_dof[j - LEG_COUNT]
         q = joint_q[qb + c]
         qd = joint_qd[db + d]
-        tau = joint_target_ke[db + d] * (joint_target_q[qb + c] - q) - joint_target_kd[db + d] * qd
+        t = joint_target_ke[db + d] * (joint_target_q[qb + c] - q) - joint_target_kd[db + d] * qd
         tl = joint_effort_limit[db + d]
-        tau = wp.clamp(tau, -tl, tl)
-        acc = (qd - last_dof_vel[e, j]) / rp.dt
-        last_dof_vel[e, j] = qd
-        lim += -wp.min(q - soft_lower[j], 0.0) + wp.max(q - soft_upper[j], 0.0)
-        if j < LEG_COUNT:
-            tau2 += tau * tau
-            energy += (tau * qd) * (tau * qd)
-            qd2 += qd * qd
-            acc2 += acc * acc
-        else:
-            arm_energy += (tau * qd) * (tau * qd)
-            arm_qd2 += qd * qd
-            arm_acc2 += acc * acc
-    for j in range(LEG_COUNT):
-        a = leg_actions[e, j]
-        la = last_leg_actions[e, j]
-        lla = last_last_leg_actions[e, j]
-        a_rate += (a - la) * (a - la)
-        s1 = leg_scale[j] * (a - la)
-        s2 = leg_scale[j] * (a - 2.0 * la + lla)
-        smooth1 += s1 * s1
-        smooth2 += s2 * s2
-        if j % 3 == 0:
-            hip2 += a * a
-    arm_smooth = float(0.0)
-    for j in range(ARM_ACTION_COUNT):
-        da = last_arm_actions[e, j] - arm_actions[e, j]
-        arm_smooth += da * da
+        jq[jb + j] = q
+        jqd[jb + j] = qd
+        tau[jb + j] = wp.clamp(t, -tl, tl)
 
-    # --- tracking
-    dvx = v_body[0] - cmd_vx
-    dvy = v_body[1] - cmd_vy
-    r_lin = wp.exp(-(dvx * dvx + dvy * dvy) / rp.lin_vel_sigma)
-    dwz = w_body[2] - cmd_wz
-    r_ang = wp.exp(-(dwz * dwz) / rp.ang_vel_sigma)
-    g_des = rm.desired_gravity(commands[e, 3], commands[e, 4])
-    o0 = g_body[0] - g_des[0]
-    o1 = g_body[1] - g_des[1]
-    r_orient = o0 * o0 + o1 * o1
+    lb = e * LEG_COUNT
+    ab = e * ARM_ACTION_COUNT
+    g_dir = wp.vec3(0.0, 0.0, -1.0)
+    term_values[e, 0] = kr.r_tracking_lin_vel(wp.vec2(v_body[0], v_body[1]), wp.vec2(cmd_vx, cmd_vy), rp.lin_vel_sigma)
+    term_values[e, 1] = kr.r_tracking_ang_vel(w_body[2], cmd_wz, rp.ang_vel_sigma)
+    term_values[e, 2] = kr.r_tracking_contacts_shaped_force(foot_force, fb4, desired, rp.gait_force_sigma)
+    term_values[e, 3] = kr.r_tracking_contacts_shaped_vel(foot_vel, fb4, desired, rp.gait_vel_sigma)
+    term_values[e, 4] = kr.r_lin_vel_z(v_body[2])
+    term_values[e, 5] = kr.r_ang_vel_xy(w_body[0], w_body[1])
+    term_values[e, 6] = kr.r_orientation_control(g_body, commands[e, 3], commands[e, 4], g_dir)
+    term_values[e, 7] = kr.r_torques(tau, jb, LEG_COUNT)
+    term_values[e, 8] = kr.r_dof_vel(jqd, jb, LEG_COUNT)
+    term_values[e, 9] = kr.r_dof_acc(jqd, last_dof_vel, jb, LEG_COUNT, rp.dt)
+    term_values[e, 10] = kr.r_action_rate(leg_actions, last_leg_actions, lb, LEG_COUNT)
+    term_values[e, 11] = kr.r_action_smoothness_1(leg_target, last_leg_target, last_leg_actions, lb, LEG_COUNT)
+    term_values[e, 12] = kr.r_action_smoothness_2(leg_target, last_leg_target, last_last_leg_target,
+                                                  last_leg_actions, last_last_leg_actions, lb, LEG_COUNT)
+    term_values[e, 13] = n_coll
+    term_values[e, 14] = kr.r_dof_pos_limits(jq, jb, q_lower, q_upper, 0, LEG_COUNT + ARM_COUNT,
+                                             kr.SOFT_DOF_POS_LIMIT)
+    term_values[e, 15] = kr.r_feet_slip(foot_vel, fb4, contact_filt)
+    term_values[e, 16] = kr.r_feet_clearance_cmd_linear(foot_pos, fb4, eff_phases, desired, rp.foot_clearance,
+                                                        idx.foot_radius[0])
+    term_values[e, 17] = kr.r_raibert_heuristic(foot_pos, fb4, p_base, q_base, eff_phases, cmd_vx, cmd_wz,
+                                                rp.gait_frequency, rp.stance_length, rp.stance_width)
+    term_values[e, 18] = kr.r_energy(tau, jqd, jb, LEG_COUNT)
+    term_values[e, 19] = kr.r_hip_action_l2(leg_actions, lb)
     lpy_t = wp.vec3(ee_target[e, 0], ee_target[e, 1], ee_target[e, 2])
     abg_t = wp.vec3(ee_target[e, 3], ee_target[e, 4], ee_target[e, 5])
-    r_ee = rm.ee_tracking_reward(lpy, lpy_t, abg, abg_t, rp.k_lpy, rp.k_abg, rp.ee_w)
-    r_guide = wp.abs(rpy[1] - commands[e, 3]) + wp.abs(rpy[0] - commands[e, 4])
+    term_values[e, 20] = kr.r_ee_tracking(lpy, lpy_t, abg, abg_t, rp.ee_w, rp.k_lpy, rp.k_abg)
+    term_values[e, 21] = kr.r_arm_smoothness(arm_actions, last_arm_actions, ab, ARM_ACTION_COUNT)
+    term_values[e, 22] = kr.r_arm_guidance(rpy[0], rpy[1], commands[e, 3], commands[e, 4])
+    term_values[e, 23] = kr.r_dof_vel(jqd, jb + LEG_COUNT, ARM_COUNT)
+    term_values[e, 24] = kr.r_dof_acc(jqd, last_dof_vel, jb + LEG_COUNT, ARM_COUNT, rp.dt)
+    term_values[e, 25] = kr.r_energy(tau, jqd, jb + LEG_COUNT, ARM_COUNT)
+    for j in range(LEG_COUNT + ARM_COUNT):
+        last_dof_vel[jb + j] = jqd[jb + j]
 
-    # --- term table (order = duetwarp.rewards.REWARD_TERMS)
-    term_values[e, 0] = r_lin
-    term_values[e, 1] = r_ang
-    term_values[e, 2] = r_force / 4.0
-    term_values[e, 3] = r_fvel / 4.0
-    term_values[e, 4] = v_body[2] * v_body[2]
-    term_values[e, 5] = w_body[0] * w_body[0] + w_body[1] * w_body[1]
-    term_values[e, 6] = r_orient
-    term_values[e, 7] = tau2
-    term_values[e, 8] = qd2
-    term_values[e, 9] = acc2
-    term_values[e, 10] = a_rate
-    term_values[e, 11] = smooth1
-    term_values[e, 12] = smooth2
-    term_values[e, 13] = n_coll
-    term_values[e, 14] = lim
-    term_values[e, 15] = r_slip
-    term_values[e, 16] = r_clear
-    term_values[e, 17] = r_raibert
-    term_values[e, 18] = energy
-    term_values[e, 19] = hip2
-    term_values[e, 20] = r_ee
-    term_values[e, 21] = arm_smooth
-    term_values[e, 22] = r_guide
-    term_values[e, 23] = arm_qd2
-    term_values[e, 24] = arm_acc2
-    term_values[e, 25] = arm_energy
+    # --- combine: r = r_pos * exp(r_neg / sigma) per policy (the original's form), contributions w * v * dt
     pos0 = float(0.0)
     neg0 = float(0.0)
     pos1 = float(0.0)
@@ -452,12 +391,12 @@ def termination_kernel(
 ):
     """Flag envs to reset: fallen base, timeout, or any non-finite state (counted); zero their rewards if non-finite."""
     e = wp.tid()
-    finite = True
+    finite = bool(True)
     for c in range(coord_count):
         if not wp.isfinite(joint_q[e * coord_count + c]):
             finite = False
-    for d in range(dof_count):
-        if not wp.isfinite(joint_qd[e * dof_count + d]):
+    for k in range(dof_count):
+        if not wp.isfinite(joint_qd[e * dof_count + k]):
             finite = False
     if not (wp.isfinite(rew_loco[e]) and wp.isfinite(rew_arm[e])):
         finite = False
@@ -516,6 +455,8 @@ def reset_kernel(
     arm_actions: wp.array2d(dtype=wp.float32),
     last_arm_actions: wp.array2d(dtype=wp.float32),
     last_dof_vel: wp.array2d(dtype=wp.float32),
+    last_leg_target: wp.array2d(dtype=wp.float32),
+    last_last_leg_target: wp.array2d(dtype=wp.float32),
     last_contacts: wp.array2d(dtype=wp.int32),
     push_steps: wp.array(dtype=wp.int32),
     episode_sums: wp.array2d(dtype=wp.float32),
@@ -551,6 +492,8 @@ def reset_kernel(
         leg_actions[e, j] = 0.0
         last_leg_actions[e, j] = 0.0
         last_last_leg_actions[e, j] = 0.0
+        last_leg_target[e, j] = 0.0
+        last_last_leg_target[e, j] = 0.0
     for j in range(ARM_COUNT):
         joint_q[qb + arm_coord[j]] = default_arm_q[j]
     for j in range(2):
@@ -581,23 +524,27 @@ def advance_kernel(
     leg_actions: wp.array2d(dtype=wp.float32),
     last_leg_actions: wp.array2d(dtype=wp.float32),
     last_last_leg_actions: wp.array2d(dtype=wp.float32),
+    leg_target: wp.array2d(dtype=wp.float32),
+    last_leg_target: wp.array2d(dtype=wp.float32),
+    last_last_leg_target: wp.array2d(dtype=wp.float32),
     arm_actions: wp.array2d(dtype=wp.float32),
     last_arm_actions: wp.array2d(dtype=wp.float32),
     foot_contact: wp.array2d(dtype=wp.int32),
     last_contacts: wp.array2d(dtype=wp.int32),
     gait_phase: wp.array(dtype=wp.float32),
 ):
-    """Shift action histories, store contacts and advance the gait phase by dt * frequency (mod 1)."""
+    """Shift action/target histories, store contacts and advance the gait phase by dt * frequency (mod 1)."""
     e = wp.tid()
     for j in range(LEG_COUNT):
         last_last_leg_actions[e, j] = last_leg_actions[e, j]
         last_leg_actions[e, j] = leg_actions[e, j]
+        last_last_leg_target[e, j] = last_leg_target[e, j]
+        last_leg_target[e, j] = leg_target[e, j]
     for j in range(ARM_ACTION_COUNT):
         last_arm_actions[e, j] = arm_actions[e, j]
     for f in range(FOOT_COUNT):
         last_contacts[e, f] = foot_contact[e, f]
-    ph = gait_phase[e] + dt * gait_frequency
-    gait_phase[e] = ph - wp.floor(ph)
+    gait_phase[e] = kg.gait_advance(gait_phase[e], dt, gait_frequency)
 
 
 @wp.struct
@@ -697,8 +644,8 @@ def set_ee_target(
     ee_target_rpy: wp.array2d(dtype=wp.float32),
 ):
     """Store an EE target given spherical position (m, rad) and Z-Y-X Euler orientation (rad)."""
-    R = rm.euler_zyx_to_mat(roll, pitch, yaw)
-    abg = rm.included_angles(R)
+    R = km.euler_zyx_to_mat(roll, pitch, yaw)
+    abg = km.included_angles(R)
     ee_target[e, 0] = l
     ee_target[e, 1] = p
     ee_target[e, 2] = y
@@ -764,12 +711,11 @@ def observation_kernel(
     loco_obs[e, 28] = 0.25 * commands[e, 2]
     loco_obs[e, 29] = commands[e, 3]
     loco_obs[e, 30] = commands[e, 4]
-    standing = rm.is_standing(commands[e, 0], commands[e, 1], commands[e, 2])
+    phases = kg.foot_phases(gait_phase[e], kg.GAIT_THETA1, kg.GAIT_THETA2, kg.GAIT_THETA3)
+    standing = kg.is_standing(commands[e, 0], commands[e, 1], commands[e, 2], kg.STAND_CMD_NORM)
+    clock = kg.gait_clock(phases, standing, kg.STANCE_FRACTION)
     for f in range(FOOT_COUNT):
-        c = float(1.0)
-        if not standing:
-            c = wp.sin(2.0 * wp.pi * rm.foot_phase(gait_phase[e], f))
-        loco_obs[e, 31 + f] = c
+        loco_obs[e, 31 + f] = clock[f]
     for j in range(ARM_COUNT):
         arm_obs[e, j] = joint_q[qb + idx.arm_coord[j]] - default_arm_q[j]
         arm_obs[e, 6 + j] = 0.05 * joint_qd[db + idx.arm_dof[j]]

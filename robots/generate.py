@@ -281,7 +281,7 @@ def _link_inertial(link: dict[str, Any]) -> Inertial:
     return Inertial(float(link["mass"]), np.array(link["com_xyz"], float), inertia_matrix(link["inertia"]))
 
 
-def leg_armature(facts: dict[str, Any], robot: str) -> dict[str, float]:
+def leg_armature(facts: dict[str, Any]) -> dict[str, float]:
     """Reflected rotor inertia (kg*m^2) per leg part; see README for the source of each number."""
     ajd = facts["actuators_and_joint_dynamics"]
     if "rotor_and_gearing_mjlab" in ajd:  # Go1, Go2: rotor Ixx * gear^2 from mjlab
@@ -310,7 +310,7 @@ def _aux_pose_in_real_link(
     return parent, rot, pos
 
 
-def build_quadruped(facts: dict[str, Any], robot: str) -> tuple[Body, dict[str, Any]]:
+def build_quadruped(facts: dict[str, Any]) -> tuple[Body, dict[str, Any]]:
     """Trunk body tree (legs only) from the unitree_ros numbers, rotor/foot masses lumped; plus leg info."""
     links = facts["kinematic_tree"]["links"]
     root_name = links[0]["link"]  # 'trunk' (Go1, A1) or 'base' (Go2)
@@ -319,7 +319,7 @@ def build_quadruped(facts: dict[str, Any], robot: str) -> tuple[Body, dict[str, 
     aux_items = facts["auxiliary_fixed_links"]["items"]
     aux_by_name = {it["link"]: it for it in aux_items}
     geoms_by_link = facts["collision_simple"]["unitree_ros_urdf"]["geoms_by_link"]
-    armature = leg_armature(facts, robot)
+    armature = leg_armature(facts)
 
     # lump every auxiliary link with mass (rotors, feet, imu, head) into its nearest real link
     inertials = {lk["link"]: _link_inertial(lk) for lk in links}
@@ -694,7 +694,7 @@ def build_robot(name: str, facts: dict[str, dict[str, Any]]) -> tuple[str, dict[
     stem, mount_key = ROBOTS[name]
     qf = facts[stem]
     arx = facts["arx5"]
-    trunk, qinfo = build_quadruped(qf, stem)
+    trunk, qinfo = build_quadruped(qf)
     arm, ainfo = build_arm(arx)
     mount = arx["mount_on_quadruped"][mount_key]
     arm.pos = np.array(mount["origin_xyz"], float)

@@ -20,7 +20,8 @@ torch.set_num_threads(1)  # tiny nets: threading only adds overhead
 
 
 # --------------------------------------------------------------------------- helpers
-def gae_reference(rewards, values, dones, timeouts, last_values, gamma, lam):
+def gae_reference(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, timeouts: np.ndarray,
+                  last_values: np.ndarray, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
     """Plain numpy GAE with time-out bootstrapping r += gamma * V(s_t); arrays [T, N]."""
     T, N = rewards.shape
     r = rewards + gamma * values * timeouts
@@ -60,7 +61,7 @@ class PointMass:
         """Observation [N, 2] = (pos, target - pos)."""
         return torch.stack([self.pos, self.target - self.pos], dim=-1)
 
-    def step(self, actions: torch.Tensor):
+    def step(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Advance one step; returns obs, reward, done, timeout."""
         self.pos = self.pos + 0.1 * actions[:, 0].clamp(-1, 1)
         reward = -(self.target - self.pos).abs()
@@ -102,7 +103,8 @@ def fill_random(ppo: PPO, num_envs: int, num_steps: int, gen: torch.Generator) -
 
 
 # --------------------------------------------------------------------------- GAE
-def test_gae_matches_numpy_reference_with_dones_and_timeouts():
+def test_gae_matches_numpy_reference_with_dones_and_timeouts() -> None:
+    """GAE/returns equal a numpy loop, including terminations and bootstrapped time-outs."""
     T, N, gamma, lam = 7, 5, 0.99, 0.95
     rng = np.random.default_rng(0)
     rewards = rng.normal(size=(T, N))
@@ -130,7 +132,8 @@ def test_gae_matches_numpy_reference_with_dones_and_timeouts():
     assert st.rewards[5, 3, 0].item() == pytest.approx(rewards[5, 3], abs=1e-6)
 
 
-def test_minibatch_generator_is_reproducible_and_covers_batch():
+def test_minibatch_generator_is_reproducible_and_covers_batch() -> None:
+    """Same generator seed gives the same minibatches; each epoch is a permutation of the batch."""
     T, N = 4, 6
     st = RolloutStorage(N, T, 1, 1, 1, "cpu")
     for t in range(T):
@@ -147,8 +150,24 @@ def test_minibatch_generator_is_reproducible_and_covers_batch():
     assert not torch.equal(torch.cat(a[:3]), torch.arange(T * N, dtype=torch.float32))
 
 
+def test_storage_copies_obs_at_act_time() -> None:
+    """Obs tensors overwritten in place by the env after act do not corrupt the stored transition."""
+    torch.manual_seed(0)
+    ppo = PPO(ActorCritic(3, 3, 1, hidden=(8,)))
+    ppo.init_storage(4, 2)
+    obs = torch.randn(4, 3)
+    ref = obs.clone()
+    ppo.act(obs, obs)
+    obs.fill_(99.0)  # an env reusing its output buffer
+    ppo.process_env_step(torch.zeros(4), torch.zeros(4, dtype=torch.bool))
+    assert torch.equal(ppo.storage.actor_obs[0], ref) and torch.equal(ppo.storage.critic_obs[0], ref)
+    with pytest.raises(RuntimeError):
+        ppo.process_env_step(torch.zeros(4), torch.zeros(4, dtype=torch.bool))
+
+
 # --------------------------------------------------------------------------- normalizer
-def test_normalizer_matches_numpy_mean_var():
+def test_normalizer_matches_numpy_mean_var() -> None:
+    """Chunked parallel updates give numpy's mean/var; normalize, clip and state_dict round trip."""
     rng = np.random.default_rng(1)
     norm = EmpiricalNormalizer(3, eps=0.0, clip=1e9)
     chunks = [rng.normal(loc=[1.0, -2.0, 5.0], scale=[0.5, 3.0, 0.01], size=(n, 3)) for n in (1, 7, 200, 33)]
@@ -169,7 +188,8 @@ def test_normalizer_matches_numpy_mean_var():
 
 
 # --------------------------------------------------------------------------- adaptive lr
-def test_adaptive_lr_rule():
+def test_adaptive_lr_rule() -> None:
+    """The KL rule divides/multiplies by 1.5 at the 2x/0.5x thresholds and respects the bounds."""
     d = 0.01
     cases = [  # (lr, kl, expected)
         (1e-3, 0.03, 1e-3 / 1.5), (1e-3, 0.021, 1e-3 / 1.5), (1e-3, 0.02, 1e-3),
@@ -181,7 +201,8 @@ def test_adaptive_lr_rule():
         assert out.item() == pytest.approx(exp, rel=1e-5), (lr, kl)
 
 
-def test_gaussian_kl_closed_form():
+def test_gaussian_kl_closed_form() -> None:
+    """Closed-form diagonal Gaussian KL equals torch.distributions."""
     torch.manual_seed(0)
     mu0, mu1 = torch.randn(4, 3), torch.randn(4, 3)
     s0, s1 = torch.rand(4, 3) + 0.5, torch.rand(4, 3) + 0.5
@@ -190,7 +211,8 @@ def test_gaussian_kl_closed_form():
     assert gaussian_kl(mu0, s0, mu1, s1).item() == pytest.approx(ref.item(), rel=1e-5)
 
 
-def test_update_divides_lr_when_kl_large():
+def test_update_divides_lr_when_kl_large() -> None:
+    """A policy far from the rollout policy makes every minibatch divide the lr by 1.5."""
     torch.manual_seed(0)
     ac = ActorCritic(4, 5, 2, hidden=(16,), init_std=0.3)
     ppo = PPO(ac, lr=5e-4, epochs=2, mini_batches=2)
@@ -204,7 +226,8 @@ def test_update_divides_lr_when_kl_large():
 
 
 # --------------------------------------------------------------------------- models
-def test_actor_critic_shapes_logprob_and_tanh():
+def test_actor_critic_shapes_logprob_and_tanh() -> None:
+    """ActorCritic shapes, tanh on the last outputs, log-prob/entropy against torch.distributions."""
     torch.manual_seed(0)
     ac = ActorCritic(10, 14, 8, hidden=(32, 16), init_std=0.5, tanh_last=2)
     obs, cobs = torch.randn(6, 10) * 50, torch.randn(6, 14)
@@ -220,7 +243,8 @@ def test_actor_critic_shapes_logprob_and_tanh():
     torch.testing.assert_close(ac.act_inference(obs), mean)
 
 
-def test_unified_model_shapes_and_update():
+def test_unified_model_shapes_and_update() -> None:
+    """UnifiedActorCritic shapes, per-head log-probs, advantage mixing, and an update touching all parts."""
     torch.manual_seed(0)
     ac = UnifiedActorCritic(20, 24, hidden=(64, 32, 16))
     assert ac.num_actions == 18 and ac.num_heads == 2 and ac.num_values == 2
@@ -251,7 +275,8 @@ def test_unified_model_shapes_and_update():
 
 
 # --------------------------------------------------------------------------- learning
-def test_ppo_learns_point_mass_reaching():
+def test_ppo_learns_point_mass_reaching() -> None:
+    """PPO clearly improves the mean reward of the point-mass reaching task within 30 iterations."""
     torch.manual_seed(0)
     env = PointMass(64, seed=0)
     ac = ActorCritic(2, 2, 1, hidden=(32, 32), init_std=1.0)
@@ -277,7 +302,8 @@ def _make_ppo(seed: int) -> PPO:
     return ppo
 
 
-def test_state_dict_round_trip_gives_identical_next_update():
+def test_state_dict_round_trip_gives_identical_next_update() -> None:
+    """A fresh learner loaded from a checkpoint reproduces the next update bit for bit."""
     ppo = _make_ppo(0)
     env = PointMass(32, seed=0)
     for _ in range(2):
@@ -305,7 +331,8 @@ def test_state_dict_round_trip_gives_identical_next_update():
 
 
 # --------------------------------------------------------------------------- cooperative wrapper
-def test_cooperative_stage1_updates_only_loco():
+def test_cooperative_stage1_updates_only_loco() -> None:
+    """Stage 1 trains only the loco learner; activating the arm trains both."""
     torch.manual_seed(0)
     loco = PPO(ActorCritic(6, 7, 12, hidden=(16,)), epochs=1, mini_batches=2)
     arm = PPO(ActorCritic(5, 6, 8, hidden=(16,), init_std=0.1, tanh_last=2), epochs=1, mini_batches=2)
@@ -367,7 +394,8 @@ def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
         dist.destroy_process_group()
 
 
-def test_two_rank_gloo_update_keeps_parameters_identical():
+def test_two_rank_gloo_update_keeps_parameters_identical() -> None:
+    """Two gloo ranks with different init and data hold identical parameters after an update."""
     world = 2
     with tempfile.TemporaryDirectory() as d:
         mp.spawn(_ddp_worker, args=(world, _free_port(), d), nprocs=world, join=True)

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import warp as wp
 from scipy.spatial.transform import Rotation as Rot
 
@@ -326,3 +327,51 @@ def test_env_style_flat_arrays() -> None:
     f2 = ff.reshape(n_env, 4, 3)
     ref = -np.sum((1 - C) * (1 - np.exp(-np.sum(f2**2, 2) / 100.0)), 1) / 4
     np.testing.assert_allclose(o[:, 3], ref, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------------------
+# CUDA parity (skipped without a GPU)
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+def test_cuda_matches_cpu() -> None:
+    """Every batched math / gait / reward wrapper gives the same result on cuda:0 as on cpu."""
+    from duetwarp.kernels import gait as kg
+    from duetwarp.kernels import math as km
+
+    r = _rng(8)
+    n = 1000
+    q = _f32(Rot.random(n, random_state=1).as_quat())
+    q2 = _f32(Rot.random(n, random_state=2).as_quat())
+    v3, v3b = _f32(r.normal(size=(n, 3))), _f32(r.normal(size=(n, 3)))
+    f4, c4 = _f32(r.normal(size=(n, 4, 3)) * 10), _f32(r.uniform(size=(n, 4)))
+    a12, b12, v2 = _f32(r.normal(size=(n, 12))), _f32(r.normal(size=(n, 12))), _f32(r.normal(size=(n, 2)))
+    R, R2 = _f32(Rot.from_quat(q).as_matrix()), _f32(Rot.from_quat(q2).as_matrix())
+    cases = {
+        "yaw": lambda d: km.quat_yaw_batch(q, d),
+        "rpy": lambda d: km.quat_to_rpy_zyx_batch(q, d),
+        "heading": lambda d: km.quat_heading_batch(q, d),
+        "yaw_frame": lambda d: km.world_to_yaw_frame_batch(q, v3, d),
+        "euler": lambda d: km.euler_zyx_to_mat_batch(v3, d),
+        "6d": lambda d: km.sixd_to_mat_batch(np.concatenate([v3, v3b], 1), d),
+        "abg": lambda d: km.included_angles_batch(R, d),
+        "lpy": lambda d: km.lpy_from_point_batch(v3, d),
+        "ee_lpy": lambda d: km.ee_pose_in_yaw_frame_batch(v3, q, v3b, q2, 0.38, d)[0],
+        "ee_R": lambda d: km.ee_pose_in_yaw_frame_batch(v3, q, v3b, q2, 0.38, d)[1],
+        "geodesic": lambda d: km.quat_geodesic_batch(q, q2, d),
+        "theta": lambda d: km.axis_angle_error_batch(R, R2, (1, 0, 0), d),
+        "gait": lambda d: kg.gait_step(wp.array(c4[:, 0].copy(), dtype=float, device=d), v3, 0.02, device=d)[2],
+        "force": lambda d: rt.tracking_contacts_shaped_force_batch(f4, c4, 100.0, d),
+        "vel": lambda d: rt.tracking_contacts_shaped_vel_batch(f4, c4, 10.0, d),
+        "ori": lambda d: rt.orientation_control_batch(v3, v2, (0, 0, -1), d),
+        "smooth2": lambda d: rt.action_smoothness_2_batch(a12, b12, a12, b12, a12, d),
+        "limits": lambda d: rt.dof_pos_limits_batch(a12, -np.ones(12), np.ones(12), 0.9, d),
+        "contacts": lambda d: rt.foot_contacts_batch(f4, 1.0, d),
+        "clearance": lambda d: rt.feet_clearance_cmd_linear_batch(f4, c4, c4, 0.06, 0.02, d),
+        "raibert": lambda d: rt.raibert_heuristic_batch(f4, v3, q, c4, v2, device=d),
+        "ee_track": lambda d: rt.ee_tracking_batch(v3, v3b, v3, v3b * 2, 3.0, K_LPY, K_ABG, d),
+        "collision": lambda d: rt.collision_batch(f4, 0.1, [1, 0, 1, 1], d),
+    }
+    for name, fn in cases.items():
+        np.testing.assert_allclose(fn("cuda:0").numpy(), fn("cpu").numpy(), atol=1e-4, err_msg=name)

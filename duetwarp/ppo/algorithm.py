@@ -94,7 +94,7 @@ class PPO:
         self.beta = float(beta)
         self.normalize_advantages = bool(normalize_advantages)
         self.storage: RolloutStorage | None = None
-        self._pending: tuple[torch.Tensor, ...] | None = None
+        self._acted = False
         if dist_utils.is_distributed():
             dist_utils.broadcast_module(self.actor_critic, src=0)
         self._lr = torch.tensor(float(lr), dtype=torch.float32, device=self.device)
@@ -124,28 +124,28 @@ class PPO:
 
     @torch.no_grad()
     def act(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
-        """Sample actions [N, A] and remember the step's obs/value/log-prob for process_env_step."""
+        """Sample actions [N, A] and copy obs/actions/value/log-prob into the current storage slot."""
+        if self.storage is None:
+            raise RuntimeError("call init_storage before the rollout (or use act_inference)")
         actions, log_prob, mean, std = self.actor_critic.act(actor_obs)
         values = self.actor_critic.value(critic_obs)
-        self._pending = (actor_obs, critic_obs, actions, values, log_prob, mean, std)
+        self.storage.record_policy(actor_obs, critic_obs, actions, values, log_prob, mean, std)
+        self._acted = True
         return actions
 
     @torch.no_grad()
     def act_inference(self, actor_obs: torch.Tensor) -> torch.Tensor:
-        """Deterministic actions (no recording)."""
+        """Deterministic actions (nothing recorded)."""
         return self.actor_critic.act_inference(actor_obs)
 
     @torch.no_grad()
     def process_env_step(self, rewards: torch.Tensor, dones: torch.Tensor,
                          timeouts: torch.Tensor | None = None) -> None:
-        """Store the transition begun by `act` (dones: any episode end; timeouts: the truncated subset)."""
-        if self.storage is None:
-            raise RuntimeError("call init_storage before the rollout")
-        if self._pending is None:
+        """Complete the transition begun by `act` (dones: any episode end; timeouts: the truncated subset)."""
+        if self.storage is None or not self._acted:
             raise RuntimeError("process_env_step called without a preceding act")
-        a_obs, c_obs, actions, values, log_prob, mean, std = self._pending
-        self.storage.add(a_obs, c_obs, actions, rewards, dones, values, log_prob, mean, std, timeouts)
-        self._pending = None
+        self.storage.record_env(rewards, dones, timeouts)
+        self._acted = False
 
     @torch.no_grad()
     def compute_returns(self, last_critic_obs: torch.Tensor) -> None:

@@ -22,7 +22,10 @@ class MiniBatch(NamedTuple):
 
 
 class RolloutStorage:
-    """Fixed-size [num_steps, num_envs, ...] buffer filled by `add` one step at a time.
+    """Fixed-size [num_steps, num_envs, ...] buffer filled one step at a time.
+
+    Fill either with `add` (whole transition) or with `record_policy` at act time followed by
+    `record_env` after the env step (what PPO does).
 
     Conventions: `dones[t]` is True when the episode ended after step t for any reason (termination
     or time-out), `timeouts[t]` marks the subset that were truncations. On time-outs the reward is
@@ -73,11 +76,13 @@ class RolloutStorage:
         self.step = 0
 
     @torch.no_grad()
-    def add(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor, actions: torch.Tensor,
-            rewards: torch.Tensor, dones: torch.Tensor, values: torch.Tensor,
-            log_probs: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
-            timeouts: torch.Tensor | None = None) -> None:
-        """Write one transition for all envs into slot `step` (rewards/values [N] or [N, K]; log_probs [N] or [N, H])."""
+    def record_policy(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor, actions: torch.Tensor,
+                      values: torch.Tensor, log_probs: torch.Tensor, mean: torch.Tensor,
+                      std: torch.Tensor) -> None:
+        """First half of a step: copy the policy inputs/outputs into slot `step` (values [N] or [N, K]; log_probs [N] or [N, H]).
+
+        Copying at act time makes the buffer safe against envs that overwrite their obs tensors in place.
+        """
         if self.step >= self.num_steps:
             raise RuntimeError("rollout storage overflow: call clear() (PPO.update does) before adding")
         t, N = self.step, self.num_envs
@@ -87,14 +92,29 @@ class RolloutStorage:
         self.mean[t].copy_(mean)
         self.std[t].copy_(std)
         self.log_probs[t].copy_(log_probs.reshape(N, self.num_heads))
-        v = values.reshape(N, self.num_values)
-        self.values[t].copy_(v)
+        self.values[t].copy_(values.reshape(N, self.num_values))
+
+    @torch.no_grad()
+    def record_env(self, rewards: torch.Tensor, dones: torch.Tensor,
+                   timeouts: torch.Tensor | None = None) -> None:
+        """Second half of a step: rewards [N] or [N, K] (+ gamma*V(s_t) on time-outs), dones [N]; advances `step`."""
+        if self.step >= self.num_steps:
+            raise RuntimeError("rollout storage overflow: call clear() (PPO.update does) before adding")
+        t, N = self.step, self.num_envs
         r = self.rewards[t]
         r.copy_(rewards.reshape(N, self.num_values))
         if timeouts is not None:
-            r.add_(self.gamma * v * timeouts.reshape(N, 1).to(r.dtype))
+            r.add_(self.gamma * self.values[t] * timeouts.reshape(N, 1).to(r.dtype))
         self.dones[t].copy_(dones.reshape(N, 1))
         self.step += 1
+
+    def add(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor, actions: torch.Tensor,
+            rewards: torch.Tensor, dones: torch.Tensor, values: torch.Tensor,
+            log_probs: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
+            timeouts: torch.Tensor | None = None) -> None:
+        """Write one whole transition for all envs into slot `step` (record_policy then record_env)."""
+        self.record_policy(actor_obs, critic_obs, actions, values, log_probs, mean, std)
+        self.record_env(rewards, dones, timeouts)
 
     @torch.no_grad()
     def compute_returns(self, last_values: torch.Tensor) -> None:
