@@ -123,6 +123,7 @@ class DuetEnv:
         self.dones = z(n)
         self.time_outs = z(n)
         self.reset_env = z(n, dtype=i32)
+        self.force_reset = z(n, dtype=i32)
         self.world_mask = z(n + 1, dtype=wp.bool)
         self.art_mask = z(n, dtype=wp.bool)
         self.loco_obs = z(n, K.LOCO_OBS)
@@ -335,7 +336,7 @@ class DuetEnv:
             self.leg_target, self.last_leg_target, self.last_last_leg_target, self.arm_actions, self.last_arm_actions, self.foot_contact, self.last_contacts, self.gait_phase])
         wp.launch(K.termination_kernel, dim=n, inputs=[
             lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, self.rew_loco, self.rew_arm,
-            cfg.terminal_height, self.max_episode_steps, self.episode_step, self.dones, self.time_outs,
+            cfg.terminal_height, self.max_episode_steps, self.episode_step, self.force_reset, self.dones, self.time_outs,
             self.reset_env, self.world_mask, self.art_mask, self.nan_count])
         self._masked_reset()
         self._commands_and_obs()
@@ -447,11 +448,59 @@ class DuetEnv:
             self.freeze_commands.assign(np.array([1 if freeze else 0], np.int32))
             self._observe(self.sim.state_0)
 
+    def request_reset(self, mask: np.ndarray) -> None:
+        """Reset the envs where mask (N,) is true at the end of the next step (dones = 1, not a timeout)."""
+        with wp.ScopedDevice(self.device):
+            self.force_reset.assign(np.asarray(mask, dtype=bool).astype(np.int32))
+
     def set_push(self, force: np.ndarray, duration_s: float) -> None:
         """Apply a world-frame force (N, 3) [N] on each base COM for duration_s seconds."""
         with wp.ScopedDevice(self.device):
             self.push_force.assign(np.asarray(force, np.float32).reshape(self.num_envs, 3))
             self.push_steps.fill_(int(round(duration_s / self.dt)))
+
+    # ------------------------------------------------------------------ exact save / restore
+    _MJW_CARRIED = ("qacc_warmstart", "qacc", "act", "ctrl", "qfrc_applied", "xfrc_applied", "time")
+    _MODEL_RANDOMIZED = ("shape_material_mu", "body_mass", "body_inertia", "body_inv_mass", "body_inv_inertia",
+                         "joint_target_ke", "joint_target_kd")
+
+    def _state_arrays(self) -> dict[str, wp.array]:
+        """Every Warp array that carries env state between steps, by a stable name."""
+        out = {f"env.{k}": v for k, v in vars(self).items() if isinstance(v, wp.array)}
+        sim = self.sim
+        for sname, st in (("state_0", sim.state_0), ("state_1", sim.state_1)):
+            for k in ("joint_q", "joint_qd", "body_q", "body_qd"):
+                out[f"{sname}.{k}"] = getattr(st, k)
+        for k in ("joint_target_q", "joint_f"):
+            out[f"control.{k}"] = getattr(sim.control, k)
+        for k in self._MJW_CARRIED:
+            arr = getattr(sim.solver.mjw_data, k, None)
+            if isinstance(arr, wp.array):
+                out[f"mjw.{k}"] = arr
+        for k in self._MODEL_RANDOMIZED:
+            out[f"model.{k}"] = getattr(sim.model, k)
+        return out
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Host copy of the complete env state (for exact checkpoint/resume)."""
+        return {k: v.numpy().copy() for k, v in self._state_arrays().items()}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore a state saved by get_state on an env of the same robot and size (in place, graph-safe)."""
+        arrays = self._state_arrays()
+        missing = sorted(set(arrays) - set(state))
+        if missing:
+            raise ValueError(f"env state is missing {len(missing)} arrays (e.g. {missing[0]}); saved by another version?")
+        for k, arr in arrays.items():
+            v = np.asarray(state[k])
+            if tuple(v.shape) != tuple(arr.numpy().shape):
+                raise ValueError(f"env state '{k}' has shape {v.shape}, expected {arr.shape} "
+                                 f"(checkpoint from another robot or env count?)")
+            arr.assign(v)
+        flags = newton.ModelFlags
+        self.sim.solver.notify_model_changed(
+            flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES)
+        self.stage = int(self.stage_arr.numpy()[0])
 
     # ------------------------------------------------------------------ torch + logging
     def torch(self) -> EnvTorchViews:

@@ -91,10 +91,10 @@ class EnvConfig:
     """Raibert nominal stance length s_x [m]."""
     stance_width: float = 0.30
     """Raibert nominal stance width s_y [m]."""
-    terminal_height: float = 0.25
-    """Terminate when the trunk origin is lower than this above the ground [m]. The original uses 0.28 m,
-    but our Go1 + ARX5 already sags to ~0.277 m under Kp 35 at zero action, so 0.28 would end almost every
-    early episode; 0.25 leaves room below the evaluation's 0.26 m survival threshold."""
+    terminal_height: float = 0.20
+    """Terminate when the trunk origin is lower than this above the ground [m] (knees near the ground).
+    The original uses 0.28 m, but our Go1 + ARX5 sags to ~0.277 m under Kp 35 at zero action and dips
+    below 0.25 m while settling from a randomized reset, so 0.28 ends almost every early episode."""
     reward_sigma_neg: float = 0.02
     """Negative-part scale of the original's combined reward r = r_pos * exp(r_neg / sigma)."""
     obs_clip: float = 100.0
@@ -103,8 +103,10 @@ class EnvConfig:
     """Reset leg joints to default * U(range) (multiplicative, as the original)."""
     init_base_vel: float = 0.5
     """Reset base linear/angular velocity components uniformly in +-init_base_vel [m/s, rad/s]."""
-    friction_range: tuple[float, float] = (0.1, 3.0)
-    """Per-world friction coefficient sampled at start [-]."""
+    friction_range: tuple[float, float] = (0.5, 2.0)
+    """Per-world friction coefficient of the robot's shapes sampled at start [-] (the ground is set to the
+    range's low end; MuJoCo takes the max of a pair). The original samples U(0.1, 3.0) per body against a
+    ground of 1.0 with PhysX's *average* combine, i.e. an effective pair friction in (0.55, 2.0)."""
     added_mass_range: tuple[float, float] = (-1.0, 2.0)
     """Per-world mass added to the trunk at start [kg]."""
     motor_strength_range: tuple[float, float] = (0.9, 1.1)

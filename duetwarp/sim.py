@@ -36,7 +36,7 @@ class SimConfig:
     """Contacts per world reserved by MJWarp (the total budget is nconmax x world count)."""
     iterations: int = 20
     """Newton-solver iterations cap (the solver exits early once every world converged)."""
-    ls_iterations: int = 10
+    ls_iterations: int = 20
     """Line-search iterations cap."""
     cone: str = "pyramidal"
     """Friction cone: 'pyramidal' (cheaper) or 'elliptic'."""

@@ -382,6 +382,7 @@ def termination_kernel(
     terminal_height: float,
     max_episode_steps: int,
     episode_step: wp.array(dtype=wp.int32),
+    force_reset: wp.array(dtype=wp.int32),  # (N,) 1 = reset this env at this step (cleared here)
     dones: wp.array(dtype=wp.float32),  # (N,) out 1.0 if the episode ended this step
     time_outs: wp.array(dtype=wp.float32),  # (N,) out 1.0 if it ended by timeout only
     reset_env: wp.array(dtype=wp.int32),  # (N,) out
@@ -404,7 +405,9 @@ def termination_kernel(
     episode_step[e] = step
     fell = base_state[e, 2] < terminal_height
     timeout = step >= max_episode_steps
-    done = fell or timeout or (not finite)
+    forced = force_reset[e] == 1
+    force_reset[e] = 0
+    done = fell or timeout or (not finite) or forced
     if not finite:
         wp.atomic_add(nan_count, 0, 1)
         rew_loco[e] = 0.0
@@ -415,7 +418,7 @@ def termination_kernel(
     if done:
         d = 1.0
         r = 1
-        if timeout and finite and (not fell):
+        if timeout and finite and (not fell) and (not forced):
             t = 1.0
     dones[e] = d
     time_outs[e] = t

@@ -46,9 +46,12 @@ EE_POINT_OFFSET = wp.constant(0.1)
 
 def as_warp(x: Any, dtype: Any, device: str = "cpu") -> wp.array:
     """Return ``x`` (wp.array, torch tensor, numpy array or nested list) as a Warp array of ``dtype`` on ``device``."""
+    if dtype is float:
+        dtype = wp.float32
     if isinstance(x, wp.array):
         return x if x.device == wp.get_device(device) else x.to(device)
     if type(x).__module__.startswith("torch"):
+        wp.init()
         a = wp.from_torch(x.contiguous().float(), dtype=dtype)
         return a if a.device == wp.get_device(device) else a.to(device)
     return wp.array(np.ascontiguousarray(np.asarray(x, dtype=np.float32)), dtype=dtype, device=device)
@@ -245,7 +248,12 @@ def axis_angle_error(R1: wp.mat33, R2: wp.mat33, u: wp.vec3) -> float:
 
 @wp.func
 def ee_axis_angle_error(q1: wp.quat, q2: wp.quat) -> float:
-    """theta (rad, [0, pi]) between the EE x axes (link6 x = gripper pointing direction, along which the EE point lies) of q1, q2."""
+    """theta (rad, [0, pi]) between the x axes of EE quaternions q1, q2 (xyzw, world or any common frame).
+
+    Choice of u = EE x axis: link6 x is the gripper's pointing (approach) direction, the axis along
+    which the EE point sits 0.1 m ahead of link6, so theta measures how far the gripper points away
+    from the target direction.  theta ignores rotation about that axis; zeta (quat_geodesic) covers it.
+    """
     a = wp.quat_rotate(q1, wp.vec3(1.0, 0.0, 0.0))
     b = wp.quat_rotate(q2, wp.vec3(1.0, 0.0, 0.0))
     return wp.atan2(wp.length(wp.cross(a, b)), wp.dot(a, b))

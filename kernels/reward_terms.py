@@ -25,6 +25,9 @@ Choices where the paper and the original code differ (the paper wins):
   radius).  The original uses 0.04 * swing_phase + 0.02 (peak foot-centre height 0.06 m).
 * EE tracking r_chi: angle differences (p, y, alpha, beta, gamma) are wrapped to [-pi, pi]; the
   original does not wrap.
+* Arm smoothness r_smooth = |a_{t-1} - a_t|^2 takes the arm-action slice as (start, n): the paper
+  does not say whether the 6 joint actions, the 2 guidance actions or all 8 (the original's -0.1
+  terms are arm_action_rate over the 6 joints and arm_control_smoothness_1 over the 2 guidance).
 * Guidance r_guide = |pitch - a_p| + |roll - a_r| (paper, weight -10 in stage 2); the original has no
   such term and instead uses orientation_control (weight -10) with the guidance as the command.
 """
@@ -34,7 +37,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from duetwarp.kernels.math import as_warp, launch_map, world_to_yaw_frame
+from duetwarp.kernels.math import as_warp, launch_map, quat_yaw
 
 wp.set_module_options({"enable_backward": False})
 
@@ -401,8 +404,12 @@ def r_raibert_heuristic(
     half_l = 0.5 * stance_length
     half_w = 0.5 * stance_width
     scale = 0.5 / freq
+    yaw = quat_yaw(base_quat)
+    c = wp.cos(yaw)
+    sn = wp.sin(yaw)
     for k in range(4):
-        rel = world_to_yaw_frame(base_quat, foot_pos[start + k] - base_pos)
+        d = foot_pos[start + k] - base_pos
+        rel = wp.vec2(c * d[0] + sn * d[1], -sn * d[0] + c * d[1])  # world_to_yaw_frame, xy only
         ph = raibert_offset_phase(foot_phase[k])
         x_nom = half_l
         y_sign = -1.0
@@ -448,7 +455,16 @@ def ee_ori_error_weighted(abg: wp.vec3, abg_cmd: wp.vec3, k_abg: wp.vec3) -> flo
 def r_ee_tracking(
     lpy: wp.vec3, lpy_cmd: wp.vec3, abg: wp.vec3, abg_cmd: wp.vec3, w: float, k_lpy: wp.vec3, k_abg: wp.vec3
 ) -> float:
-    """Paper r_chi = exp(-w Delta(l, p, y)) exp(-Delta(alpha, beta, gamma)) in (0, 1]; 1 at perfect tracking (angles wrapped)."""
+    """Paper r_chi = exp(-w Delta(l, p, y)) exp(-Delta(alpha, beta, gamma)) in (0, 1]; 1 at perfect tracking (angles wrapped).
+
+    lpy / lpy_cmd: (l m, p rad, y rad) in the yaw-only frame; abg / abg_cmd: included angles (rad) of
+    the EE rotation in that frame; k_u = 1 / sampling range of u.  Original: w = 3 (orientation weight
+    1), ranges l 0.47 m, p 0.9 pi, y pi.  Note on pairing k with the included angles: the paper's
+    alpha = atan2(r21, r11) is the yaw-like angle, beta roll-like, gamma pitch-like, so the matching
+    ranges are (yaw 5 pi / 6, roll 0.9 pi, pitch 2 pi / 3) -> k_abg = (1.2 / pi, 1.11 / pi, 1.5 / pi).
+    (The paper's table lists alpha +-0.45 pi, beta +-0.33 pi, gamma +-0.42 pi, i.e. the original's
+    roll/pitch/yaw order; the original's own abg are (roll-like, pitch-like, yaw-like).)
+    """
     return wp.exp(-w * ee_pos_error_weighted(lpy, lpy_cmd, k_lpy) - ee_ori_error_weighted(abg, abg_cmd, k_abg))
 
 

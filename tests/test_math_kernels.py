@@ -304,3 +304,12 @@ def test_stance_fraction_warp(stance: float) -> None:
     phi = np.array([stance - 0.15, stance + 0.15], dtype=np.float32)
     out = kg.smoothed_contact_batch(phi, 0.07, stance, DEV).numpy()
     assert out[0] > 0.95 and out[1] < 0.05
+
+
+def test_wrappers_accept_torch_tensors() -> None:
+    """Batched wrappers take torch CPU tensors (zero-copy via wp.from_torch) as well as numpy arrays."""
+    torch = pytest.importorskip("torch")
+    r = _rand_rot(8, 16)
+    q = torch.tensor(r.as_quat(), dtype=torch.float32)
+    yaw = wp.to_torch(km.quat_yaw_batch(q, DEV)).numpy()
+    np.testing.assert_allclose(_wrap(yaw - r.as_euler("ZYX")[:, 0]), 0.0, atol=1e-4)

@@ -1,0 +1,399 @@
+"""Training runner: rollout of the two cooperative policies (or the unified one) in DuetEnv, the two-stage
+schedule, logging, atomic checkpoints and exact resume; optional torch.distributed (one env per rank)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import random
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from duetwarp.config import TrainConfig, check_variant
+from duetwarp.env import DuetEnv
+from duetwarp.env_config import EnvConfig
+from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT, layout_as_dict
+from duetwarp.ppo import distributed as dist_utils
+from duetwarp.ppo.algorithm import PPO, CooperativePPO
+from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
+from duetwarp.rewards import blended_weights, stage_weights
+from duetwarp.robot_spec import get_robot
+from duetwarp.sim import resolve_device
+
+CHECKPOINT_FORMAT = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, corrupt, or belongs to another robot/variant/size (one-line message)."""
+
+
+def save_checkpoint_atomic(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
+    """torch.save to a temp file in the same folder, fsync, then os.replace (never a partial file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        torch.save(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a checkpoint on the CPU; missing or unreadable files raise CheckpointError with one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # corrupt/truncated file or not a torch file
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a duetwarp checkpoint ({type(exc).__name__})") from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT or "policies" not in ck:
+        raise CheckpointError(f"checkpoint {path} is not a duetwarp checkpoint (format {CHECKPOINT_FORMAT})")
+    return ck
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 of a file (checkpoint identity in evaluation reports)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None = None):
+    """Create the learner for a variant: CooperativePPO (loco + arm) or a unified two-head PPO."""
+    cfg = cfg or TrainConfig(variant=variant)
+    kw = dict(lr=cfg.lr, clip=cfg.clip, entropy_coef=cfg.entropy_coef, epochs=cfg.epochs,
+              mini_batches=cfg.mini_batches, gamma=cfg.gamma, lam=cfg.lam, max_grad_norm=cfg.max_grad_norm,
+              desired_kl=cfg.desired_kl, seed=cfg.seed)
+    P = DuetEnv.PRIV_OBS_DIM
+    if variant in ("roboduet", "cooperated"):
+        loco = ActorCritic(DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + P, DuetEnv.LEG_ACTION_DIM,
+                           init_std=1.0, normalize_obs=cfg.normalize_obs).to(device)
+        arm = ActorCritic(DuetEnv.ARM_OBS_DIM, DuetEnv.ARM_OBS_DIM + P, DuetEnv.ARM_ACTION_DIM,
+                          init_std=0.1, tanh_last=2, normalize_obs=cfg.normalize_obs).to(device)
+        return CooperativePPO(PPO(loco, **kw), PPO(arm, **{**kw, "seed": cfg.seed + 7}),
+                              loco_active=True, arm_active=False)
+    obs = DuetEnv.LOCO_OBS_DIM + DuetEnv.ARM_OBS_DIM
+    model = UnifiedActorCritic(obs, obs + P, num_leg_actions=12, num_arm_actions=6,
+                               normalize_obs=cfg.normalize_obs).to(device)
+    return PPO(model, **kw)
+
+
+def policy_meta(robot: str, variant: str) -> dict[str, Any]:
+    """Observation/action layout of the policies (saved with every checkpoint and export)."""
+    return {
+        "robot": robot,
+        "variant": variant,
+        "loco_obs": layout_as_dict(LOCO_OBS_LAYOUT),
+        "arm_obs": layout_as_dict(ARM_OBS_LAYOUT),
+        "priv_obs": layout_as_dict(PRIV_OBS_LAYOUT),
+        "loco_obs_dim": DuetEnv.LOCO_OBS_DIM,
+        "arm_obs_dim": DuetEnv.ARM_OBS_DIM,
+        "priv_obs_dim": DuetEnv.PRIV_OBS_DIM,
+        "leg_action_dim": DuetEnv.LEG_ACTION_DIM,
+        "arm_action_dim": DuetEnv.ARM_ACTION_DIM,
+    }
+
+
+class Runner:
+    """Owns the env and the learner(s); ``learn()`` runs the two-stage schedule."""
+
+    def __init__(self, cfg: TrainConfig, *, env_cfg: EnvConfig | None = None, quiet: bool = False) -> None:
+        """Validate the config, pick the device, build env and policies, and resume if asked."""
+        cfg.validate()
+        check_variant(cfg.variant)
+        get_robot(cfg.robot)  # clean error for an unknown robot before anything heavy
+        self.cfg = cfg
+        self.quiet = quiet
+        self.dist = dist_utils.init_distributed(device=None if cfg.device == "auto" else cfg.device)
+        self.rank, self.world = dist_utils.rank(), dist_utils.world_size()
+        device = resolve_device(None if cfg.device == "auto" else cfg.device)
+        if device.startswith("cuda") and self.world > 1:
+            device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+        self.device = device
+        self.torch_device = torch.device(device)
+        if cfg.num_envs is None:
+            cfg.num_envs = 4096 if device.startswith("cuda") else 64
+            if device == "cpu" and self.rank == 0 and not quiet:
+                print("warning: no CUDA device; training on the CPU with 64 envs (slow, for trying things out)",
+                      file=sys.stderr)
+        seed = cfg.seed + 1000 * self.rank
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+        ecfg = env_cfg or EnvConfig()
+        ecfg = dataclasses.replace(ecfg, seed=seed, randomize=cfg.randomize)
+        self.env_cfg = ecfg
+        self.iteration = 0
+        self.stage = 1 if cfg.two_stage else 2
+        self.env = DuetEnv(cfg.robot, cfg.num_envs, device=device, cfg=ecfg, stage=self.stage)
+        self.views = self.env.torch()
+        self.alg = build_policies(cfg.variant, self.torch_device, cfg)
+        self.cooperative = cfg.cooperative
+        self._alloc_buffers()
+        self.alg_init_storage()
+        if self.stage == 2:
+            self._enter_stage2(blend_done=True)
+        self.run_dir = Path(cfg.run_dir) if cfg.run_dir else Path("runs") / (
+            f"{cfg.robot}_{cfg.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
+        self.writer = None
+        if cfg.resume:
+            self.load(cfg.resume)
+        self._interrupted = False
+
+    # ------------------------------------------------------------------ buffers
+    def _alloc_buffers(self) -> None:
+        """Preallocated critic-input buffers (actor obs ++ privileged obs) and the unified obs buffer."""
+        n, dev = self.cfg.num_envs, self.torch_device
+        P = DuetEnv.PRIV_OBS_DIM
+        self.loco_critic_obs = torch.zeros(n, DuetEnv.LOCO_OBS_DIM + P, device=dev)
+        self.arm_critic_obs = torch.zeros(n, DuetEnv.ARM_OBS_DIM + P, device=dev)
+        U = DuetEnv.LOCO_OBS_DIM + DuetEnv.ARM_OBS_DIM
+        self.unified_obs = torch.zeros(n, U, device=dev)
+        self.unified_critic_obs = torch.zeros(n, U + P, device=dev)
+        self.unified_rewards = torch.zeros(n, 2, device=dev)
+
+    def alg_init_storage(self) -> None:
+        """Allocate the rollout storages."""
+        self.alg.init_storage(self.cfg.num_envs, self.cfg.steps_per_env)
+
+    def _fill_obs(self) -> None:
+        """Copy the env's zero-copy obs views into the critic (and unified) input buffers."""
+        v = self.views
+        L, A = DuetEnv.LOCO_OBS_DIM, DuetEnv.ARM_OBS_DIM
+        if self.cooperative:
+            self.loco_critic_obs[:, :L].copy_(v.loco_obs)
+            self.loco_critic_obs[:, L:].copy_(v.priv_obs)
+            self.arm_critic_obs[:, :A].copy_(v.arm_obs)
+            self.arm_critic_obs[:, A:].copy_(v.priv_obs)
+        else:
+            self.unified_obs[:, :L].copy_(v.loco_obs)
+            self.unified_obs[:, L:].copy_(v.arm_obs)
+            self.unified_critic_obs[:, : L + A].copy_(self.unified_obs)
+            self.unified_critic_obs[:, L + A:].copy_(v.priv_obs)
+
+    # ------------------------------------------------------------------ stages
+    def _enter_stage2(self, *, blend_done: bool = False) -> None:
+        """Switch env and learner to stage 2 (arm active, guidance wired, stage-2 reward weights)."""
+        self.stage = 2
+        self.env.set_stage(2)
+        if self.cfg.blend_iterations > 0 and not blend_done:
+            self.env.set_reward_weights(blended_weights(0.0))
+        if self.cooperative:
+            self.alg.set_active(loco=True, arm=True)
+        else:
+            self.alg.beta = 0.5
+
+    def _update_schedule(self) -> None:
+        """Apply the stage switch and the optional reward blend for the current iteration."""
+        it, cfg = self.iteration, self.cfg
+        if self.stage == 1 and it >= cfg.switch_iteration:
+            self._enter_stage2()
+        if self.stage == 2 and cfg.blend_iterations > 0 and cfg.two_stage:
+            k = it - cfg.switch_iteration
+            if 0 <= k <= cfg.blend_iterations:
+                self.env.set_reward_weights(blended_weights(k / cfg.blend_iterations))
+
+    # ------------------------------------------------------------------ rollout + update
+    def collect(self) -> None:
+        """One rollout of steps_per_env steps for every env, recorded into the storages."""
+        v = self.views
+        with torch.no_grad():
+            for _ in range(self.cfg.steps_per_env):
+                self._fill_obs()
+                if self.cooperative:
+                    if self.stage == 2:
+                        v.arm_actions.copy_(self.alg.act_arm(v.arm_obs, self.arm_critic_obs))
+                    v.leg_actions.copy_(self.alg.act_loco(v.loco_obs, self.loco_critic_obs))
+                else:
+                    a = self.alg.act(self.unified_obs, self.unified_critic_obs)
+                    v.leg_actions.copy_(a[:, :12])
+                    v.arm_actions[:, :6].copy_(a[:, 12:])
+                    v.arm_actions[:, 6:].zero_()
+                self.env.step()
+                if self.cooperative:
+                    self.alg.process_env_step(v.rew_loco, v.rew_arm if self.stage == 2 else None, v.dones,
+                                              v.time_outs)
+                else:
+                    self.unified_rewards[:, 0].copy_(v.rew_loco)
+                    self.unified_rewards[:, 1].copy_(v.rew_arm)
+                    self.alg.process_env_step(self.unified_rewards, v.dones, v.time_outs)
+            self._fill_obs()
+            if self.cooperative:
+                self.alg.compute_returns(self.loco_critic_obs, self.arm_critic_obs if self.stage == 2 else None)
+            else:
+                self.alg.compute_returns(self.unified_critic_obs)
+
+    def iterate(self) -> dict[str, float]:
+        """Collect + update once; returns logging stats (host sync here only)."""
+        self._update_schedule()
+        sync = torch.cuda.synchronize if self.torch_device.type == "cuda" else (lambda: None)
+        t0 = time.perf_counter()
+        self.collect()
+        sync()
+        t1 = time.perf_counter()
+        stats = self.alg.update()
+        sync()
+        t2 = time.perf_counter()
+        mean_rew = self._mean_rewards()
+        self.iteration += 1
+        samples = self.cfg.num_envs * self.cfg.steps_per_env * self.world
+        stats.update({
+            "iteration": self.iteration, "stage": self.stage,
+            "collect_s": t1 - t0, "learn_s": t2 - t1,
+            "env_steps_per_s": samples / max(t2 - t0, 1e-9),
+            **mean_rew,
+        })
+        stats.update(self.env.pop_episode_stats())
+        return stats
+
+    def _mean_rewards(self) -> dict[str, float]:
+        """Mean per-step reward of each stream over the last rollout (from the storages)."""
+        out = {}
+        if self.cooperative:
+            out["loco_reward"] = float(self.alg.loco.storage.rewards.mean())
+            if self.stage == 2:
+                out["arm_reward"] = float(self.alg.arm.storage.rewards.mean())
+        else:
+            r = self.alg.storage.rewards
+            out["loco_reward"] = float(r[..., 0].mean())
+            out["arm_reward"] = float(r[..., 1].mean())
+        return out
+
+    # ------------------------------------------------------------------ checkpoints
+    def checkpoint_payload(self) -> dict[str, Any]:
+        """Everything needed to continue exactly: policies, optimizers, normalizers, env state, RNG states."""
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "robot": self.cfg.robot,
+            "variant": self.cfg.variant,
+            "num_envs": self.cfg.num_envs,
+            "world_size": self.world,
+            "iteration": self.iteration,
+            "stage": self.stage,
+            "config": dataclasses.asdict(self.cfg),
+            "meta": policy_meta(self.cfg.robot, self.cfg.variant),
+            "policies": self.alg.state_dict(),
+            "env_state": self.env.get_state(),
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None},
+        }
+
+    def save(self, path: str | os.PathLike | None = None) -> Path | None:
+        """Write an atomic checkpoint (rank 0 only); returns its path."""
+        if self.rank != 0:
+            return None
+        path = Path(path) if path else self.run_dir / "checkpoints" / f"model_{self.iteration:06d}.pt"
+        payload = self.checkpoint_payload()
+        save_checkpoint_atomic(path, payload)
+        if path.name != "latest.pt":
+            save_checkpoint_atomic(path.parent / "latest.pt", payload)
+        return path
+
+    def load(self, path: str | os.PathLike) -> None:
+        """Resume from a checkpoint of the same robot, variant and env count (else CheckpointError)."""
+        ck = load_checkpoint(path)
+        for key in ("robot", "variant"):
+            if ck[key] != getattr(self.cfg, key):
+                raise CheckpointError(f"checkpoint {path} is for {key} '{ck[key]}', "
+                                      f"but this run uses '{getattr(self.cfg, key)}'")
+        if ck["num_envs"] != self.cfg.num_envs:
+            raise CheckpointError(f"checkpoint {path} was trained with {ck['num_envs']} envs; "
+                                  f"pass --num-envs {ck['num_envs']} to resume it exactly")
+        self.iteration = int(ck["iteration"])
+        if int(ck["stage"]) == 2 and self.stage == 1:
+            self._enter_stage2(blend_done=True)
+        self.alg.load_state_dict(ck["policies"])
+        if ck.get("world_size", 1) == self.world:
+            self.env.set_state(ck["env_state"])
+        rng = ck["rng"]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(rng["numpy"])
+        random.setstate(rng["python"])
+        if rng.get("cuda") is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda"])
+        if ck.get("config", {}).get("run_dir") and not self.cfg.run_dir:
+            self.run_dir = Path(ck["config"]["run_dir"])
+
+    # ------------------------------------------------------------------ main loop
+    def _log(self, stats: dict[str, float]) -> None:
+        """Console line + TensorBoard scalars (rank 0)."""
+        if self.rank != 0:
+            return
+        if self.writer is not None:
+            for k, val in stats.items():
+                if isinstance(val, (int, float)):
+                    self.writer.add_scalar(k if "/" in k else f"train/{k}", val, self.iteration)
+        if not self.quiet and (self.iteration % self.cfg.log_interval == 0 or self.iteration == 1):
+            total = self.cfg.total_iterations
+            line = (f"it {self.iteration:6d}/{total} | stage {self.stage} | "
+                    f"{stats['env_steps_per_s']:9.0f} steps/s | collect {stats['collect_s']:.2f}s "
+                    f"learn {stats['learn_s']:.2f}s | loco r {stats.get('loco_reward', 0):+.4f}")
+            if "arm_reward" in stats:
+                line += f" arm r {stats['arm_reward']:+.4f}"
+            if "episode_length_s" in stats:
+                line += f" | ep {stats['episode_length_s']:.1f}s"
+            for k in ("rew_tracking_lin_vel", "rew_ee_tracking"):
+                if k in stats:
+                    line += f" {k[4:]} {stats[k]:.3f}"
+            line += f" | nan {int(stats.get('nan_resets', 0))}"
+            print(line, flush=True)
+
+    def learn(self) -> Path | None:
+        """Train until total_iterations; checkpoint every save_interval, at the end and on Ctrl-C / SIGTERM."""
+        cfg = self.cfg
+        if self.rank == 0:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            (self.run_dir / "config.json").write_text(json.dumps(
+                {"train": dataclasses.asdict(cfg), "env": _jsonable(dataclasses.asdict(self.env_cfg)),
+                 "meta": policy_meta(cfg.robot, cfg.variant), "device": self.device, "world_size": self.world},
+                indent=1))
+            if cfg.tensorboard:
+                try:
+                    from torch.utils.tensorboard import SummaryWriter
+
+                    self.writer = SummaryWriter(str(self.run_dir / "tb"))
+                except ImportError:  # tensorboard not installed: console only
+                    self.writer = None
+        old = signal.getsignal(signal.SIGTERM)
+        signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        last = None
+        try:
+            while self.iteration < cfg.total_iterations:
+                stats = self.iterate()
+                self._log(stats)
+                if self.iteration % cfg.save_interval == 0:
+                    last = self.save()
+        except KeyboardInterrupt:
+            last = self.save()
+            if self.rank == 0 and not self.quiet:
+                print(f"interrupted: checkpoint written to {last}", file=sys.stderr)
+            raise
+        finally:
+            signal.signal(signal.SIGTERM, old)
+            if self.writer is not None:
+                self.writer.flush()
+        if self.iteration % cfg.save_interval != 0 or last is None:
+            last = self.save()
+        return last
+
+
+def _jsonable(x: Any) -> Any:
+    """Tuples to lists recursively for JSON."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
