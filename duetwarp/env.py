@@ -397,7 +397,7 @@ class DuetEnv:
             self.art_mask.fill_(True)
             self._masked_reset()
             # state quantities for the first observation (no physics step yet)
-            self._refresh_state()
+            self.refresh_state()
             self._commands_and_obs()
             self.reset_env.zero_()
             self.world_mask.zero_()
@@ -424,7 +424,7 @@ class DuetEnv:
             self.base_state, self.ee_state, self.foot_contact, self.collision_flag, self.term_values,
             sums, rew_loco, rew_arm])
 
-    def _refresh_state(self) -> None:
+    def refresh_state(self) -> None:
         """Recompute base/EE state buffers from the current (reset) state without rewarding anything."""
         n = self.num_envs
         self._launch_post(wp.zeros((2, TERM_COUNT), dtype=wp.float32), wp.zeros((n, TERM_COUNT), dtype=wp.float32),

@@ -1,0 +1,151 @@
+"""Throughput suite, one process, same robot and env count, side by side:
+
+  physics   raw SolverMuJoCo, PD standing, decimation substeps, graph-captured (the baseline)
+  env       DuetEnv step with random actions (physics + all kernels + resets), graph-captured
+  rollout   env step + both policies' inference (stage 2)
+  train     full PPO iteration (collection + update of both policies), stage 2, with the time split
+
+Usage: python benchmarks/suite.py --num-envs 1024 4096 16384 --out bench.json [--parts physics env rollout train]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+import torch
+import warp as wp
+
+
+def _sync(device: str) -> None:
+    """Wait for Warp and torch work on device."""
+    wp.synchronize_device(device)
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def bench_physics(robot: str, n: int, device: str | None, steps: int) -> dict:
+    """Raw physics policy-steps/s."""
+    from duetwarp.robot_spec import get_robot
+    from duetwarp.sim import DuetSim
+
+    sim = DuetSim(get_robot(robot), n, device=device)
+    g = sim.capture()
+    for _ in range(10):
+        wp.capture_launch(g)
+    _sync(sim.device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        wp.capture_launch(g)
+    _sync(sim.device)
+    dt = time.perf_counter() - t0
+    res = {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "overflow_worlds": sim.overflow_count()}
+    del sim, g
+    return res
+
+
+def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict, object]:
+    """DuetEnv step with random actions (stage 2, so every kernel and the arm are active)."""
+    from duetwarp.env import DuetEnv
+
+    env = DuetEnv(robot, n, device=device, stage=2)
+    v = env.torch()
+    gen = torch.Generator(device=v.leg_actions.device).manual_seed(0)
+    la = torch.randn(steps, n, 12, device=v.leg_actions.device, generator=gen) * 0.3
+    aa = torch.randn(steps, n, 8, device=v.leg_actions.device, generator=gen) * 0.3
+    for i in range(10):
+        v.leg_actions.copy_(la[i])
+        v.arm_actions.copy_(aa[i])
+        env.step()
+    _sync(env.device)
+    t0 = time.perf_counter()
+    for i in range(steps):
+        v.leg_actions.copy_(la[i])
+        v.arm_actions.copy_(aa[i])
+        env.step()
+    _sync(env.device)
+    dt = time.perf_counter() - t0
+    st = env.pop_episode_stats()
+    return {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "nan_resets": st["nan_resets"],
+            "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy()))}, env
+
+
+def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: list[str]) -> dict:
+    """Rollout with inference and full training iterations (stage 2, cooperative RoboDuet)."""
+    from duetwarp.config import TrainConfig
+    from duetwarp.runner import Runner
+
+    cfg = TrainConfig(robot=robot, variant="cooperated", num_envs=n, device=device or "auto",
+                      run_dir="/tmp/duetwarp_bench", tensorboard=False, save_interval=10**9)
+    r = Runner(cfg, quiet=True)
+    out = {}
+    r.iterate()  # warm-up (torch kernels, allocator)
+    if "rollout" in parts:
+        _sync(r.device)
+        t0 = time.perf_counter()
+        for _ in range(iterations):
+            r.collect()
+            r.alg.loco.storage.clear()
+            r.alg.arm.storage.clear()
+        _sync(r.device)
+        dt = time.perf_counter() - t0
+        out["rollout"] = {"steps_per_s": n * cfg.steps_per_env * iterations / dt}
+    if "train" in parts:
+        col, learn = [], []
+        t0 = time.perf_counter()
+        for _ in range(iterations):
+            s = r.iterate()
+            col.append(s["collect_s"])
+            learn.append(s["learn_s"])
+        dt = time.perf_counter() - t0
+        out["train"] = {"steps_per_s": n * cfg.steps_per_env * iterations / dt,
+                        "collect_s": float(np.mean(col)), "learn_s": float(np.mean(learn)),
+                        "iteration_s": dt / iterations}
+    return out
+
+
+def main() -> None:
+    """CLI entry point."""
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--robot", default="go1_arx5")
+    ap.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 16384])
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--parts", nargs="+", default=["physics", "env", "rollout", "train"])
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    import newton
+
+    dev_name = wp.get_device(a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu")).name
+    meta = {"host": platform.node(), "device": dev_name, "warp": wp.__version__, "newton": newton.__version__,
+            "torch": torch.__version__, "date": time.strftime("%Y-%m-%d"), "robot": a.robot}
+    rows = []
+    for n in a.num_envs:
+        row = {"num_envs": n}
+        if "physics" in a.parts:
+            row["physics"] = bench_physics(a.robot, n, a.device, a.steps)
+        if "env" in a.parts:
+            row["env"], env = bench_env(a.robot, n, a.device, a.steps)
+            del env
+        if "rollout" in a.parts or "train" in a.parts:
+            row.update(bench_train(a.robot, n, a.device, a.iterations, a.parts))
+        if "physics" in row:
+            base = row["physics"]["steps_per_s"]
+            for k in ("env", "rollout", "train"):
+                if k in row:
+                    row[k]["ratio_to_physics"] = row[k]["steps_per_s"] / base
+        if a.device is None and wp.get_cuda_device_count():
+            row["max_mem_allocated_torch_bytes"] = torch.cuda.max_memory_allocated()
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        if a.out:
+            with open(a.out, "w") as f:
+                json.dump({"meta": meta, "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
