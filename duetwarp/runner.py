@@ -24,7 +24,7 @@ from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT
 from duetwarp.ppo import distributed as dist_utils
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
-from duetwarp.rewards import blended_weights, stage_weights
+from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
 
@@ -140,6 +140,10 @@ class Runner:
         self.stage = 1 if cfg.two_stage else 2
         self.env = DuetEnv(cfg.robot, cfg.num_envs, device=device, cfg=ecfg, stage=self.stage)
         self.views = self.env.torch()
+        import warp as wp
+
+        self.term_values_t = wp.to_torch(self.env.term_values)
+        self.term_acc = torch.zeros(self.term_values_t.shape[1], device=self.term_values_t.device)
         self.alg = build_policies(cfg.variant, self.torch_device, cfg)
         self.cooperative = cfg.cooperative
         self._alloc_buffers()
@@ -223,6 +227,7 @@ class Runner:
                     v.arm_actions[:, :6].copy_(a[:, 12:])
                     v.arm_actions[:, 6:].zero_()
                 self.env.step()
+                self.term_acc += self.term_values_t.mean(0)
                 if self.cooperative:
                     self.alg.process_env_step(v.rew_loco, v.rew_arm if self.stage == 2 else None, v.dones,
                                               v.time_outs)
@@ -257,6 +262,9 @@ class Runner:
             **mean_rew,
         })
         stats.update(self.env.pop_episode_stats())
+        terms = (self.term_acc / self.cfg.steps_per_env).tolist()
+        self.term_acc.zero_()
+        stats.update({f"term/{n}": v for n, v in zip(TERM_NAMES, terms)})
         return stats
 
     def _mean_rewards(self) -> dict[str, float]:
@@ -345,9 +353,9 @@ class Runner:
                 line += f" arm r {stats['arm_reward']:+.4f}"
             if "episode_length_s" in stats:
                 line += f" | ep {stats['episode_length_s']:.1f}s"
-            for k in ("rew_tracking_lin_vel", "rew_ee_tracking"):
-                if k in stats:
-                    line += f" {k[4:]} {stats[k]:.3f}"
+            line += f" | v_xy {stats['term/tracking_lin_vel']:.3f}"
+            if self.stage == 2:
+                line += f" ee {stats['term/ee_tracking']:.3f}"
             line += f" | nan {int(stats.get('nan_resets', 0))}"
             print(line, flush=True)
 

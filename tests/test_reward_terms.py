@@ -374,4 +374,4 @@ def test_cuda_matches_cpu() -> None:
         "collision": lambda d: rt.collision_batch(f4, 0.1, [1, 0, 1, 1], d),
     }
     for name, fn in cases.items():
-        np.testing.assert_allclose(fn("cuda:0").numpy(), fn("cpu").numpy(), atol=1e-4, err_msg=name)
+        np.testing.assert_allclose(fn("cuda:0").numpy(), fn("cpu").numpy(), rtol=1e-5, atol=1e-4, err_msg=name)

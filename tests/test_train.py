@@ -1,0 +1,174 @@
+"""Trainer on the CPU: learning happens, the stage switch works, variants run, resume is exact, gloo DDP."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from duetwarp.config import TrainConfig
+from duetwarp.env_config import CommandRanges, EnvConfig
+from duetwarp.rewards import stage_weights
+from duetwarp.runner import CheckpointError, Runner, load_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
+EASY = EnvConfig(zero_command_share=0.1,
+                 ranges=CommandRanges(vx=(-0.5, 0.5), vy=(-0.2, 0.2), wz=(-0.5, 0.5), pitch=(-0.1, 0.1),
+                                      roll=(-0.1, 0.1)))
+
+
+def _cfg(tmp_path: Path, **kw) -> TrainConfig:
+    """Small CPU config (no TensorBoard, no periodic checkpoints)."""
+    base = dict(num_envs=32, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, save_interval=10**6,
+                seed=0, randomize=False)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_stage1_learning_increases_reward(tmp_path: Path) -> None:
+    """64 envs, 30 stage-1 iterations: mean loco reward and v_xy tracking rise measurably."""
+    r = Runner(_cfg(tmp_path, num_envs=64, stage1_iterations=30, stage2_iterations=0), env_cfg=EASY, quiet=True)
+    rew, track = [], []
+    for _ in range(30):
+        s = r.iterate()
+        rew.append(s["loco_reward"])
+        track.append(s["term/tracking_lin_vel"])
+    first_r, last_r = np.mean(rew[:5]), np.mean(rew[-5:])
+    first_t, last_t = np.mean(track[:5]), np.mean(track[-5:])
+    assert last_r > 1.15 * first_r, (rew[:5], rew[-5:])
+    assert last_t > first_t + 0.03, (track[:5], track[-5:])
+
+
+def test_two_stage_run_crosses_the_switch(tmp_path: Path) -> None:
+    """At the switch the weights change, the arm starts moving and both policies update."""
+    r = Runner(_cfg(tmp_path, stage1_iterations=2, stage2_iterations=2), quiet=True)
+    arm_params0 = [p.detach().clone() for p in r.alg.arm.actor_critic.parameters()]
+    loco_params0 = [p.detach().clone() for p in r.alg.loco.actor_critic.parameters()]
+    for _ in range(2):
+        s = r.iterate()
+        assert s["stage"] == 1
+    np.testing.assert_array_equal(r.env.weights.numpy(), stage_weights(1))
+    arm_dev_stage1 = float(r.views.arm_obs[:, :6].abs().max())
+    assert all(torch.equal(a, b) for a, b in zip(arm_params0, r.alg.arm.actor_critic.parameters()))
+    s = r.iterate()
+    assert s["stage"] == 2 and "arm/surrogate" in s and "loco/surrogate" in s
+    np.testing.assert_array_equal(r.env.weights.numpy(), stage_weights(2))
+    r.iterate()
+    arm_dev_stage2 = float(r.views.arm_obs[:, :6].abs().max())
+    assert arm_dev_stage1 < 0.1 < arm_dev_stage2, (arm_dev_stage1, arm_dev_stage2)
+    assert any(not torch.equal(a, b) for a, b in zip(arm_params0, r.alg.arm.actor_critic.parameters()))
+    assert any(not torch.equal(a, b) for a, b in zip(loco_params0, r.alg.loco.actor_critic.parameters()))
+    # EE targets are live in stage 2
+    assert float(r.views.arm_obs[:, 12].abs().min()) > 0.2
+
+
+@pytest.mark.parametrize("variant", ["cooperated", "two_stage", "unified"])
+def test_variants_run(tmp_path: Path, variant: str) -> None:
+    """Every ablation variant runs a few iterations with finite losses and saves a checkpoint."""
+    cfg = _cfg(tmp_path, variant=variant, stage1_iterations=1, stage2_iterations=1)
+    r = Runner(cfg, quiet=True)
+    path = r.learn()
+    ck = load_checkpoint(path)
+    assert ck["variant"] == variant and ck["iteration"] == cfg.total_iterations == (2 if variant == "two_stage" else 1)
+    unified = variant in ("two_stage", "unified")
+    s = r.iterate()
+    keys = [k for k in s if k.endswith("surrogate")]
+    assert keys and all(np.isfinite(s[k]) for k in keys)
+    assert ("arm_reward" in s) == (unified or s["stage"] == 2)
+
+
+def test_resume_is_exact(tmp_path: Path) -> None:
+    """Train 3 iterations, save, resume in a new runner: iteration 4's losses equal the uninterrupted run's."""
+    cfg = _cfg(tmp_path, stage1_iterations=2, stage2_iterations=3)
+    a = Runner(cfg, quiet=True)
+    for _ in range(3):
+        a.iterate()
+    path = a.save(tmp_path / "ck.pt")
+    ref = a.iterate()
+    b = Runner(_cfg(tmp_path, stage1_iterations=2, stage2_iterations=3, resume=str(path)), quiet=True)
+    assert b.iteration == 3 and b.stage == 2
+    got = b.iterate()
+    for k in ("loco/surrogate", "loco/value", "arm/surrogate", "arm/value", "loco_reward", "arm_reward"):
+        assert got[k] == pytest.approx(ref[k], rel=1e-6, abs=1e-9), k
+
+
+def test_checkpoint_errors(tmp_path: Path) -> None:
+    """Missing, corrupt and other-variant checkpoints fail with one clear line."""
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_checkpoint(bad)
+    r = Runner(_cfg(tmp_path, stage1_iterations=1, stage2_iterations=0), quiet=True)
+    r.iterate()
+    path = r.save(tmp_path / "ok.pt")
+    with pytest.raises(CheckpointError, match="variant 'roboduet'"):
+        Runner(_cfg(tmp_path, variant="unified", resume=str(path)), quiet=True)
+    with pytest.raises(CheckpointError, match="robot 'go1_arx5'"):
+        Runner(_cfg(tmp_path, robot="a1_arx5", resume=str(path)), quiet=True)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--variant", "bogus"], "unknown variant 'bogus'; choose one of: roboduet, cooperated, two_stage, unified"),
+    (["--robot", "spot"], "unknown robot 'spot'; choose one of: go1_arx5, go2_arx5, a1_arx5"),
+    (["--resume", "/nonexistent/ck.pt"], "checkpoint not found"),
+    (["--device", "cuda"], "no CUDA device"),
+])
+def test_cli_bad_input_one_line(args: list[str], needle: str) -> None:
+    """train.py exits non-zero with one clear line for bad input."""
+    if args[:2] == ["--device", "cuda"] and torch.cuda.is_available():
+        pytest.skip("machine has CUDA")
+    p = subprocess.run([sys.executable, str(REPO / "train.py"), "--num-envs", "4", *args], capture_output=True,
+                       text=True, cwd=REPO, timeout=600)
+    assert p.returncode == 2, p.stderr[-2000:]
+    err_lines = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
+    assert len(err_lines) == 1 and needle in err_lines[0], p.stderr[-2000:]
+
+
+def _free_port() -> int:
+    """A free TCP port on the loopback interface."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+_DDP_SCRIPT = r"""
+import sys, torch
+from duetwarp.config import TrainConfig
+from duetwarp.runner import Runner
+out = sys.argv[1]
+cfg = TrainConfig(num_envs=8, device="cpu", run_dir=out + "/run", tensorboard=False, save_interval=10**6,
+                  stage1_iterations=1, stage2_iterations=1, randomize=False)
+r = Runner(cfg, quiet=True)
+r.iterate(); r.iterate()
+import torch.distributed as dist
+flat = torch.cat([p.detach().reshape(-1) for p in r.alg.loco.actor_critic.parameters()] +
+                 [p.detach().reshape(-1) for p in r.alg.arm.actor_critic.parameters()])
+torch.save({"params": flat, "obs": r.views.loco_obs.clone()}, f"{out}/rank{dist.get_rank()}.pt")
+dist.destroy_process_group()
+"""
+
+
+def test_two_process_gloo_identical_parameters(tmp_path: Path) -> None:
+    """2 ranks (gloo) with different env seeds hold identical parameters after two updates."""
+    script = tmp_path / "ddp.py"
+    script.write_text(_DDP_SCRIPT)
+    env = dict(os.environ, MASTER_ADDR="127.0.0.1", MASTER_PORT=str(_free_port()), WORLD_SIZE="2")
+    procs = []
+    for rank in range(2):
+        e = dict(env, RANK=str(rank), LOCAL_RANK=str(rank))
+        procs.append(subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=e, cwd=REPO,
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+    for p in procs:
+        out, _ = p.communicate(timeout=900)
+        assert p.returncode == 0, out[-3000:]
+    r0, r1 = (torch.load(tmp_path / f"rank{i}.pt") for i in range(2))
+    assert torch.equal(r0["params"], r1["params"])
+    assert not torch.equal(r0["obs"], r1["obs"]), "ranks must simulate different envs (per-rank seeds)"
