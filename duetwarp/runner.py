@@ -340,6 +340,8 @@ class Runner:
         """Console line + TensorBoard scalars (rank 0)."""
         if self.rank != 0:
             return
+        with open(self.run_dir / "metrics.jsonl", "a") as f:
+            f.write(json.dumps({k: v for k, v in stats.items() if isinstance(v, (int, float))}) + "\n")
         if self.writer is not None:
             for k, val in stats.items():
                 if isinstance(val, (int, float)):
