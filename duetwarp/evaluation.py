@@ -51,8 +51,13 @@ class PolicyAdapter:
             if meta.get(key, want) != want:
                 raise CheckpointError(f"checkpoint has {key}={meta.get(key)} but this robot's env uses {want}")
         self.alg = build_policies(self.variant, device)
-        try:
-            self.alg.load_state_dict(ck["policies"])
+        pol = ck["policies"]
+        try:  # models only (optimizer/generator states may come from another device)
+            if self.variant in ("roboduet", "cooperated"):
+                self.alg.loco.actor_critic.load_state_dict(pol["loco"]["model"])
+                self.alg.arm.actor_critic.load_state_dict(pol["arm"]["model"])
+            else:
+                self.alg.actor_critic.load_state_dict(pol["model"])
         except (RuntimeError, KeyError) as exc:
             raise CheckpointError(f"checkpoint weights do not fit the {self.variant} policy ({exc.__class__.__name__})") \
                 from None
@@ -150,6 +155,7 @@ def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_00
     policy = PolicyAdapter(ck, torch.device(dev))
     t0 = time.perf_counter()
     per_mode: dict[str, Any] = {}
+    points: dict[str, list] = {}
     for mode in modes:
         per_seed = []
         for seed in seeds:
@@ -173,9 +179,15 @@ def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_00
             per_seed.append(M.summarize_metrics(tv, cat["achieved_vel"], tl, cat["achieved_lpy"], cmds["quat"],
                                                 cat["achieved_quat"], cat["self_collision"],
                                                 cat["min_base_height"], window_axis=0))
+            if seed == seeds[0]:
+                pos = M.position_errors(tl, cat["achieved_lpy"], window_axis=0)
+                ori = M.orientation_errors(cmds["quat"], cat["achieved_quat"], window_axis=0)
+                ok = M.success_mask(pos["D"], ori["theta"]) & ~cat["self_collision"]
+                points[mode] = cmds["xyz"][ok].round(4).tolist()
         per_mode[mode] = M.aggregate_seeds(per_seed)
     elapsed = time.perf_counter() - t0
     return {"robot": robot, "trained_robot": ck["robot"], "variant": ck["variant"], "iteration": ck["iteration"],
             "samples": samples, "seeds": list(seeds), "num_envs": n, "device": wp.get_device(dev).name,
-            "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": per_mode, "elapsed_s": elapsed,
+            "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": per_mode,
+            "workspace_points": points, "elapsed_s": elapsed,
             "samples_per_s": samples * len(seeds) * len(modes) / elapsed}

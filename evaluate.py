@@ -1,0 +1,107 @@
+"""Evaluate a checkpoint with the paper's protocol: `python evaluate.py --samples 200000 --checkpoint PATH`.
+
+Targets are sampled uniformly from the paper's evaluation ranges; each sample gets 4 s to reach its
+target, errors are averaged over the next 2 s, then a random 10-20 N push on the base for 2 s decides
+survival. Writes eval.json (every metric, the config, the checkpoint hash, timing) and a markdown table
+laid out like the paper's (ablation table; with --transfer also the zero-shot transfer table).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+DEFAULT_CHECKPOINT = "checkpoints/go1_arx5_roboduet.pt"
+"""Where the pretrained full-schedule (10k + 40k iterations) policy will ship; not trained yet."""
+
+
+@dataclass
+class EvalArgs:
+    """Evaluation command line."""
+
+    checkpoint: str = DEFAULT_CHECKPOINT
+    """Checkpoint written by train.py (a Go1+ARX5 checkpoint can be evaluated on another --robot)."""
+    samples: int = 200_000
+    """Target commands sampled per mode and seed."""
+    robot: Optional[str] = None
+    """Robot to evaluate on (default: the checkpoint's robot); zero-shot transfer when different."""
+    mode: Literal["still", "move", "both"] = "both"
+    """still = all velocity commands zero, move = velocity commands sampled too."""
+    device: str = "auto"
+    """'auto', 'cpu', 'cuda' or 'cuda:N'."""
+    num_envs: Optional[int] = None
+    """Samples simulated at once (default 16384 on CUDA, 64 on CPU)."""
+    seed: list[int] = field(default_factory=lambda: [0])
+    """One or more seeds; metrics are reported as mean +- std over seeds."""
+    output: str = "eval_out"
+    """Output folder for eval.json and table.md."""
+    transfer: bool = False
+    """Also evaluate on go1_arx5, go2_arx5 and a1_arx5 and write the zero-shot transfer table."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments, run the protocol and write the report; bad input exits with one line and code 2."""
+    import tyro
+
+    args = tyro.cli(EvalArgs, args=argv, description=__doc__)
+    from duetwarp.evaluation import evaluate
+    from duetwarp.paper_results import ROBOTS
+    from duetwarp.report import ablation_table_markdown, transfer_table_markdown, write_json
+    from duetwarp.robot_spec import ROBOT_NAMES, UnknownRobotError, get_robot
+    from duetwarp.runner import CheckpointError, file_sha256
+    from duetwarp.sim import DeviceUnavailableError
+
+    ck = Path(args.checkpoint)
+    if args.checkpoint == DEFAULT_CHECKPOINT and not ck.is_file():
+        print(f"error: no pretrained checkpoint ships yet at {DEFAULT_CHECKPOINT}; pass --checkpoint PATH "
+              f"(e.g. a train.py checkpoint, or checkpoints/go1_arx5_roboduet_short_h100.pt, a short 644-iteration run)",
+              file=sys.stderr)
+        return 2
+    modes = ("still", "move") if args.mode == "both" else (args.mode,)
+    robots = list(ROBOT_NAMES) if args.transfer else [args.robot]
+    results = {}
+    try:
+        for name in robots:
+            if name is not None:
+                get_robot(name)
+        for name in robots:
+            results[name or "default"] = evaluate(
+                str(ck), robot=name, samples=args.samples, modes=modes,
+                device=None if args.device == "auto" else args.device, num_envs=args.num_envs, seeds=args.seed,
+                progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.output)
+    first = next(iter(results.values()))
+    variant_col = {"roboduet": "RoboDuet", "cooperated": "Cooperative", "two_stage": "Two-Stage",
+                   "unified": "Unified"}[first["variant"]]
+
+    def flat(metrics: dict) -> dict:
+        return {k: v for k, v in metrics.items()}
+
+    md = [f"# Evaluation of {ck} ({first['variant']}, trained on {first['trained_robot']}, "
+          f"{first['iteration']} iterations)\n",
+          f"{args.samples} samples per mode and seed, seeds {args.seed}, device {first['device']}.\n"]
+    for name, res in results.items():
+        md.append(f"## {res['robot']}\n")
+        md.append(ablation_table_markdown({m: flat(res["modes"][m]) for m in modes}, variant=variant_col,
+                                          mode=modes))
+    if args.transfer:
+        label = {"go1_arx5": "Go1", "go2_arx5": "Go2", "a1_arx5": "A1"}
+        ours = {label[r]: {m: results[r]["modes"][m] for m in modes} for r in results if r in label}
+        md.append("## Zero-shot transfer\n")
+        md.append(transfer_table_markdown(ours, robots=ROBOTS))
+    text = "\n".join(md)
+    payload = {"config": vars(args), "checkpoint_sha256": file_sha256(ck), "results": results}
+    write_json(out / "eval.json", payload)
+    (out / "table.md").write_text(text)
+    print(text)
+    print(f"wrote {out / 'eval.json'} and {out / 'table.md'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
