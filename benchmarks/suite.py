@@ -47,6 +47,21 @@ def bench_physics(robot: str, n: int, device: str | None, steps: int) -> dict:
     return res
 
 
+def check_standing(robot: str, n: int, device: str | None) -> dict:
+    """PD standing for 2 s of sim time on the device: finite state and trunk-height statistics."""
+    from duetwarp.robot_spec import get_robot
+    from duetwarp.sim import DuetSim
+
+    sim = DuetSim(get_robot(robot), n, device=device)
+    g = sim.capture()
+    for _ in range(int(round(2.0 / (sim.cfg.dt * sim.cfg.decimation))) - 2):
+        wp.capture_launch(g)
+    z = sim.state_0.joint_q.numpy().reshape(n, -1)[:, 2]
+    return {"robot": robot, "num_envs": n, "finite": bool(np.all(np.isfinite(sim.state_0.joint_q.numpy()))),
+            "height_mean_m": float(np.mean(z)), "height_min_m": float(np.min(z)), "height_max_m": float(np.max(z)),
+            "overflow_worlds": sim.overflow_count()}
+
+
 def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict, object]:
     """DuetEnv step with random actions (stage 2, so every kernel and the arm are active)."""
     from duetwarp.env import DuetEnv
@@ -117,6 +132,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--parts", nargs="+", default=["physics", "env", "rollout", "train"])
     ap.add_argument("--out", default=None)
+    ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")
     a = ap.parse_args()
     import newton
 
@@ -124,6 +140,9 @@ def main() -> None:
     meta = {"host": platform.node(), "device": dev_name, "warp": wp.__version__, "newton": newton.__version__,
             "torch": torch.__version__, "date": time.strftime("%Y-%m-%d"), "robot": a.robot}
     rows = []
+    stand = [check_standing(r, 1024, a.device) for r in a.stand_robots]
+    for row in stand:
+        print(json.dumps(row), flush=True)
     for n in a.num_envs:
         row = {"num_envs": n}
         if "physics" in a.parts:
@@ -144,7 +163,7 @@ def main() -> None:
         print(json.dumps(row), flush=True)
         if a.out:
             with open(a.out, "w") as f:
-                json.dump({"meta": meta, "rows": rows}, f, indent=1)
+                json.dump({"meta": meta, "standing": stand, "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

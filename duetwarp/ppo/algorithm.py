@@ -324,13 +324,6 @@ class CooperativePPO:
             assert arm_critic_obs is not None
             self.arm.compute_returns(arm_critic_obs)
 
-    @torch.no_grad()
-    def adapt_lr(self, kl: torch.Tensor) -> None:
-        """Apply the KL-adaptive rule in place on the device lr; kl (0-d) is first averaged over ranks."""
-        dist_utils.all_reduce_mean_(kl)
-        lo, hi = self.lr_bounds
-        self._lr.copy_(adaptive_lr(self._lr, kl, self.desired_kl, lo, hi))
-
     def update(self) -> dict[str, float]:
         """Update each active policy; returns its stats prefixed 'loco/' and 'arm/'."""
         stats: dict[str, float] = {}
