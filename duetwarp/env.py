@@ -118,6 +118,7 @@ class DuetEnv:
         self.finished_count = z(1, dtype=i32)
         self.finished_length = z(1)
         self.nan_count = z(1, dtype=i32)
+        self.any_reset = z(1, dtype=i32)
         self.rew_loco = z(n)
         self.rew_arm = z(n)
         self.dones = z(n)
@@ -334,11 +335,14 @@ class DuetEnv:
         wp.launch(K.advance_kernel, dim=n, inputs=[
             self.dt, cfg.gait_frequency, self.leg_actions, self.last_leg_actions, self.last_last_leg_actions,
             self.leg_target, self.last_leg_target, self.last_last_leg_target, self.arm_actions, self.last_arm_actions, self.foot_contact, self.last_contacts, self.gait_phase])
+        self.any_reset.zero_()
         wp.launch(K.termination_kernel, dim=n, inputs=[
             lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, self.rew_loco, self.rew_arm,
             cfg.terminal_height, self.max_episode_steps, self.episode_step, self.force_reset, self.dones, self.time_outs,
-            self.reset_env, self.world_mask, self.art_mask, self.nan_count])
-        self._masked_reset()
+            self.reset_env, self.world_mask, self.art_mask, self.nan_count, self.any_reset])
+        # solver.reset + reset kernel + masked FK only run on steps where some env resets (a conditional
+        # node in the captured graph; evaluated on the device, no host sync)
+        wp.capture_if(self.any_reset, on_true=self._masked_reset)
         self._commands_and_obs()
 
     def _masked_reset(self) -> None:

@@ -389,6 +389,7 @@ def termination_kernel(
     world_mask: wp.array(dtype=wp.bool),  # (N + 1,) out for solver.reset
     art_mask: wp.array(dtype=wp.bool),  # (N,) out for eval_fk
     nan_count: wp.array(dtype=wp.int32),  # (1,) accumulated non-finite resets
+    any_reset: wp.array(dtype=wp.int32),  # (1,) set to 1 if any env resets this step (zeroed before)
 ):
     """Flag envs to reset: fallen base, timeout, or any non-finite state (counted); zero their rewards if non-finite."""
     e = wp.tid()
@@ -418,6 +419,7 @@ def termination_kernel(
     if done:
         d = 1.0
         r = 1
+        any_reset[0] = 1
         if timeout and finite and (not fell) and (not forced):
             t = 1.0
     dones[e] = d
