@@ -275,8 +275,13 @@ class DuetEnv:
         model.joint_target_ke.assign(ke.reshape(-1))
         model.joint_target_kd.assign(kd.reshape(-1))
         flags = newton.ModelFlags
-        self.sim.solver.notify_model_changed(
-            flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES)
+        changed = flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES
+        g_lo, g_hi = cfg.gravity_offset_range
+        if cfg.randomize and (g_lo != 0.0 or g_hi != 0.0):
+            g = np.array([0.0, 0.0, -9.81]) + rng.uniform(g_lo, g_hi, size=(n, 3))
+            model.set_gravity(g.astype(np.float32))
+            changed |= flags.MODEL_PROPERTIES
+        self.sim.solver.notify_model_changed(changed)
 
     # ------------------------------------------------------------------ stage / weights
     def set_stage(self, stage: int) -> None:
@@ -466,7 +471,7 @@ class DuetEnv:
     # ------------------------------------------------------------------ exact save / restore
     _MJW_CARRIED = ("qacc_warmstart", "qacc", "act", "ctrl", "qfrc_applied", "xfrc_applied", "time")
     _MODEL_RANDOMIZED = ("shape_material_mu", "body_mass", "body_inertia", "body_inv_mass", "body_inv_inertia",
-                         "joint_target_ke", "joint_target_kd")
+                         "joint_target_ke", "joint_target_kd", "gravity")
 
     def _state_arrays(self) -> dict[str, wp.array]:
         """Every Warp array that carries env state between steps, by a stable name."""
@@ -503,7 +508,8 @@ class DuetEnv:
             arr.assign(v)
         flags = newton.ModelFlags
         self.sim.solver.notify_model_changed(
-            flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES)
+            flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES
+            | flags.MODEL_PROPERTIES)
         self.stage = int(self.stage_arr.numpy()[0])
 
     # ------------------------------------------------------------------ torch + logging

@@ -113,6 +113,9 @@ class EnvConfig:
     """Per-world factor on the PD gains sampled at start [-]."""
     motor_offset_range: tuple[float, float] = (-0.02, 0.02)
     """Per-env leg joint target offset resampled at reset [rad]."""
+    gravity_offset_range: tuple[float, float] = (0.0, 0.0)
+    """Per-world offset added to each gravity component at start [m/s^2] (off by default; the original
+    redraws a global offset in U(-1, 1) every 8 s — here it is per world and fixed per run)."""
     randomize: bool = True
     """Apply the domain randomization above (off: nominal values)."""
     push_interval_s: float = 0.0
@@ -128,6 +131,7 @@ class EnvConfig:
         """Raise ValueError with one line for inconsistent settings."""
         self.ranges.validate()
         for name in ("ee_resample_s", "friction_range", "added_mass_range", "motor_strength_range",
+                     "gravity_offset_range",
                      "motor_offset_range", "init_joint_scale", "push_force_range"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -196,3 +197,54 @@ def test_exact_state_restore() -> None:
     b.set_state(st)
     rb = _run(b, 10, seed=5)
     assert all(np.array_equal(x, y) for x, y in zip(ra, rb))
+
+
+def test_non_finite_state_resets_only_that_env_and_is_counted() -> None:
+    """A NaN injected into one world's joint velocities resets that env, bumps the counter, never leaks."""
+    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=4, randomize=False))
+    _run(env, 5, seed=0, scale=0.1)
+    ref = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=4, randomize=False))
+    _run(ref, 5, seed=0, scale=0.1)
+    qd = env.sim.state_0.joint_qd.numpy().reshape(4, -1)
+    qd[2, 8] = np.nan
+    env.sim.state_0.joint_qd.assign(qd.reshape(-1))
+    oa, ob = _run(env, 6, seed=3, scale=0.1), _run(ref, 6, seed=3, scale=0.1)
+    assert int(env.nan_count.numpy()[0]) == 1 and int(ref.nan_count.numpy()[0]) == 0
+    assert env.pop_episode_stats()["nan_resets"] == 1.0
+    for x in oa:
+        assert np.all(np.isfinite(x))
+    assert np.all(np.isfinite(env.sim.state_0.joint_q.numpy())) and np.all(np.isfinite(env.sim.state_0.joint_qd.numpy()))
+    others = np.array([True, True, False, True])
+    for x, y in zip(oa, ob):
+        assert np.array_equal(x[others], y[others])  # other worlds untouched by the NaN and its reset
+
+
+def test_gravity_randomization_reaches_the_solver() -> None:
+    """A per-world gravity offset (here +2.5..3 m/s^2 on x) makes the standing robot drift toward +x."""
+    cfg = EnvConfig(seed=0, randomize=True, friction_range=(1.0, 1.0), added_mass_range=(0.0, 0.0),
+                    motor_strength_range=(1.0, 1.0), motor_offset_range=(0.0, 0.0), init_base_vel=0.0,
+                    init_joint_scale=(1.0, 1.0), gravity_offset_range=(2.5, 3.0))
+    env = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=cfg)
+    g = env.sim.model.gravity.numpy()
+    assert np.all(g[:2, 0] >= 2.5) and np.all(np.abs(g[:2, 2] + 9.81) <= 3.0)
+    flat = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=dataclasses.replace(cfg, gravity_offset_range=(0.0, 0.0)))
+    for e in (env, flat):
+        e.set_commands(velocity=np.zeros((2, 3)))
+        _run(e, 25, seed=0, scale=0.0)
+    # body-frame x velocity / roll-pitch differ: gravity tilts toward +x (world) -> base pitches or slides
+    drift = env.base_state.numpy()[:, 0] - flat.base_state.numpy()[:, 0]
+    assert np.all(drift > 0.002), drift
+
+
+def test_push_moves_the_base() -> None:
+    """set_push applies a world-frame force on the base COM for the given time (evaluation's 10-20 N push)."""
+    cfg = EnvConfig(seed=0, randomize=False, init_base_vel=0.0, init_joint_scale=(1.0, 1.0))
+    env = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=cfg)
+    env.set_commands(velocity=np.zeros((2, 3)))
+    _run(env, 10, seed=0, scale=0.0)
+    y0 = env.base_state.numpy()[:, 1].copy()
+    env.set_push(np.array([[0.0, 60.0, 0.0], [0.0, 0.0, 0.0]]), duration_s=0.3)
+    _run(env, 15, seed=0, scale=0.0)
+    dy = env.base_state.numpy()[:, 1] - y0
+    assert dy[0] > abs(dy[1]) + 0.05, dy  # the unpushed world only settles by millimetres
+    assert env.push_steps.numpy().max() == 0  # the push ended after its duration
