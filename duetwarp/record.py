@@ -53,21 +53,6 @@ CAMERA_AIM: tuple[float, float, float] = (0.25, 0.0, 0.05)
 """Point the camera looks at, relative to the base in the base yaw frame [m]."""
 
 
-def inference_checkpoint(ck: dict[str, Any]) -> dict[str, Any]:
-    """Shallow copy of a checkpoint without the PPO minibatch-RNG states (they only shuffle minibatches).
-
-    A checkpoint trained on CUDA stores CUDA generator states that ``PPO.load_state_dict`` cannot set on
-    a CPU generator (``RuntimeError``), so inference on the CPU would fail; play needs only the weights.
-    """
-    def strip(state: Any) -> Any:
-        """Drop 'generator' from one PPO state dict (and from nested loco/arm dicts)."""
-        if not isinstance(state, dict):
-            return state
-        return {k: strip(v) if k in ("loco", "arm") else v for k, v in state.items() if k != "generator"}
-
-    return {**ck, "policies": strip(ck["policies"])}
-
-
 def _yaw_matrix(yaw: np.ndarray) -> np.ndarray:
     """Rotation matrices (N, 3, 3) about world z by yaw (N,) [rad]."""
     c, s = np.cos(yaw), np.sin(yaw)
@@ -332,6 +317,7 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
     from duetwarp.env import DuetEnv
     from duetwarp.env_config import EnvConfig
     from duetwarp.evaluation import PolicyAdapter
+    from duetwarp.robot_spec import get_robot
     from duetwarp.runner import load_checkpoint
     from duetwarp.sim import resolve_device
 
@@ -344,6 +330,7 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
         raise ValueError(f"--record must end in .usd, .usda or .usdc, got {record}")
     ck = load_checkpoint(checkpoint)
     robot = robot or ck["robot"]
+    get_robot(robot)  # unknown name: one-line KeyError before anything heavy
     dev = resolve_device(device)
     end = traj.duration if duration is None else float(duration)
     if end <= 0:
@@ -353,7 +340,7 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
     if progress:
         progress(f"building {num_envs} {robot} envs on {dev} ...")
     env = DuetEnv(robot, num_envs, device=dev, cfg=cfg, stage=2)
-    policy = PolicyAdapter(inference_checkpoint(ck), torch.device(dev))
+    policy = PolicyAdapter(ck, torch.device(dev))
     views = env.torch()
     dt = env.dt
     steps = max(1, int(round(end / dt)))
@@ -482,5 +469,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["UsdRecorder", "CameraStrip", "PlayResult", "play", "main", "build_parser", "inference_checkpoint",
-           "ee_target_world", "look_at_quat", "save_strip", "stick_strip", "body_edges"]
+__all__ = ["UsdRecorder", "CameraStrip", "PlayResult", "play", "main", "build_parser", "ee_target_world", "look_at_quat", "save_strip", "stick_strip", "body_edges"]

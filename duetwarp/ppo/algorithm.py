@@ -257,7 +257,10 @@ class PPO:
             g["lr"] = self._lr
         self.beta = float(state.get("beta", self.beta))
         if "generator" in state:
-            self.generator.set_state(state["generator"].cpu())
+            try:
+                self.generator.set_state(state["generator"].cpu())
+            except RuntimeError:  # saved on another device type (CUDA <-> CPU): keep this run's seeded stream
+                pass
 
 
 class CooperativePPO:
