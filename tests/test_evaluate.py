@@ -95,3 +95,22 @@ def test_zero_policy_tracks_its_own_pose_but_not_real_targets() -> None:
     assert pos_real["D"].mean() > 0.2
     assert np.all(res0["min_base_height"] > M.SURVIVAL_HEIGHT)  # a standing robot survives a 10-20 N push
     assert torch.isfinite(torch.as_tensor(res0["achieved_vel"])).all()
+
+
+def test_zero_shot_transfer_and_size_mismatch(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    """A Go1-trained checkpoint evaluates on Go2 (transfer table row); a checkpoint of other sizes fails clearly."""
+    from duetwarp.evaluation import evaluate
+    from duetwarp.report import transfer_table_markdown
+    from duetwarp.runner import CheckpointError, load_checkpoint, save_checkpoint_atomic
+
+    proto = EvalProtocol(reach_s=0.4, measure_s=0.2, push_s=0.2)
+    res = evaluate(str(tiny_checkpoint), robot="go2_arx5", samples=8, modes=("still",), device="cpu", num_envs=8,
+                   proto=proto, progress=None)
+    assert res["robot"] == "go2_arx5" and res["trained_robot"] == "go1_arx5"
+    md = transfer_table_markdown({"Go2": {"still": res["modes"]["still"]}})
+    assert "Go2" in md and "0.8552" in md  # the paper's Go2 still workspace beside ours
+    ck = load_checkpoint(tiny_checkpoint)
+    ck["meta"]["loco_obs_dim"] = 59
+    bad = save_checkpoint_atomic(tmp_path / "bad_dims.pt", ck)
+    with pytest.raises(CheckpointError, match="loco_obs_dim=59"):
+        evaluate(str(bad), samples=4, modes=("still",), device="cpu", num_envs=4, proto=proto, progress=None)

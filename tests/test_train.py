@@ -172,3 +172,23 @@ def test_two_process_gloo_identical_parameters(tmp_path: Path) -> None:
     r0, r1 = (torch.load(tmp_path / f"rank{i}.pt") for i in range(2))
     assert torch.equal(r0["params"], r1["params"])
     assert not torch.equal(r0["obs"], r1["obs"]), "ranks must simulate different envs (per-rank seeds)"
+
+
+def test_ctrl_c_writes_a_checkpoint(tmp_path: Path) -> None:
+    """SIGINT during training writes an atomic checkpoint that resumes; exit code 130."""
+    import signal
+    import time
+
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, str(REPO / "train.py"), "--device", "cpu", "--num-envs", "8",
+                          "--run-dir", str(run), "--no-tensorboard", "--stage1-iterations", "1000"],
+                         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and not (run / "metrics.jsonl").exists():
+        time.sleep(0.5)
+    assert (run / "metrics.jsonl").exists(), "training did not start"
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=300)
+    assert p.returncode == 130, out[-2000:]
+    ck = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert ck["iteration"] >= 1 and not list((run / "checkpoints").glob(".*tmp*"))
