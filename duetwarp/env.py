@@ -443,12 +443,14 @@ class DuetEnv:
     # ------------------------------------------------------------------ evaluation helpers
     def set_commands(self, velocity: np.ndarray | None = None, ee_lpy_rpy: np.ndarray | None = None,
                      *, freeze: bool = True) -> None:
-        """Set velocity commands (N, 3: vx [m/s], vy [m/s], wz [rad/s]) and/or EE targets (N, 6: l [m], p, y,
-        roll, pitch, yaw [rad]); with freeze the env stops resampling them."""
+        """Set velocity commands (N, 3: vx [m/s], vy [m/s], wz [rad/s]; the pitch/roll commands are zeroed, i.e.
+        level body / no guidance yet) and/or EE targets (N, 6: l [m], p, y, roll, pitch, yaw [rad]); with freeze
+        the env stops resampling them."""
         with wp.ScopedDevice(self.device):
             if velocity is not None:
                 c = self.commands.numpy()
                 c[:, :3] = np.asarray(velocity, np.float32).reshape(self.num_envs, 3)
+                c[:, 3:5] = 0.0
                 self.commands.assign(c)
             if ee_lpy_rpy is not None:
                 arr = wp.array(np.asarray(ee_lpy_rpy, np.float32).reshape(self.num_envs, 6), dtype=wp.float32)

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from duetwarp import metrics as M
 from duetwarp.env import DuetEnv
+from duetwarp.config import TrainConfig
 from duetwarp.env_config import EnvConfig
 from duetwarp.runner import CheckpointError, build_policies, load_checkpoint
 
@@ -50,7 +51,9 @@ class PolicyAdapter:
                           ("leg_action_dim", DuetEnv.LEG_ACTION_DIM), ("arm_action_dim", DuetEnv.ARM_ACTION_DIM)):
             if meta.get(key, want) != want:
                 raise CheckpointError(f"checkpoint has {key}={meta.get(key)} but this robot's env uses {want}")
-        self.alg = build_policies(self.variant, device)
+        train_cfg = TrainConfig(variant=self.variant,
+                                normalize_obs=bool(ck.get("config", {}).get("normalize_obs", False)))
+        self.alg = build_policies(self.variant, device, train_cfg)
         pol = ck["policies"]
         try:  # models only (optimizer/generator states may come from another device)
             if self.variant in ("roboduet", "cooperated"):

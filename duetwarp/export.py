@@ -197,7 +197,8 @@ class DeployPolicy(nn.Module):
 
     def forward(self, loco_obs: torch.Tensor, arm_obs: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(leg_q_target [B,12] rad, arm_q_target [B,6] rad, guidance [B,2] rad, leg_actions [B,12], arm_actions [B,8])."""
+        """(leg_q_target [B,12] rad, arm_q_target [B,6] rad, guidance [B,2] rad, leg_actions [B,12], arm_actions [B,8])
+        (raw actions unitless)."""
         lo = loco_obs.clamp(-self.obs_clip, self.obs_clip)
         ao = arm_obs.clamp(-self.obs_clip, self.obs_clip)
         leg_a, arm_a = self.actors(lo, ao)
@@ -340,11 +341,10 @@ def export(checkpoint: str | Path, out_dir: str | Path | None = None, *, verify:
     out.mkdir(parents=True, exist_ok=True)
     paths = {"torchscript": out / "policy.ts", "onnx": out / "policy.onnx", "sidecar": out / "policy.json"}
     example = (torch.zeros(2, DuetEnv.LOCO_OBS_DIM), torch.zeros(2, DuetEnv.ARM_OBS_DIM))
-    scripted = torch.jit.script(policy)
-    scripted.save(str(paths["torchscript"]))
     axes = {n: {0: "batch"} for n in INPUT_NAMES + OUTPUT_NAMES}
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit and the TorchScript-based ONNX exporter
+        torch.jit.script(policy).save(str(paths["torchscript"]))
         torch.onnx.export(policy, example, str(paths["onnx"]), dynamo=False, opset_version=17,
                           input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES), dynamic_axes=axes)
     meta = sidecar(ck, spec, file_sha256(checkpoint), env_cfg)
@@ -363,7 +363,9 @@ def run_exported(path: Path, loco_obs: torch.Tensor, arm_obs: torch.Tensor) -> d
         sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         res = sess.run(list(OUTPUT_NAMES), {"loco_obs": loco_obs.numpy(), "arm_obs": arm_obs.numpy()})
         return {"onnx": [torch.from_numpy(r) for r in res]}
-    mod = torch.jit.load(str(path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        mod = torch.jit.load(str(path))
     with torch.no_grad():
         return {"torchscript": list(mod(loco_obs, arm_obs))}
 

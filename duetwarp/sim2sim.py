@@ -28,6 +28,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -185,7 +186,8 @@ def _joint_id(m: mujoco.MjModel, name: str) -> int:
 
 def _actuator_for_joint(m: mujoco.MjModel, joint: int) -> int:
     """Id of the single actuator whose transmission is this joint."""
-    ids = [a for a in range(m.nu) if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == joint]
+    ids = [a for a in range(m.nu)
+           if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == joint]
     if len(ids) != 1:
         raise ValueError(f"expected one actuator on joint {joint}, found {len(ids)}")
     return ids[0]
@@ -337,7 +339,8 @@ class MujocoReplay:
     def step(self) -> None:
         """One 0.02 s policy step: observe, act, guidance -> next pitch/roll command, 4 physics substeps."""
         loco, arm = self.observe()
-        out = self.policy(torch.from_numpy(loco[None].astype(np.float32)), torch.from_numpy(arm[None].astype(np.float32)))
+        f32 = lambda x: torch.from_numpy(x[None].astype(np.float32))  # noqa: E731
+        out = self.policy(f32(loco), f32(arm))
         leg_t, arm_t, guid, leg_a, arm_a = (np.asarray(o, dtype=np.float64).reshape(-1) for o in out)
         d, i = self.data, self.idx
         d.ctrl[i.leg_act] = leg_t
@@ -346,6 +349,9 @@ class MujocoReplay:
         self.commands[3:5] = guid  # read by the NEXT observation (the env's one-step delay)
         for _ in range(self.decimation):
             mujoco.mj_step(self.model, d)
+        # mj_step leaves xpos/xquat/xmat at the pre-integration state of its last substep; recompute the
+        # kinematics of the new qpos so observations and measurements match it (no effect on the dynamics)
+        mujoco.mj_kinematics(self.model, d)
         self.last_leg_actions = leg_a
         self.last_arm_actions = arm_a
         self.gait_t = (self.gait_t + self.dt * GAIT_FREQUENCY) % 1.0
@@ -367,7 +373,9 @@ def policy_from_file(path: str | Path) -> PolicyFn:
             return [torch.from_numpy(r) for r in res]
 
         return run
-    return torch.jit.load(str(path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return torch.jit.load(str(path))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -388,7 +396,7 @@ def newton_qpos(env: Any, world: int, replay: MujocoReplay) -> np.ndarray:
 
 
 def copy_newton_state(env: Any, world: int, replay: MujocoReplay) -> None:
-    """Put Newton world `world` (pose, joint velocities, commands, gait counter, last actions, EE target) into replay."""
+    """Copy Newton world `world` (pose, joint qd, commands, gait counter, last actions, EE target) into MuJoCo."""
     lay = env.sim.layout
     replay.data.qpos[:] = newton_qpos(env, world, replay)
     qd = env.sim.state_0.joint_qd.numpy().reshape(env.num_envs, lay.dof_count)[world].astype(np.float64)
@@ -408,8 +416,8 @@ def copy_newton_state(env: Any, world: int, replay: MujocoReplay) -> None:
 # ----------------------------------------------------------------------------------------------
 # the two runs
 # ----------------------------------------------------------------------------------------------
-def _targets(n: int | None) -> list[tuple[str, np.ndarray]]:
-    """First n fixed targets (all if None)."""
+def fixed_targets(n: int | None) -> list[tuple[str, np.ndarray]]:
+    """First n of TARGETS as (name, values) with values an array over TARGET_KEYS (all if None)."""
     n = len(TARGETS) if n is None else n
     if not 1 <= n <= len(TARGETS):
         raise ValueError(f"--targets must be in [1, {len(TARGETS)}], got {n}")
@@ -450,7 +458,7 @@ def _summary(target: np.ndarray, rec: dict[str, Any], proto: Sim2SimProtocol) ->
     ok = bool(rec["min_height"] > proto.survival_height and not rec["ended"] and np.isfinite(rec["heights"]).all())
     return {"errors": errs, "survived": ok, "min_height": rec["min_height"], "terminated": rec["ended"],
             "mean_ee_xyz": M.lpy_to_xyz(rec["lpy"]).mean(0).tolist(), "mean_vel": rec["vel"].mean(0).tolist(),
-            "final_height": float(rec["heights"][-1])}
+            "final_height": float(rec["heights"][-1]), "heights": rec["heights"].tolist()}
 
 
 def run_mujoco(spec: RobotSpec, policy: PolicyFn, targets: list[tuple[str, np.ndarray]],
@@ -567,7 +575,7 @@ def compare(checkpoint: str | Path, *, n_targets: int | None = 6, proto: Sim2Sim
     ck = load_checkpoint(checkpoint)
     spec = get_robot(str(ck["robot"]))
     cfg = sim2sim_env_config()
-    targets = _targets(n_targets)
+    targets = fixed_targets(n_targets)
     policy: PolicyFn = policy_from_file(policy_file) if policy_file else deploy_policy_from_checkpoint(ck, cfg)
     t0 = time.perf_counter()
     env = make_newton_env(spec.name, len(targets), cfg)
@@ -586,6 +594,7 @@ def compare(checkpoint: str | Path, *, n_targets: int | None = 6, proto: Sim2Sim
         progress(f"newton {t2 - t1:.1f} s, mujoco {t3 - t2:.1f} s (env build {t1 - t0:.1f} s)")
     for a, b in zip(mj_rows, newton_rows):
         a["ee_xyz_gap_to_newton"] = float(np.linalg.norm(np.subtract(a["mean_ee_xyz"], b["mean_ee_xyz"])))
+        a["max_height_gap_to_newton"] = float(np.max(np.abs(np.subtract(a["heights"], b["heights"]))))
     return {
         "checkpoint": str(checkpoint), "checkpoint_sha256": file_sha256(checkpoint), "robot": spec.name,
         "variant": ck["variant"], "iteration": int(ck.get("iteration", -1)),
@@ -609,15 +618,19 @@ def markdown(res: dict[str, Any]) -> str:
     mj, nt = res["mujoco"]["mean"], res["newton"]["mean"]
     lines = ["| metric | MuJoCo (native C) | Newton (DuetEnv) | abs diff |", "| --- | ---: | ---: | ---: |"]
     for k in ERROR_KEYS + ("survival",):
-        fmt = "{:.1f}" if k == "survival" else "{:.3f}"
-        lines.append(f"| {k} [{UNITS[k]}] | {fmt.format(mj[k])} | {fmt.format(nt[k])} | {fmt.format(abs(mj[k] - nt[k]))} |")
-    lines += ["", "| target | D MuJoCo [m] | D Newton [m] | gamma MuJoCo [rad] | gamma Newton [rad] | min trunk z MuJoCo / "
-              "Newton [m] | survived MuJoCo / Newton | EE gap [m] |", "| --- | ---: | ---: | ---: | ---: | ---: | :---: | ---: |"]
+        fmt, dfmt = ("{:.1f}", "{:.1f}") if k == "survival" else ("{:.3f}", "{:.1e}")
+        cells = (fmt.format(mj[k]), fmt.format(nt[k]), dfmt.format(abs(mj[k] - nt[k])))
+        lines.append(f"| {k} [{UNITS[k]}] | " + " | ".join(cells) + " |")
+    lines += ["", "| target | D MuJoCo [m] | D Newton [m] | gamma MuJoCo [rad] | gamma Newton [rad] | "
+              "min trunk z MuJoCo / Newton [m] | survived MuJoCo / Newton | window-mean EE gap [m] | "
+              "max trunk z gap [m] |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | :---: | ---: | ---: |"]
     for a, b in zip(res["mujoco"]["per_target"], res["newton"]["per_target"]):
         yn = lambda r: "yes" if r["survived"] else "no"  # noqa: E731
         lines.append(f"| {a['name']} | {a['errors']['D']:.3f} | {b['errors']['D']:.3f} | {a['errors']['gamma']:.3f} | "
-                     f"{b['errors']['gamma']:.3f} | {a['min_height']:.3f} / {b['min_height']:.3f} | {yn(a)} / {yn(b)} | "
-                     f"{a['ee_xyz_gap_to_newton']:.3f} |")
+                     f"{b['errors']['gamma']:.3f} | {a['min_height']:.3f} / {b['min_height']:.3f} | "
+                     f"{yn(a)} / {yn(b)} | "
+                     f"{a['ee_xyz_gap_to_newton']:.1e} | {a['max_height_gap_to_newton']:.1e} |")
     return "\n".join(lines)
 
 
@@ -638,6 +651,9 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except ImportError as exc:  # onnxruntime for --policy-file *.onnx
+        print(f"error: {exc} (install the [export] extra)", file=sys.stderr)
+        return 2
     print(markdown(res))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -649,7 +665,8 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["MujocoReplay", "Sim2SimProtocol", "TARGETS", "TARGET_KEYS", "ERROR_KEYS", "build_mujoco_model",
+__all__ = ["MujocoReplay", "Sim2SimProtocol", "TARGETS", "fixed_targets", "TARGET_KEYS", "ERROR_KEYS",
+           "build_mujoco_model",
            "compare", "run_mujoco", "run_newton", "make_newton_env", "reset_newton", "sim2sim_env_config",
            "copy_newton_state", "newton_qpos", "initial_obs_difference", "policy_from_file", "markdown", "main",
            "gait_clock", "quat_wxyz_to_rpy", "euler_zyx_to_mat", "rot_6d", "rot6d_to_mat", "lpy_of_point",

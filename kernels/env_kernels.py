@@ -594,10 +594,14 @@ def command_kernel(
 ):
     """Resample velocity commands every vel_period and EE targets every U(ee_hold) steps, or at reset."""
     e = wp.tid()
+    rst = reset_env[e] == 1
+    if rst and stage[0] == 2:
+        # a new episode starts without guidance: the previous episode's last pitch/roll command is cleared
+        commands[e, 3] = 0.0
+        commands[e, 4] = 0.0
     if freeze[0] == 1:
         return
     s = rng[e]
-    rst = reset_env[e] == 1
     vt = vel_timer[e] - 1
     if rst or vt <= 0:
         vt = cp.vel_period
