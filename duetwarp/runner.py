@@ -117,6 +117,8 @@ class Runner:
         get_robot(cfg.robot)  # clean error for an unknown robot before anything heavy
         self.cfg = cfg
         self.quiet = quiet
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            os.environ.setdefault("NCCL_NVLS_ENABLE", "0")  # NVLink multicast off (device notes)
         self.dist = dist_utils.init_distributed(device=None if cfg.device == "auto" else cfg.device)
         self.rank, self.world = dist_utils.rank(), dist_utils.world_size()
         device = resolve_device(None if cfg.device == "auto" else cfg.device)
