@@ -39,6 +39,9 @@ class EvalArgs:
     """Output folder for eval.json and table.md."""
     transfer: bool = False
     """Also evaluate on go1_arx5, go2_arx5 and a1_arx5 and write the zero-shot transfer table."""
+    ranges: Optional[str] = None
+    """JSON object (inline or a file path) overriding evaluation ranges, e.g. '{"l": [0.3, 0.7]}';
+    keys vx vy wz l p y alpha beta gamma, values [low, high] in m/s, rad/s, m, rad."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,6 +63,25 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     modes = ("still", "move") if args.mode == "both" else (args.mode,)
+    import json as _json
+
+    from duetwarp.metrics import EVAL_RANGES, validate_ranges
+
+    ranges = dict(EVAL_RANGES)
+    if args.ranges:
+        try:
+            text = Path(args.ranges).read_text() if Path(args.ranges).is_file() else args.ranges
+            override = _json.loads(text)
+            if not isinstance(override, dict):
+                raise ValueError("must be a JSON object")
+            unknown = sorted(set(override) - set(EVAL_RANGES))
+            if unknown:
+                raise ValueError(f"unknown key {unknown[0]!r}; keys: {', '.join(EVAL_RANGES)}")
+            ranges.update(override)
+            ranges = validate_ranges(ranges)
+        except ValueError as exc:
+            print(f"error: invalid --ranges: {exc}".replace("\n", " "), file=sys.stderr)
+            return 2
     robots = list(ROBOT_NAMES) if args.transfer else [args.robot]
     results = {}
     try:
@@ -70,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             results[name or "default"] = evaluate(
                 str(ck), robot=name, samples=args.samples, modes=modes,
                 device=None if args.device == "auto" else args.device, num_envs=args.num_envs, seeds=args.seed,
+                ranges=ranges,
                 progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -55,6 +55,10 @@ def test_evaluate_cli_end_to_end(tiny_checkpoint: Path, tmp_path: Path) -> None:
     (["--checkpoint", "/nonexistent.pt"], "checkpoint not found"),
     ([], "no pretrained checkpoint ships yet"),
     (["--robot", "spot", "--checkpoint", "checkpoints/go1_arx5_roboduet_short_h100.pt"], "unknown robot 'spot'"),
+    (["--ranges", '{"l": [0.8, 0.2]}', "--checkpoint", "checkpoints/go1_arx5_roboduet_short_h100.pt"],
+     "invalid --ranges"),
+    (["--ranges", '{"height": [0, 1]}', "--checkpoint", "checkpoints/go1_arx5_roboduet_short_h100.pt"],
+     "unknown key 'height'"),
 ])
 def test_evaluate_bad_input(args: list[str], needle: str) -> None:
     """Missing checkpoint, no default checkpoint, unknown robot: one line, exit code 2."""
