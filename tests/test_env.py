@@ -248,3 +248,13 @@ def test_push_moves_the_base() -> None:
     dy = env.base_state.numpy()[:, 1] - y0
     assert dy[0] > abs(dy[1]) + 0.05, dy  # the unpushed world only settles by millimetres
     assert env.push_steps.numpy().max() == 0  # the push ended after its duration
+
+
+@pytest.mark.parametrize("robot", ["go2_arx5", "a1_arx5"])
+def test_transfer_robots_run_in_the_env(robot: str) -> None:
+    """The Go2 and A1 platforms build with the same observation/action sizes and step stably."""
+    env = DuetEnv(robot, 4, device="cpu", stage=2, cfg=EnvConfig(seed=0))
+    obs = _run(env, 30, seed=0, scale=0.2)
+    v = env.torch()
+    assert v.loco_obs.shape == (4, 47) and v.arm_obs.shape == (4, 31)
+    assert all(np.all(np.isfinite(o)) for o in obs) and int(env.nan_count.numpy()[0]) == 0
