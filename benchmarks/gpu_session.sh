@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
+# (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab,
+# then the four bundle calls and the install line it prints). Results land in $OUT.
+#   bash benchmarks/gpu_session.sh [suite|eval|all]
+set -uo pipefail
+cd "$(dirname "$0")/.."
+source benchmarks/gpu_env.sh
+what=${1:-all}
+quiet() { grep -v "^Module\|linesearch\|To disable\|^   "; }
+if [ "$what" = suite ] || [ "$what" = all ]; then
+  timeout 400 python3 benchmarks/suite.py --num-envs 4096 1024 16384 --steps 100 --iterations 3 \
+    --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
+fi
+if [ "$what" = eval ] || [ "$what" = all ]; then
+  timeout 300 python3 evaluate.py --samples 200000 --num-envs 16384 \
+    --checkpoint checkpoints/go1_arx5_roboduet_short_h100.pt --output "$OUT/eval" 2>&1 | quiet | tail -4
+  python3 -c "import json,sys; r=json.load(open('$OUT/eval/eval.json'))['results']['default']; print('eval elapsed_s', r['elapsed_s'], 'samples/s', r['samples_per_s'])"
+fi
