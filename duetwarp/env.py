@@ -347,7 +347,10 @@ class DuetEnv:
             self.reset_env, self.world_mask, self.art_mask, self.nan_count, self.any_reset])
         # solver.reset + reset kernel + masked FK only run on steps where some env resets (a conditional
         # node in the captured graph; evaluated on the device, no host sync)
-        wp.capture_if(self.any_reset, on_true=self._masked_reset)
+        if cfg.conditional_reset:
+            wp.capture_if(self.any_reset, on_true=self._masked_reset)
+        else:
+            self._masked_reset()
         self._commands_and_obs()
 
     def _masked_reset(self) -> None:

@@ -126,6 +126,9 @@ class EnvConfig:
     """Duration of a push [s]."""
     seed: int = 0
     """Seed of the per-env Warp RNG and of the start-time randomization."""
+    conditional_reset: bool = True
+    """Run the masked reset (solver.reset + reset kernel + masked FK) as a conditional graph node only on
+    steps where some env resets (wp.capture_if); False runs it every step (masks make it a no-op)."""
 
     def validate(self) -> None:
         """Raise ValueError with one line for inconsistent settings."""

@@ -78,9 +78,10 @@ def test_same_seed_same_trajectory() -> None:
     assert not np.array_equal(oa[4], oc[4]), "another seed must give another trajectory"
 
 
-def test_only_masked_envs_change_on_reset() -> None:
+@pytest.mark.parametrize("conditional", [True, False])
+def test_only_masked_envs_change_on_reset(conditional: bool) -> None:
     """A forced reset of env 3 changes env 3 only; every other env continues bit-identically."""
-    cfg = EnvConfig(seed=11)
+    cfg = EnvConfig(seed=11, conditional_reset=conditional)
     a = DuetEnv("go1_arx5", 8, device="cpu", stage=1, cfg=cfg)
     b = DuetEnv("go1_arx5", 8, device="cpu", stage=1, cfg=cfg)
     _run(a, 20, seed=2, scale=0.2)
