@@ -192,3 +192,19 @@ def test_ctrl_c_writes_a_checkpoint(tmp_path: Path) -> None:
     assert p.returncode == 130, out[-2000:]
     ck = load_checkpoint(run / "checkpoints" / "latest.pt")
     assert ck["iteration"] >= 1 and not list((run / "checkpoints").glob(".*tmp*"))
+
+
+def test_reward_blend_over_k_iterations(tmp_path: Path) -> None:
+    """--blend-iterations 2: weights go stage-1 -> halfway -> stage-2 over the first stage-2 iterations."""
+    from duetwarp.rewards import blended_weights
+
+    r = Runner(_cfg(tmp_path, num_envs=8, stage1_iterations=1, stage2_iterations=3, blend_iterations=2), quiet=True)
+    r.iterate()
+    np.testing.assert_allclose(r.env.weights.numpy(), stage_weights(1))
+    seen = []
+    for _ in range(3):
+        r.iterate()
+        seen.append(r.env.weights.numpy().copy())
+    np.testing.assert_allclose(seen[0], blended_weights(0.0), rtol=1e-6)
+    np.testing.assert_allclose(seen[1], blended_weights(0.5), rtol=1e-6)
+    np.testing.assert_allclose(seen[2], stage_weights(2), rtol=1e-6)
