@@ -77,6 +77,8 @@ class TrainConfig:
     """Write TensorBoard scalars to the run dir."""
     randomize: bool = True
     """Domain randomization (friction, added mass, motor strength, motor offset)."""
+    cuda_graph_update: bool = False
+    """Experimental: replay each PPO minibatch step as a CUDA graph (capturable Adam); not yet measured."""
     max_iterations: Optional[int] = None
     """Stop after this many iterations in total (default: stage1 + stage2)."""
 

@@ -27,7 +27,7 @@ from torch import nn
 
 from . import distributed as dist_utils
 from .models import GaussianActorCriticBase
-from .storage import RolloutStorage
+from .storage import MiniBatch, RolloutStorage
 
 
 def adaptive_lr(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float,
@@ -73,7 +73,7 @@ class PPO:
                  epochs: int = 5, mini_batches: int = 4, gamma: float = 0.99, lam: float = 0.95,
                  max_grad_norm: float = 1.0, desired_kl: float = 0.01, schedule: str = "adaptive",
                  lr_bounds: tuple[float, float] = (1e-5, 1e-2), beta: float = 0.0,
-                 normalize_advantages: bool = True, seed: int = 0) -> None:
+                 normalize_advantages: bool = True, seed: int = 0, cuda_graph: bool = False) -> None:
         """Wrap actor_critic (already on its device); builds Adam and the minibatch RNG."""
         if schedule not in ("adaptive", "fixed"):
             raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {schedule!r}")
@@ -98,8 +98,16 @@ class PPO:
         if dist_utils.is_distributed():
             dist_utils.broadcast_module(self.actor_critic, src=0)
         self._lr = torch.tensor(float(lr), dtype=torch.float32, device=self.device)
-        fused = self.device.type == "cuda"
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=fused)
+        self.cuda_graph = bool(cuda_graph)
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._static_mb: MiniBatch | None = None
+        self._static_out: tuple[torch.Tensor, ...] = ()
+        self._graph_beta = float("nan")
+        on_cuda = self.device.type == "cuda"
+        if self.cuda_graph and on_cuda:
+            self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, capturable=True)
+        else:
+            self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=on_cuda)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(seed) + 1_000_003 * dist_utils.rank())
 
@@ -181,6 +189,39 @@ class PPO:
         lo, hi = self.lr_bounds
         self._lr.copy_(adaptive_lr(self._lr, kl, self.desired_kl, lo, hi))
 
+    def _mb_step(self, mb: MiniBatch, params: list[torch.Tensor], dist_on: bool) -> tuple[torch.Tensor, ...]:
+        """One PPO minibatch step (forward, losses, backward, clip, Adam); returns 0-d loss tensors, no host sync."""
+        ac = self.actor_critic
+        out = ac.evaluate_full(mb.actor_obs, mb.critic_obs, mb.actions)
+        B = mb.actions.shape[0]
+        log_prob = out.log_prob.reshape(B, -1)
+        value = out.value.reshape(B, -1)
+        with torch.no_grad():
+            kl = gaussian_kl(mb.mean, mb.std, out.mean, out.std)
+            if self.schedule == "adaptive":
+                self.adapt_lr(kl)
+        mixing = ac.num_heads == 2 and ac.num_values == 2
+        adv = mix_advantages(mb.advantages, self.beta) if mixing else mb.advantages
+        ratio = torch.exp(log_prob - mb.log_probs)
+        surr = -adv * ratio
+        surr_clipped = -adv * ratio.clamp(1.0 - self.clip, 1.0 + self.clip)
+        surrogate_loss = torch.max(surr, surr_clipped).mean(0).sum()
+        if self.value_clip:
+            v_clipped = mb.values + (value - mb.values).clamp(-self.clip, self.clip)
+            value_loss = torch.max((value - mb.returns).square(),
+                                   (v_clipped - mb.returns).square()).mean(0).sum()
+        else:
+            value_loss = (mb.returns - value).square().mean(0).sum()
+        entropy = out.entropy.mean()
+        loss = surrogate_loss + self.value_coef * value_loss - self.entropy_coef * entropy
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if dist_on:
+            dist_utils.all_reduce_grads(params)
+        nn.utils.clip_grad_norm_(params, self.max_grad_norm)
+        self.optimizer.step()
+        return surrogate_loss.detach(), value_loss.detach(), entropy.detach(), kl
+
     def update(self) -> dict[str, float]:
         """Run epochs x mini_batches PPO steps on the full storage; returns mean losses, kl and final lr."""
         st = self.storage
@@ -193,41 +234,14 @@ class PPO:
         sums = {"surrogate": zero.clone(), "value": zero.clone(), "entropy": zero.clone(),
                 "kl": zero.clone()}
         n = 0
-        mixing = ac.num_heads == 2 and ac.num_values == 2
+        use_graph = self.cuda_graph and self.device.type == "cuda" and not dist_on
         for mb in st.mini_batch_generator(self.mini_batches, self.epochs, self.generator):
-            out = ac.evaluate_full(mb.actor_obs, mb.critic_obs, mb.actions)
-            B = mb.actions.shape[0]
-            log_prob = out.log_prob.reshape(B, -1)
-            value = out.value.reshape(B, -1)
-            with torch.no_grad():
-                kl = gaussian_kl(mb.mean, mb.std, out.mean, out.std)
-                if self.schedule == "adaptive":
-                    self.adapt_lr(kl)
-            adv = mix_advantages(mb.advantages, self.beta) if mixing else mb.advantages
-            ratio = torch.exp(log_prob - mb.log_probs)
-            surr = -adv * ratio
-            surr_clipped = -adv * ratio.clamp(1.0 - self.clip, 1.0 + self.clip)
-            surrogate_loss = torch.max(surr, surr_clipped).mean(0).sum()
-            if self.value_clip:
-                v_clipped = mb.values + (value - mb.values).clamp(-self.clip, self.clip)
-                value_loss = torch.max((value - mb.returns).square(),
-                                       (v_clipped - mb.returns).square()).mean(0).sum()
+            if use_graph:
+                losses = self._graphed_step(mb, params)
             else:
-                value_loss = (mb.returns - value).square().mean(0).sum()
-            entropy = out.entropy.mean()
-            loss = surrogate_loss + self.value_coef * value_loss - self.entropy_coef * entropy
-
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if dist_on:
-                dist_utils.all_reduce_grads(params)
-            nn.utils.clip_grad_norm_(params, self.max_grad_norm)
-            self.optimizer.step()
-
-            sums["surrogate"] += surrogate_loss.detach()
-            sums["value"] += value_loss.detach()
-            sums["entropy"] += entropy.detach()
-            sums["kl"] += kl
+                losses = self._mb_step(mb, params, dist_on)
+            for key, val in zip(sums, losses):
+                sums[key] += val
             n += 1
         # normalizer statistics change only between iterations, so rollout and update see the same inputs
         ac.update_normalizers(st.actor_obs, st.critic_obs)
@@ -237,6 +251,31 @@ class PPO:
         stats = dict(zip(keys, vals[:-1]))
         stats["lr"] = vals[-1]
         return stats
+
+    def _graphed_step(self, mb: MiniBatch, params: list[torch.Tensor]) -> tuple[torch.Tensor, ...]:
+        """CUDA-graph replay of _mb_step on static minibatch buffers (captured on first use after 3 warm-up steps).
+
+        Experimental (cuda_graph=True): removes the per-minibatch launch/Python overhead of the eager step.
+        Adam runs with capturable=True so its step counter and lr stay on the device. Not yet measured.
+        """
+        stale = self._static_mb is None or self._static_mb.actions.shape != mb.actions.shape
+        if self._graph is None or stale or self._graph_beta != self.beta:  # beta is baked in at capture
+            self._graph_beta = self.beta
+            self._static_mb = MiniBatch(*(t.clone() for t in mb))
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                for _ in range(3):  # warm-up = real training steps on this minibatch (allocates Adam state)
+                    self._mb_step(self._static_mb, params, False)
+            torch.cuda.current_stream().wait_stream(side)
+            self._graph = torch.cuda.CUDAGraph()
+            self.optimizer.zero_grad(set_to_none=True)
+            with torch.cuda.graph(self._graph):
+                self._static_out = self._mb_step(self._static_mb, params, False)
+        for dst, src in zip(self._static_mb, mb):
+            dst.copy_(src)
+        self._graph.replay()
+        return tuple(t.clone() for t in self._static_out)
 
     # -------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
