@@ -85,7 +85,8 @@ def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict,
     dt = time.perf_counter() - t0
     st = env.pop_episode_stats()
     return {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "nan_resets": st["nan_resets"],
-            "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy()))}, env
+            "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy())),
+            "eager_phase_ms": env.profile_step(10)}, env
 
 
 def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: list[str],

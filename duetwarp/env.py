@@ -392,6 +392,32 @@ class DuetEnv:
         self._physics()
         self._post_physics()
 
+    def profile_step(self, steps: int = 20) -> dict[str, float]:
+        """Mean wall time [ms] of each phase of an *uncaptured* step, synchronizing between phases (profiling
+        only: eager launches add overhead the captured graph does not have)."""
+        import time
+
+        sim = self.sim
+        phases = {
+            "actions": self._apply_actions,
+            "physics": self._physics,
+            "contacts": lambda: self.contact_sensor.update(None, self.contacts, observables=self.observables),
+            "state_rewards": lambda: self._launch_post(self.weights, self.episode_sums, self.rew_loco, self.rew_arm),
+            "masked_reset": self._masked_reset,
+            "commands_obs": self._commands_and_obs,
+        }
+        acc = {k: 0.0 for k in phases}
+        with wp.ScopedDevice(self.device):
+            for _ in range(steps):
+                for name, fn in phases.items():
+                    wp.synchronize_device(self.device)
+                    t0 = time.perf_counter()
+                    fn()
+                    wp.synchronize_device(self.device)
+                    acc[name] += time.perf_counter() - t0
+        del sim
+        return {k: 1e3 * v / steps for k, v in acc.items()}
+
     def step(self) -> None:
         """Advance every env by one policy step using the actions currently in ``leg_actions``/``arm_actions``."""
         with wp.ScopedDevice(self.device):
