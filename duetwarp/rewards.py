@@ -9,7 +9,11 @@ Stage 1 = the original's "pretrained" scales (walk-these-ways set without body-h
 the paper's energy term). Stage 2 applies the paper's reward table: the Raibert term is replaced by
 the hip constraint, velocity tracking is halved (paper: 1.0 -> 0.5 and 0.5 -> 0.25; the original code
 uses 0.7 for v_xy — we follow the paper), and the EE tracking, arm smoothness and guidance terms
-switch on. Terms the paper does not list keep the original's stage-2 values.
+switch on. Terms the paper does not list keep the original's stage-2 values. Original-only stage-2
+terms left out (the paper does not list them): orientation_heuristic, arm_control_limits (the guidance
+is clipped instead) and the 5-10x arm copies of action_rate / action_smoothness_1/2 (the paper's
+r_smooth = |a_{t-1} - a_t|^2 over the 8 arm actions replaces them). Both policies receive every term
+except velocity tracking, which only the loco policy gets (as the original); r_chi is in both.
 """
 
 from __future__ import annotations
