@@ -71,7 +71,17 @@ class ExportError(RuntimeError):
 # ----------------------------------------------------------------------------------------------
 # deploy-time modules (scriptable, traceable)
 # ----------------------------------------------------------------------------------------------
-class MeanActor(nn.Module):
+class _NormalizedActor(nn.Module):
+    """Base of the exported actors: frozen observation normalization shared by both."""
+
+    def _normalized(self, x: torch.Tensor) -> torch.Tensor:
+        """Frozen running-mean/std normalization of raw observations (identity when the model had none)."""
+        if self.normalize:
+            return ((x - self.obs_mean) / (self.obs_std + self.obs_eps)).clamp(-self.obs_norm_clip, self.obs_norm_clip)
+        return x
+
+
+class MeanActor(_NormalizedActor):
     """Deterministic actor of one ActorCritic: fixed observation normalization, MLP, tanh on the last k outputs."""
 
     def __init__(self, model: ActorCritic) -> None:
@@ -85,17 +95,14 @@ class MeanActor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action mean [B, A] (unitless raw actions) from raw observations [B, D]."""
-        x = obs
-        if self.normalize:
-            x = ((x - self.obs_mean) / (self.obs_std + self.obs_eps)).clamp(-self.obs_norm_clip, self.obs_norm_clip)
-        y = self.mlp(x)
+        y = self.mlp(self._normalized(obs))
         if self.tanh_last > 0:
             k = self.num_actions - self.tanh_last
             y = torch.cat([y[:, :k], torch.tanh(y[:, k:])], dim=1)
         return y
 
 
-class UnifiedMeanActor(nn.Module):
+class UnifiedMeanActor(_NormalizedActor):
     """Deterministic actor of a UnifiedActorCritic: normalization, shared trunk, leg head and arm head."""
 
     def __init__(self, model: UnifiedActorCritic) -> None:
@@ -109,10 +116,7 @@ class UnifiedMeanActor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action mean [B, 12 + 6] from the concatenated raw observation [loco | arm] [B, 78]."""
-        x = obs
-        if self.normalize:
-            x = ((x - self.obs_mean) / (self.obs_std + self.obs_eps)).clamp(-self.obs_norm_clip, self.obs_norm_clip)
-        f = self.trunk(x)
+        f = self.trunk(self._normalized(obs))
         return torch.cat([self.leg_head(f), self.arm_head(f)], dim=1)
 
 
