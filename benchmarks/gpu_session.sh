@@ -10,7 +10,7 @@ what=${1:-all}
 quiet() { grep -v "^Module\|linesearch\|To disable\|^   "; }
 if [ "$what" = suite ] || [ "$what" = all ]; then
   timeout 400 python3 benchmarks/suite.py --num-envs 4096 1024 16384 --steps 100 --iterations 3 \
-    --graph-update --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
+    --cuda-graphs --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
 if [ "$what" = eval ] || [ "$what" = all ]; then
   timeout 300 python3 evaluate.py --samples 200000 --num-envs 16384 \

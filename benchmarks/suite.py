@@ -90,14 +90,14 @@ def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict,
 
 
 def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: list[str],
-                cuda_graph_update: bool = False) -> dict:
+                cuda_graphs: bool = False) -> dict:
     """Rollout with inference and full training iterations (stage 2, cooperative RoboDuet)."""
     from duetwarp.config import TrainConfig
     from duetwarp.runner import Runner
 
     cfg = TrainConfig(robot=robot, variant="cooperated", num_envs=n, device=device or "auto",
                       run_dir="/tmp/duetwarp_bench", tensorboard=False, save_interval=10**9,
-                      cuda_graph_update=cuda_graph_update)
+                      cuda_graphs=cuda_graphs)
     r = Runner(cfg, quiet=True)
     out = {}
     r.iterate()  # warm-up (torch kernels, allocator)
@@ -135,8 +135,8 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--parts", nargs="+", default=["physics", "env", "rollout", "train"])
     ap.add_argument("--out", default=None)
-    ap.add_argument("--graph-update", action="store_true",
-                    help="also measure the training iteration with the experimental CUDA-graph PPO update")
+    ap.add_argument("--cuda-graphs", action="store_true",
+                    help="also measure the training iteration with the experimental --cuda-graphs (inference + PPO update)")
     ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")
     a = ap.parse_args()
     import newton
@@ -157,12 +157,12 @@ def main() -> None:
             del env
         if "rollout" in a.parts or "train" in a.parts:
             row.update(bench_train(a.robot, n, a.device, a.iterations, a.parts))
-            if a.graph_update and "train" in a.parts:
-                row["train_graph_update"] = bench_train(a.robot, n, a.device, a.iterations, ["train"],
-                                                        cuda_graph_update=True)["train"]
+            if a.cuda_graphs and "train" in a.parts:
+                row["train_cuda_graphs"] = bench_train(a.robot, n, a.device, a.iterations, ["train"],
+                                                        cuda_graphs=True)["train"]
         if "physics" in row:
             base = row["physics"]["steps_per_s"]
-            for k in ("env", "rollout", "train", "train_graph_update"):
+            for k in ("env", "rollout", "train", "train_cuda_graphs"):
                 if k in row:
                     row[k]["ratio_to_physics"] = row[k]["steps_per_s"] / base
         if a.device is None and wp.get_cuda_device_count():

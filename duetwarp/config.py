@@ -77,8 +77,9 @@ class TrainConfig:
     """Write TensorBoard scalars to the run dir."""
     randomize: bool = True
     """Domain randomization (friction, added mass, motor strength, motor offset)."""
-    cuda_graph_update: bool = False
-    """Experimental: replay each PPO minibatch step as a CUDA graph (capturable Adam); not yet measured."""
+    cuda_graphs: bool = False
+    """Experimental (CUDA only): replay policy sampling and each PPO minibatch step (capturable Adam) as CUDA
+    graphs; not yet run on a GPU."""
     max_iterations: Optional[int] = None
     """Stop after this many iterations in total (default: stage1 + stage2)."""
 

@@ -76,7 +76,7 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
     cfg = cfg or TrainConfig(variant=variant)
     kw = dict(lr=cfg.lr, clip=cfg.clip, entropy_coef=cfg.entropy_coef, epochs=cfg.epochs,
               mini_batches=cfg.mini_batches, gamma=cfg.gamma, lam=cfg.lam, max_grad_norm=cfg.max_grad_norm,
-              desired_kl=cfg.desired_kl, seed=cfg.seed, cuda_graph=cfg.cuda_graph_update)
+              desired_kl=cfg.desired_kl, seed=cfg.seed, cuda_graph=cfg.cuda_graphs)
     P = DuetEnv.PRIV_OBS_DIM
     if variant in ("roboduet", "cooperated"):
         loco = ActorCritic(DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + P, DuetEnv.LEG_ACTION_DIM,

@@ -103,6 +103,9 @@ class PPO:
         self._static_mb: MiniBatch | None = None
         self._static_out: tuple[torch.Tensor, ...] = ()
         self._graph_beta = float("nan")
+        self._act_graph: torch.cuda.CUDAGraph | None = None
+        self._act_in: tuple[torch.Tensor, ...] = ()
+        self._act_out: tuple[torch.Tensor, ...] = ()
         on_cuda = self.device.type == "cuda"
         if self.cuda_graph and on_cuda:
             self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, capturable=True)
@@ -135,11 +138,40 @@ class PPO:
         """Sample actions [N, A] and copy obs/actions/value/log-prob into the current storage slot."""
         if self.storage is None:
             raise RuntimeError("call init_storage before the rollout (or use act_inference)")
-        actions, log_prob, mean, std = self.actor_critic.act(actor_obs)
-        values = self.actor_critic.value(critic_obs)
+        if self.cuda_graph and self.device.type == "cuda":
+            actions, log_prob, mean, std, values = self._graphed_act(actor_obs, critic_obs)
+        else:
+            actions, log_prob, mean, std = self.actor_critic.act(actor_obs)
+            values = self.actor_critic.value(critic_obs)
         self.storage.record_policy(actor_obs, critic_obs, actions, values, log_prob, mean, std)
         self._acted = True
         return actions
+
+    @torch.no_grad()
+    def _graphed_act(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """CUDA-graph replay of sampling + value on static input buffers (experimental, cuda_graph=True).
+
+        Parameters and normalizer statistics are updated in place, so the captured graph keeps reading the
+        current weights; sampling uses the default CUDA generator, which torch.cuda.graph advances per replay.
+        The outputs are static tensors: callers copy them (record_policy and the env action buffers do).
+        """
+        if self._act_graph is None or self._act_in[0].shape != actor_obs.shape:
+            self._act_in = (actor_obs.clone(), critic_obs.clone())
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                for _ in range(3):
+                    self.actor_critic.act(self._act_in[0])
+                    self.actor_critic.value(self._act_in[1])
+            torch.cuda.current_stream().wait_stream(side)
+            self._act_graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(self._act_graph):
+                out = self.actor_critic.act(self._act_in[0])
+                self._act_out = (*out, self.actor_critic.value(self._act_in[1]))
+        self._act_in[0].copy_(actor_obs)
+        self._act_in[1].copy_(critic_obs)
+        self._act_graph.replay()
+        return self._act_out
 
     @torch.no_grad()
     def act_inference(self, actor_obs: torch.Tensor) -> torch.Tensor:
@@ -256,6 +288,7 @@ class PPO:
         """CUDA-graph replay of _mb_step on static minibatch buffers (captured on first use after 3 warm-up steps).
 
         Experimental (cuda_graph=True): removes the per-minibatch launch/Python overhead of the eager step.
+        Known deviation: the 3 warm-up steps at capture are extra optimizer steps on the first minibatch.
         Adam runs with capturable=True so its step counter and lr stay on the device. Not yet measured.
         """
         stale = self._static_mb is None or self._static_mb.actions.shape != mb.actions.shape
