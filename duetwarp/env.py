@@ -397,7 +397,6 @@ class DuetEnv:
         only: eager launches add overhead the captured graph does not have)."""
         import time
 
-        sim = self.sim
         phases = {
             "actions": self._apply_actions,
             "physics": self._physics,
@@ -415,7 +414,6 @@ class DuetEnv:
                     fn()
                     wp.synchronize_device(self.device)
                     acc[name] += time.perf_counter() - t0
-        del sim
         return {k: 1e3 * v / steps for k, v in acc.items()}
 
     def step(self) -> None:
