@@ -72,8 +72,8 @@ def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict,
     la = torch.randn(steps, n, 12, device=v.leg_actions.device, generator=gen) * 0.3
     aa = torch.randn(steps, n, 8, device=v.leg_actions.device, generator=gen) * 0.3
     for i in range(10):
-        v.leg_actions.copy_(la[i])
-        v.arm_actions.copy_(aa[i])
+        v.leg_actions.copy_(la[i % steps])
+        v.arm_actions.copy_(aa[i % steps])
         env.step()
     _sync(env.device)
     t0 = time.perf_counter()
