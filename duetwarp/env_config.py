@@ -5,34 +5,36 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from duetwarp.metrics import TRAIN_RANGES
 from duetwarp.sim import SimConfig
 
 
 @dataclass(frozen=True)
 class CommandRanges:
-    """Uniform sampling ranges of the commands (the paper's range table, training column)."""
+    """Uniform sampling ranges of the commands (the paper's range table, training column, from
+    duetwarp.metrics.TRAIN_RANGES) plus the stage-1 body-orientation command ranges."""
 
-    vx: tuple[float, float] = (-1.0, 1.0)
+    vx: tuple[float, float] = TRAIN_RANGES["vx"]
     """Forward velocity command in the base yaw frame [m/s]."""
-    vy: tuple[float, float] = (-0.6, 0.6)
+    vy: tuple[float, float] = TRAIN_RANGES["vy"]
     """Lateral velocity command [m/s] (not in the paper's table; the original's range)."""
-    wz: tuple[float, float] = (-0.6, 0.6)
+    wz: tuple[float, float] = TRAIN_RANGES["wz"]
     """Yaw-rate command [rad/s]."""
     pitch: tuple[float, float] = (-0.4, 0.4)
     """Stage-1 base pitch command [rad] (the original's body-orientation range)."""
     roll: tuple[float, float] = (-0.4, 0.4)
     """Stage-1 base roll command [rad]."""
-    l: tuple[float, float] = (0.3, 0.7)
+    l: tuple[float, float] = TRAIN_RANGES["l"]
     """EE target radius about the yaw frame origin [m]."""
-    p: tuple[float, float] = (-0.45 * math.pi, 0.45 * math.pi)
+    p: tuple[float, float] = TRAIN_RANGES["p"]
     """EE target latitude [rad]."""
-    y: tuple[float, float] = (-0.5 * math.pi, 0.5 * math.pi)
+    y: tuple[float, float] = TRAIN_RANGES["y"]
     """EE target longitude [rad]."""
-    alpha: tuple[float, float] = (-0.45 * math.pi, 0.45 * math.pi)
-    """Range of the sampled EE roll (Z-Y-X Euler) [rad]; the table's alpha row (see docs)."""
-    beta: tuple[float, float] = (-0.33 * math.pi, 0.33 * math.pi)
+    alpha: tuple[float, float] = TRAIN_RANGES["alpha"]
+    """Range of the sampled EE roll (Z-Y-X Euler) [rad]; the table's alpha row (docs/CONVENTIONS.md)."""
+    beta: tuple[float, float] = TRAIN_RANGES["beta"]
     """Range of the sampled EE pitch [rad]; the table's beta row."""
-    gamma: tuple[float, float] = (-0.42 * math.pi, 0.42 * math.pi)
+    gamma: tuple[float, float] = TRAIN_RANGES["gamma"]
     """Range of the sampled EE yaw [rad]; the table's gamma row."""
 
     def validate(self) -> None:
@@ -80,11 +82,8 @@ class EnvConfig:
     ee_tracking_w: float = 3.0
     """Weight w of the position part of r_chi (the original: 3)."""
     gait_frequency: float = 3.0
-    """Trot stepping frequency [Hz]."""
-    gait_offsets: tuple[float, float, float] = (0.5, 0.0, 0.0)
-    """Timing offsets theta_1..3 between pairs of feet."""
-    stance_fraction: float = 0.5
-    """Share of a gait cycle a foot is in stance."""
+    """Trot stepping frequency [Hz] (the timing offsets [0.5, 0, 0] and stance share 0.5 are the
+    constants of duetwarp.kernels.gait)."""
     foot_clearance: float = 0.06
     """Commanded swing-foot apex height above the ground contact [m]."""
     stance_length: float = 0.45

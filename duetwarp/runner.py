@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import warp as wp
 
 from duetwarp.config import TrainConfig, check_variant
 from duetwarp.env import DuetEnv
@@ -142,8 +143,6 @@ class Runner:
         self.stage = 1 if cfg.two_stage else 2
         self.env = DuetEnv(cfg.robot, cfg.num_envs, device=device, cfg=ecfg, stage=self.stage)
         self.views = self.env.torch()
-        import warp as wp
-
         self.term_values_t = wp.to_torch(self.env.term_values)
         self.term_acc = torch.zeros(self.term_values_t.shape[1], device=self.term_values_t.device)
         self.alg = build_policies(cfg.variant, self.torch_device, cfg)
