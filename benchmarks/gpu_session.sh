@@ -2,15 +2,18 @@
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab,
 # then the four bundle calls and the install line it prints). Results land in $OUT.
-#   bash benchmarks/gpu_session.sh [suite|eval|all]
+#   bash benchmarks/gpu_session.sh [tests|suite|eval|all]
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
 what=${1:-all}
 quiet() { grep -v "^Module\|linesearch\|To disable\|^   "; }
+if [ "$what" = tests ] || [ "$what" = all ]; then
+  timeout 200 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py 2>&1 | tail -15
+fi
 if [ "$what" = suite ] || [ "$what" = all ]; then
   timeout 400 python3 benchmarks/suite.py --num-envs 4096 1024 16384 --steps 100 --iterations 3 \
-    --cuda-graphs --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
+    --cuda-graphs --tf32 --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
 if [ "$what" = eval ] || [ "$what" = all ]; then
   timeout 300 python3 evaluate.py --samples 200000 --num-envs 16384 \

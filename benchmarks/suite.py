@@ -86,18 +86,46 @@ def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict,
     st = env.pop_episode_stats()
     return {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "nan_resets": st["nan_resets"],
             "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy())),
-            "eager_phase_ms": env.profile_step(10)}, env
+            "eager_phase_ms": env.profile_step(10), **kernel_profile(env)}, env
+
+
+def kernel_profile(env, steps: int = 10, top: int = 20) -> dict:
+    """GPU kernel time per step [ms] of each env phase (uncaptured launches timed by Warp's CUDA activity timer,
+    so launch overhead is excluded) and the top kernels by time; empty on the CPU."""
+    if not str(env.device).startswith("cuda"):
+        return {}
+    phases = {
+        "actions": env._apply_actions,
+        "physics": env._physics,
+        "contacts": lambda: env.contact_sensor.update(None, env.contacts, observables=env.observables),
+        "state_rewards": lambda: env._launch_post(env.weights, env.episode_sums, env.rew_loco, env.rew_arm),
+        "masked_reset": env._masked_reset,
+        "commands_obs": env._commands_and_obs,
+    }
+    per_phase, per_kernel = {}, {}
+    with wp.ScopedDevice(env.device):
+        for name, fn in phases.items():
+            wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMCPY | wp.TIMING_MEMSET)
+            for _ in range(steps):
+                fn()
+            res = wp.timing_end()
+            per_phase[name] = sum(r.elapsed for r in res) / steps
+            for r in res:
+                key = f"{name}:{r.name}"
+                per_kernel[key] = per_kernel.get(key, 0.0) + r.elapsed / steps
+    top_k = dict(sorted(per_kernel.items(), key=lambda kv: -kv[1])[:top])
+    return {"gpu_phase_ms": per_phase, "top_kernels_ms": top_k}
 
 
 def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: list[str],
-                cuda_graphs: bool = False) -> dict:
+                cuda_graphs: bool = False, tf32: bool = False) -> dict:
     """Rollout with inference and full training iterations (stage 2, cooperative RoboDuet)."""
     from duetwarp.config import TrainConfig
     from duetwarp.runner import Runner
 
     cfg = TrainConfig(robot=robot, variant="cooperated", num_envs=n, device=device or "auto",
                       run_dir="/tmp/duetwarp_bench", tensorboard=False, save_interval=10**9,
-                      cuda_graphs=cuda_graphs)
+                      cuda_graphs=cuda_graphs, tf32=tf32)
     r = Runner(cfg, quiet=True)
     out = {}
     r.iterate()  # warm-up (torch kernels, allocator)
@@ -137,6 +165,7 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--cuda-graphs", action="store_true",
                     help="also measure the training iteration with the experimental --cuda-graphs (inference + PPO update)")
+    ap.add_argument("--tf32", action="store_true", help="with --cuda-graphs: also measure it with TF32 matmuls")
     ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")
     a = ap.parse_args()
     import newton
@@ -158,11 +187,14 @@ def main() -> None:
         if "rollout" in a.parts or "train" in a.parts:
             row.update(bench_train(a.robot, n, a.device, a.iterations, a.parts))
             if a.cuda_graphs and "train" in a.parts:
-                row["train_cuda_graphs"] = bench_train(a.robot, n, a.device, a.iterations, ["train"],
-                                                        cuda_graphs=True)["train"]
+                row.update({f"{k}_cuda_graphs": v for k, v in bench_train(
+                    a.robot, n, a.device, a.iterations, ["rollout", "train"], cuda_graphs=True).items()})
+                if a.tf32:
+                    row["train_cuda_graphs_tf32"] = bench_train(a.robot, n, a.device, a.iterations, ["train"],
+                                                                cuda_graphs=True, tf32=True)["train"]
         if "physics" in row:
             base = row["physics"]["steps_per_s"]
-            for k in ("env", "rollout", "train", "train_cuda_graphs"):
+            for k in ("env", "rollout", "train", "rollout_cuda_graphs", "train_cuda_graphs", "train_cuda_graphs_tf32"):
                 if k in row:
                     row[k]["ratio_to_physics"] = row[k]["steps_per_s"] / base
         if a.device is None and wp.get_cuda_device_count():

@@ -127,6 +127,9 @@ class Runner:
             device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
         self.device = device
         self.torch_device = torch.device(device)
+        if self.torch_device.type == "cuda":
+            torch.backends.cuda.matmul.allow_tf32 = bool(cfg.tf32)
+            torch.backends.cudnn.allow_tf32 = bool(cfg.tf32)
         if cfg.num_envs is None:
             cfg.num_envs = 4096 if device.startswith("cuda") else 64
             if device == "cpu" and self.rank == 0 and not quiet:

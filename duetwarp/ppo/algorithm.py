@@ -58,6 +58,10 @@ def mix_advantages(adv: torch.Tensor, beta: float) -> torch.Tensor:
     return adv + beta * adv.flip(-1)
 
 
+_LOSS_KEYS = ("surrogate", "value", "entropy", "kl")
+"""Names of the per-update mean statistics returned by PPO.update (plus "lr")."""
+
+
 class PPO:
     """Proximal Policy Optimization for one actor-critic (single- or two-head, one or two critics).
 
@@ -100,9 +104,9 @@ class PPO:
         self._lr = torch.tensor(float(lr), dtype=torch.float32, device=self.device)
         self.cuda_graph = bool(cuda_graph)
         self._graph: torch.cuda.CUDAGraph | None = None
-        self._static_mb: MiniBatch | None = None
+        self._graph_key: tuple | None = None
+        self._perm = torch.empty(0, dtype=torch.long)
         self._static_out: tuple[torch.Tensor, ...] = ()
-        self._graph_beta = float("nan")
         self._act_graph: torch.cuda.CUDAGraph | None = None
         self._act_in: tuple[torch.Tensor, ...] = ()
         self._act_out: tuple[torch.Tensor, ...] = ()
@@ -262,53 +266,109 @@ class PPO:
         ac = self.actor_critic
         dist_on = dist_utils.is_distributed()
         params = [p for p in ac.parameters() if p.requires_grad]
-        zero = torch.zeros((), device=self.device)
-        sums = {"surrogate": zero.clone(), "value": zero.clone(), "entropy": zero.clone(),
-                "kl": zero.clone()}
-        n = 0
-        use_graph = self.cuda_graph and self.device.type == "cuda" and not dist_on
-        for mb in st.mini_batch_generator(self.mini_batches, self.epochs, self.generator):
-            if use_graph:
-                losses = self._graphed_step(mb, params)
-            else:
-                losses = self._mb_step(mb, params, dist_on)
-            for key, val in zip(sums, losses):
-                sums[key] += val
-            n += 1
+        if self.cuda_graph and self.device.type == "cuda" and not dist_on:
+            sums, n = self._graphed_update(st, params)
+        else:
+            zero = torch.zeros((), device=self.device)
+            sums = [zero.clone() for _ in _LOSS_KEYS]
+            n = 0
+            for mb in st.mini_batch_generator(self.mini_batches, self.epochs, self.generator):
+                for acc, val in zip(sums, self._mb_step(mb, params, dist_on)):
+                    acc += val
+                n += 1
         # normalizer statistics change only between iterations, so rollout and update see the same inputs
         ac.update_normalizers(st.actor_obs, st.critic_obs)
         st.clear()
-        keys = list(sums)
-        vals = torch.stack([sums[k] / max(n, 1) for k in keys] + [self._lr.reshape(())]).tolist()
-        stats = dict(zip(keys, vals[:-1]))
+        vals = torch.stack([s / max(n, 1) for s in sums] + [self._lr.reshape(())]).tolist()
+        stats = dict(zip(_LOSS_KEYS, vals[:-1]))
         stats["lr"] = vals[-1]
         return stats
 
-    def _graphed_step(self, mb: MiniBatch, params: list[torch.Tensor]) -> tuple[torch.Tensor, ...]:
-        """CUDA-graph replay of _mb_step on static minibatch buffers (captured on first use after 3 warm-up steps).
+    def _graphed_update(self, st: RolloutStorage, params: list[torch.Tensor]) -> tuple[list[torch.Tensor], int]:
+        """The whole update (epochs x mini_batches steps) replayed as one CUDA graph (cuda_graph=True).
 
-        Experimental (cuda_graph=True): removes the per-minibatch launch/Python overhead of the eager step.
-        Known deviation: the 3 warm-up steps at capture are extra optimizer steps on the first minibatch.
-        Adam runs with capturable=True so its step counter and lr stay on the device. Not yet measured.
+        The graph gathers each minibatch from the (preallocated) storage through a static index buffer that
+        is refilled eagerly with the same per-epoch ``randperm`` draws as the eager path, so both paths see
+        the same minibatch order. Adam runs with ``capturable=True`` (step counter and lr on the device) and
+        the KL-adaptive lr updates in-graph between minibatches as in eager mode. Capture needs eager warm-up
+        steps; parameters, Adam state and lr are restored afterwards, so warm-up leaves no trace.
+        Recaptured when beta (baked in) or the storage changes.
         """
-        stale = self._static_mb is None or self._static_mb.actions.shape != mb.actions.shape
-        if self._graph is None or stale or self._graph_beta != self.beta:  # beta is baked in at capture
-            self._graph_beta = self.beta
-            self._static_mb = MiniBatch(*(t.clone() for t in mb))
-            side = torch.cuda.Stream()
-            side.wait_stream(torch.cuda.current_stream())
-            with torch.cuda.stream(side):
-                for _ in range(3):  # warm-up = real training steps on this minibatch (allocates Adam state)
-                    self._mb_step(self._static_mb, params, False)
-            torch.cuda.current_stream().wait_stream(side)
-            self._graph = torch.cuda.CUDAGraph()
-            self.optimizer.zero_grad(set_to_none=True)
-            with torch.cuda.graph(self._graph):
-                self._static_out = self._mb_step(self._static_mb, params, False)
-        for dst, src in zip(self._static_mb, mb):
-            dst.copy_(src)
+        B = st.batch_size
+        mb = B // self.mini_batches
+        if mb == 0:
+            raise ValueError(f"batch {B} smaller than num_mini_batches {self.mini_batches}")
+        key = (id(st), B, self.beta)
+        if self._graph is None or self._graph_key != key:
+            self._capture_update(st, params, key)
+        for e in range(self.epochs):
+            self._perm[e].copy_(torch.randperm(B, generator=self.generator, device=self.device))
         self._graph.replay()
-        return tuple(t.clone() for t in self._static_out)
+        return list(self._static_out), self.epochs * self.mini_batches
+
+    def _graph_body(self, st: RolloutStorage, params: list[torch.Tensor]) -> tuple[torch.Tensor, ...]:
+        """All minibatch steps, indexing the storage with self._perm (the captured sequence)."""
+        B = st.batch_size
+        mb = B // self.mini_batches
+        flat = [t.reshape(B, *t.shape[2:]) for t in (st.actor_obs, st.critic_obs, st.actions, st.values,
+                                                      st.advantages, st.returns, st.log_probs, st.mean, st.std)]
+        sums = [torch.zeros((), device=self.device) for _ in _LOSS_KEYS]
+        for e in range(self.epochs):
+            for i in range(self.mini_batches):
+                idx = self._perm[e, i * mb:(i + 1) * mb]
+                losses = self._mb_step(MiniBatch(*(t[idx] for t in flat)), params, False)
+                for acc, val in zip(sums, losses):
+                    acc.add_(val)
+        return tuple(sums)
+
+    def _capture_update(self, st: RolloutStorage, params: list[torch.Tensor], key: tuple) -> None:
+        """Warm up (then undo) and capture the update graph."""
+        self._perm = torch.stack([torch.arange(st.batch_size, device=self.device)] * self.epochs)
+        saved = self._snapshot(params)
+        side = torch.cuda.Stream()
+        side.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(side):
+            B = st.batch_size
+            mb = B // self.mini_batches
+            flat = [t.reshape(B, *t.shape[2:]) for t in (st.actor_obs, st.critic_obs, st.actions, st.values,
+                                                          st.advantages, st.returns, st.log_probs, st.mean,
+                                                          st.std)]
+            for _ in range(2):  # allocates Adam state, autograd and cuBLAS workspaces outside the capture
+                self._mb_step(MiniBatch(*(t[self._perm[0, :mb]] for t in flat)), params, False)
+        torch.cuda.current_stream().wait_stream(side)
+        self._restore(params, saved)
+        self.optimizer.zero_grad(set_to_none=True)
+        self._graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(self._graph):
+            self._static_out = self._graph_body(st, params)
+        self._graph_key = key
+
+    def _snapshot(self, params: list[torch.Tensor]) -> dict[str, Any]:
+        """Copies of parameters, Adam state and lr (to undo warm-up steps)."""
+        with torch.no_grad():
+            return {"params": [p.detach().clone() for p in params],
+                    "state": {id(p): {k: (v.clone() if torch.is_tensor(v) else v)
+                                      for k, v in self.optimizer.state[p].items()} for p in params
+                              if p in self.optimizer.state},
+                    "lr": self._lr.clone()}
+
+    def _restore(self, params: list[torch.Tensor], saved: dict[str, Any]) -> None:
+        """Undo warm-up: parameters, Adam moments/step (zero where they did not exist yet) and lr, in place."""
+        with torch.no_grad():
+            for p, v in zip(params, saved["params"]):
+                p.copy_(v)
+            for p in params:
+                state = self.optimizer.state.get(p)
+                if not state:
+                    continue
+                old = saved["state"].get(id(p), {})
+                for k, v in state.items():
+                    if torch.is_tensor(v):
+                        if k in old:
+                            v.copy_(old[k])
+                        else:
+                            v.zero_()
+            self._lr.copy_(saved["lr"])
 
     # -------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:

@@ -1,0 +1,97 @@
+"""CUDA-only checks of the --cuda-graphs learner path against the eager path (skipped without CUDA)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from duetwarp.ppo import PPO, ActorCritic, UnifiedActorCritic
+
+pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
+
+
+def _make(graph: bool, unified: bool = False, seed: int = 0) -> PPO:
+    """A PPO on cuda with the real model sizes (loco-like obs), identical initial weights for a given seed."""
+    torch.manual_seed(seed)
+    if unified:
+        ac = UnifiedActorCritic(78, 102, normalize_obs=True)
+    else:
+        ac = ActorCritic(47, 71, 12, normalize_obs=True)
+    ppo = PPO(ac.cuda(), seed=seed, cuda_graph=graph)
+    ppo.init_storage(256, 24)
+    return ppo
+
+
+def _fill(ppo: PPO, data: dict[str, torch.Tensor]) -> None:
+    """Write the same rollout into the storage (no policy sampling, so both paths see identical data)."""
+    st = ppo.storage
+    for k, v in data.items():
+        getattr(st, k).copy_(v)
+    st.step = st.num_steps
+    ppo.compute_returns(data["critic_obs"][-1])
+
+
+def _data(ppo: PPO, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    """A random rollout whose actions/mean/std/log-probs are consistent with the current policy."""
+    st = ppo.storage
+    T, N = st.num_steps, st.num_envs
+    ac = ppo.actor_critic
+    a_obs = torch.randn(T, N, ac.num_actor_obs, generator=gen, device="cuda")
+    c_obs = torch.randn(T, N, ac.num_critic_obs, generator=gen, device="cuda")
+    with torch.no_grad():
+        out = ac.evaluate_full(a_obs.reshape(T * N, -1), c_obs.reshape(T * N, -1),
+                               torch.zeros(T * N, ac.num_actions, device="cuda"))
+        mean = out.mean.reshape(T, N, -1)
+        std = out.std.expand_as(out.mean).reshape(T, N, -1)
+        actions = mean + std * torch.randn(mean.shape, generator=gen, device="cuda")
+        lp = ac.evaluate_full(a_obs.reshape(T * N, -1), c_obs.reshape(T * N, -1),
+                              actions.reshape(T * N, -1)).log_prob.reshape(T, N, -1)
+        values = out.value.reshape(T, N, -1)
+    K = ac.num_values
+    return {"actor_obs": a_obs, "critic_obs": c_obs, "actions": actions, "mean": mean, "std": std,
+            "log_probs": lp, "values": values, "rewards": torch.randn(T, N, K, generator=gen, device="cuda"),
+            "dones": (torch.rand(T, N, 1, generator=gen, device="cuda") < 0.05).float()}
+
+
+@pytest.mark.parametrize("unified", [False, True])
+def test_graphed_update_matches_eager(unified: bool) -> None:
+    """Three updates replayed as one CUDA graph each give the eager path's parameters, lr and losses."""
+    eager, graphed = _make(False, unified), _make(True, unified)
+    if unified:
+        eager.beta = graphed.beta = 0.5
+    gen = torch.Generator(device="cuda").manual_seed(1)
+    for it in range(3):
+        data = _data(eager, gen)
+        _fill(eager, data)
+        _fill(graphed, data)
+        se, sg = eager.update(), graphed.update()
+        for k in se:
+            assert sg[k] == pytest.approx(se[k], rel=2e-3, abs=1e-5), (it, k, se[k], sg[k])
+        for pe, pg in zip(eager.actor_critic.parameters(), graphed.actor_critic.parameters()):
+            torch.testing.assert_close(pg, pe, rtol=1e-3, atol=1e-5)
+    # the parameters really moved (the comparison above is not between two untouched models)
+    fresh = _make(False, unified)
+    moved = sum(float((p - q).abs().max()) for p, q in zip(fresh.actor_critic.parameters(),
+                                                              eager.actor_critic.parameters()))
+    assert moved > 1e-3
+
+
+def test_graphed_act_matches_eager_mean_and_value() -> None:
+    """Graph-replayed sampling returns the eager mean/value and samples with the policy's std."""
+    ppo = _make(True)
+    ref = _make(False)
+    obs = torch.randn(256, 47, device="cuda")
+    cobs = torch.randn(256, 71, device="cuda")
+    a = ppo.act(obs, cobs)
+    st, sr = ppo.storage, ref.storage
+    ref.act(obs, cobs)
+    torch.testing.assert_close(st.mean[0], sr.mean[0])
+    torch.testing.assert_close(st.values[0], sr.values[0])
+    z = (a - st.mean[0]) / st.std[0]
+    assert abs(float(z.std()) - 1.0) < 0.05 and abs(float(z.mean())) < 0.05
+    # new inputs on the same static buffers give new outputs (the graph reads its input buffer)
+    ppo.storage.clear()
+    ref.storage.clear()
+    ppo.act(obs * 0.5, cobs)
+    ref.act(obs * 0.5, cobs)
+    torch.testing.assert_close(st.mean[0], sr.mean[0])
