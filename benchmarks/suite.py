@@ -62,11 +62,13 @@ def check_standing(robot: str, n: int, device: str | None) -> dict:
             "overflow_worlds": sim.overflow_count()}
 
 
-def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict, object]:
+def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bool = True,
+              **env_overrides) -> tuple[dict, object]:
     """DuetEnv step with random actions (stage 2, so every kernel and the arm are active)."""
     from duetwarp.env import DuetEnv
+    from duetwarp.env_config import EnvConfig
 
-    env = DuetEnv(robot, n, device=device, stage=2)
+    env = DuetEnv(robot, n, device=device, stage=2, cfg=EnvConfig(**env_overrides))
     v = env.torch()
     gen = torch.Generator(device=v.leg_actions.device).manual_seed(0)
     la = torch.randn(steps, n, 12, device=v.leg_actions.device, generator=gen) * 0.3
@@ -86,7 +88,7 @@ def bench_env(robot: str, n: int, device: str | None, steps: int) -> tuple[dict,
     st = env.pop_episode_stats()
     return {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "nan_resets": st["nan_resets"],
             "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy())),
-            "eager_phase_ms": env.profile_step(10), **kernel_profile(env)}, env
+            **({"eager_phase_ms": env.profile_step(10), **kernel_profile(env)} if profile else {})}, env
 
 
 def kernel_profile(env, steps: int = 10, top: int = 20) -> dict:
@@ -165,6 +167,7 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--cuda-graphs", action="store_true",
                     help="also measure the training iteration with the experimental --cuda-graphs (inference + PPO update)")
+    ap.add_argument("--env-ab", action="store_true", help="also measure the env step with the reset always run, and with 256-thread blocks")
     ap.add_argument("--tf32", action="store_true", help="with --cuda-graphs: also measure it with TF32 matmuls")
     ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")
     a = ap.parse_args()
@@ -184,6 +187,13 @@ def main() -> None:
         if "env" in a.parts:
             row["env"], env = bench_env(a.robot, n, a.device, a.steps)
             del env
+            if a.env_ab:
+                row["env_unconditional_reset"], env = bench_env(a.robot, n, a.device, a.steps, profile=False,
+                                                                conditional_reset=False)
+                del env
+                row["env_block256"], env = bench_env(a.robot, n, a.device, a.steps, profile=False,
+                                                     kernel_block_dim=256)
+                del env
         if "rollout" in a.parts or "train" in a.parts:
             row.update(bench_train(a.robot, n, a.device, a.iterations, a.parts))
             if a.cuda_graphs and "train" in a.parts:
@@ -194,7 +204,7 @@ def main() -> None:
                                                                 cuda_graphs=True, tf32=True)["train"]
         if "physics" in row:
             base = row["physics"]["steps_per_s"]
-            for k in ("env", "rollout", "train", "rollout_cuda_graphs", "train_cuda_graphs", "train_cuda_graphs_tf32"):
+            for k in ("env", "env_unconditional_reset", "env_block256", "rollout", "train", "rollout_cuda_graphs", "train_cuda_graphs", "train_cuda_graphs_tf32"):
                 if k in row:
                     row[k]["ratio_to_physics"] = row[k]["steps_per_s"] / base
         if a.device is None and wp.get_cuda_device_count():

@@ -316,7 +316,7 @@ class DuetEnv:
     def _apply_actions(self) -> None:
         """Launch the action and push kernels."""
         cfg, n, lay = self.cfg, self.num_envs, self.sim.layout
-        wp.launch(K.apply_actions_kernel, dim=n, inputs=[
+        wp.launch(K.apply_actions_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             self.leg_actions, self.arm_actions, self.stage_arr, self.leg_coord, self.arm_coord, self.grip_coord,
             self.default_leg_q, self.default_arm_q, self.default_grip_q, self.leg_scale, cfg.arm_action_scale,
             cfg.clip_actions, self.motor_offset, self.q_lower, self.q_upper, cfg.guidance_scale,
@@ -324,10 +324,10 @@ class DuetEnv:
             cfg.guidance_roll_clip[1], lay.coord_count, self.commands, self.leg_target,
             self.sim.control.joint_target_q])
         push_period = int(round(cfg.push_interval_s / self.dt)) if cfg.push_interval_s > 0 else 0
-        wp.launch(K.random_push_kernel, dim=n, inputs=[
+        wp.launch(K.random_push_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             push_period, int(round(cfg.push_duration_s / self.dt)), cfg.push_force_range[0], cfg.push_force_range[1],
             self.episode_step, self.rng, self.push_force, self.push_steps])
-        wp.launch(K.push_kernel, dim=n, inputs=[self.push_force, self.push_steps, lay.dof_count,
+        wp.launch(K.push_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[self.push_force, self.push_steps, lay.dof_count,
                                                 self.sim.control.joint_f])
 
     def _post_physics(self) -> None:
@@ -337,11 +337,11 @@ class DuetEnv:
         s = sim.state_0
         model = sim.model
         self._launch_post(self.weights, self.episode_sums, self.rew_loco, self.rew_arm)
-        wp.launch(K.advance_kernel, dim=n, inputs=[
+        wp.launch(K.advance_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             self.dt, cfg.gait_frequency, self.leg_actions, self.last_leg_actions, self.last_last_leg_actions,
             self.leg_target, self.last_leg_target, self.last_last_leg_target, self.arm_actions, self.last_arm_actions, self.foot_contact, self.last_contacts, self.gait_phase])
         self.any_reset.zero_()
-        wp.launch(K.termination_kernel, dim=n, inputs=[
+        wp.launch(K.termination_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, self.rew_loco, self.rew_arm,
             cfg.terminal_height, self.max_episode_steps, self.episode_step, self.force_reset, self.dones, self.time_outs,
             self.reset_env, self.world_mask, self.art_mask, self.nan_count, self.any_reset])
@@ -358,7 +358,7 @@ class DuetEnv:
         sim, n, lay, cfg, spec = self.sim, self.num_envs, self.sim.layout, self.cfg, self.spec
         s = sim.state_0
         sim.solver.reset(s, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
-        wp.launch(K.reset_kernel, dim=n, inputs=[
+        wp.launch(K.reset_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             lay.coord_count, lay.dof_count, self.leg_coord, self.arm_coord, self.grip_coord, self.default_leg_q,
             self.default_arm_q, self.default_grip_q, self.q_lower, self.q_upper, float(spec.init_base_height),
             cfg.init_joint_scale[0], cfg.init_joint_scale[1], cfg.init_base_vel, cfg.motor_offset_range[0],
@@ -373,14 +373,14 @@ class DuetEnv:
         """Command timers/resampling, then all observations."""
         n = self.num_envs
         s = self.sim.state_0
-        wp.launch(K.command_kernel, dim=n, inputs=[
+        wp.launch(K.command_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             self.command_params, self.stage_arr, self.reset_env, self.vel_timer, self.ee_timer, self.rng,
             self.commands, self.ee_target, self.ee_target_6d, self.ee_target_rpy, self.freeze_commands])
         self._observe(s)
 
     def _observe(self, s) -> None:
         """Launch the observation kernel on state s."""
-        wp.launch(K.observation_kernel, dim=self.num_envs, inputs=[
+        wp.launch(K.observation_kernel, dim=self.num_envs, block_dim=self.cfg.kernel_block_dim, inputs=[
             self.index, s.joint_q, s.joint_qd, self.default_leg_q, self.default_arm_q, self.base_state, self.ee_state,
             self.commands, self.ee_target, self.ee_target_6d, self.gait_phase, self.last_leg_actions,
             self.last_arm_actions, self.foot_contact, self.collision_flag, self.friction, self.added_mass,
@@ -448,7 +448,7 @@ class DuetEnv:
         """Launch the state/reward kernel with the given weight, episode-sum and reward buffers."""
         sim, n = self.sim, self.num_envs
         s, model = sim.state_0, sim.model
-        wp.launch(K.post_physics_kernel, dim=n, inputs=[
+        wp.launch(K.post_physics_kernel, dim=n, block_dim=self.cfg.kernel_block_dim, inputs=[
             self.index, self.reward_params, s.joint_q, s.joint_qd, s.body_q, s.body_qd, model.body_com,
             model.joint_target_ke, model.joint_target_kd, model.joint_effort_limit, sim.control.joint_target_q,
             self.contact_sensor.total_force, self.q_lower, self.q_upper, self.commands, self.ee_target,
@@ -481,7 +481,7 @@ class DuetEnv:
                 self.commands.assign(c)
             if ee_lpy_rpy is not None:
                 arr = wp.array(np.asarray(ee_lpy_rpy, np.float32).reshape(self.num_envs, 6), dtype=wp.float32)
-                wp.launch(K.set_ee_target_kernel, dim=self.num_envs,
+                wp.launch(K.set_ee_target_kernel, dim=self.num_envs, block_dim=self.cfg.kernel_block_dim,
                           inputs=[arr, self.ee_target, self.ee_target_6d, self.ee_target_rpy])
             self.freeze_commands.assign(np.array([1 if freeze else 0], np.int32))
             self._observe(self.sim.state_0)

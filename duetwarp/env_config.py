@@ -128,6 +128,9 @@ class EnvConfig:
     conditional_reset: bool = True
     """Run the masked reset (solver.reset + reset kernel + masked FK) as a conditional graph node only on
     steps where some env resets (wp.capture_if); False runs it every step (masks make it a no-op)."""
+    kernel_block_dim: int = 64
+    """CUDA threads per block of the env's own one-thread-per-env kernels (small blocks spread a few thousand
+    heavy threads over all SMs; Newton's kernels keep their own launch settings)."""
 
     def validate(self) -> None:
         """Raise ValueError with one line for inconsistent settings."""
@@ -138,6 +141,8 @@ class EnvConfig:
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
+        if self.kernel_block_dim < 1 or self.kernel_block_dim > 1024:
+            raise ValueError("kernel_block_dim must be in [1, 1024]")
         if self.episode_length_s <= 0:
             raise ValueError("episode_length_s must be > 0")
         if not 0.0 <= self.zero_command_share <= 1.0:
