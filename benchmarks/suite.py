@@ -27,19 +27,33 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def bench_physics(robot: str, n: int, device: str | None, steps: int) -> dict:
-    """Raw physics policy-steps/s."""
+def bench_physics(robot: str, n: int, device: str | None, steps: int, random_targets: bool = False,
+                  **sim_overrides) -> dict:
+    """Raw physics policy-steps/s (PD standing; with random_targets the leg/arm PD targets get fresh Gaussian
+    offsets every policy step, std 0.075 rad = the env's 0.25 action scale x 0.3 random-action std)."""
     from duetwarp.robot_spec import get_robot
-    from duetwarp.sim import DuetSim
+    from duetwarp.sim import DuetSim, SimConfig
 
-    sim = DuetSim(get_robot(robot), n, device=device)
+    sim = DuetSim(get_robot(robot), n, device=device, cfg=SimConfig(**sim_overrides))
     g = sim.capture()
-    for _ in range(10):
+    tgt = sim.torch_views()["joint_target_q"]
+    lay = sim.layout
+    cols = torch.as_tensor(np.concatenate([lay.leg_coord, lay.arm_coord]), device=tgt.device)
+    base = tgt[:, cols].clone()
+    gen = torch.Generator(device=tgt.device).manual_seed(0)
+    noise = [0.075 * torch.randn(base.shape, device=tgt.device, generator=gen) for _ in range(8)]
+
+    def launch(i: int) -> None:
+        if random_targets:
+            tgt[:, cols] = base + noise[i % 8]
         wp.capture_launch(g)
+
+    for i in range(10):
+        launch(i)
     _sync(sim.device)
     t0 = time.perf_counter()
-    for _ in range(steps):
-        wp.capture_launch(g)
+    for i in range(steps):
+        launch(i)
     _sync(sim.device)
     dt = time.perf_counter() - t0
     res = {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "overflow_worlds": sim.overflow_count()}
@@ -184,6 +198,10 @@ def main() -> None:
         row = {"num_envs": n}
         if "physics" in a.parts:
             row["physics"] = bench_physics(a.robot, n, a.device, a.steps)
+            if a.env_ab:
+                row["physics_random_targets"] = bench_physics(a.robot, n, a.device, a.steps, random_targets=True)
+                row["physics_random_targets_it10"] = bench_physics(a.robot, n, a.device, a.steps, random_targets=True,
+                                                                   iterations=10, ls_iterations=10)
         if "env" in a.parts:
             row["env"], env = bench_env(a.robot, n, a.device, a.steps)
             del env
