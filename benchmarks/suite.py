@@ -190,48 +190,68 @@ def main() -> None:
     dev_name = wp.get_device(a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu")).name
     meta = {"host": platform.node(), "device": dev_name, "warp": wp.__version__, "newton": newton.__version__,
             "torch": torch.__version__, "date": time.strftime("%Y-%m-%d"), "robot": a.robot}
-    rows = []
-    stand = [check_standing(r, 1024, a.device) for r in a.stand_robots]
-    for row in stand:
-        print(json.dumps(row), flush=True)
-    for n in a.num_envs:
-        row = {"num_envs": n}
-        if "physics" in a.parts:
-            row["physics"] = bench_physics(a.robot, n, a.device, a.steps)
-            if a.env_ab:
-                row["physics_random_targets"] = bench_physics(a.robot, n, a.device, a.steps, random_targets=True)
-                row["physics_random_targets_it10"] = bench_physics(a.robot, n, a.device, a.steps, random_targets=True,
-                                                                   iterations=10, ls_iterations=10)
-        if "env" in a.parts:
-            row["env"], env = bench_env(a.robot, n, a.device, a.steps)
-            del env
-            if a.env_ab:
-                row["env_unconditional_reset"], env = bench_env(a.robot, n, a.device, a.steps, profile=False,
-                                                                conditional_reset=False)
-                del env
-                row["env_block256"], env = bench_env(a.robot, n, a.device, a.steps, profile=False,
-                                                     kernel_block_dim=256)
-                del env
-        if "rollout" in a.parts or "train" in a.parts:
-            row.update(bench_train(a.robot, n, a.device, a.iterations, a.parts))
-            if a.cuda_graphs and "train" in a.parts:
-                row.update({f"{k}_cuda_graphs": v for k, v in bench_train(
-                    a.robot, n, a.device, a.iterations, ["rollout", "train"], cuda_graphs=True).items()})
-                if a.tf32:
-                    row["train_cuda_graphs_tf32"] = bench_train(a.robot, n, a.device, a.iterations, ["train"],
-                                                                cuda_graphs=True, tf32=True)["train"]
-        if "physics" in row:
-            base = row["physics"]["steps_per_s"]
-            for k in ("env", "env_unconditional_reset", "env_block256", "rollout", "train", "rollout_cuda_graphs", "train_cuda_graphs", "train_cuda_graphs_tf32"):
-                if k in row:
-                    row[k]["ratio_to_physics"] = row[k]["steps_per_s"] / base
-        if a.device is None and wp.get_cuda_device_count():
-            row["max_mem_allocated_torch_bytes"] = torch.cuda.max_memory_allocated()
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+    rows: list[dict] = []
+    stand: list[dict] = []
+
+    def save() -> None:
         if a.out:
             with open(a.out, "w") as f:
                 json.dump({"meta": meta, "standing": stand, "rows": rows}, f, indent=1)
+
+    for r in a.stand_robots:
+        stand.append(check_standing(r, 1024, a.device))
+        print(json.dumps(stand[-1]), flush=True)
+        save()
+    for n in a.num_envs:
+        row: dict = {"num_envs": n}
+        rows.append(row)
+        tasks: list[tuple[str, object]] = []
+        if "physics" in a.parts:
+            tasks.append(("physics", lambda: bench_physics(a.robot, n, a.device, a.steps)))
+        if "env" in a.parts:
+            tasks.append(("env", lambda: bench_env(a.robot, n, a.device, a.steps)[0]))
+        train_parts = [p for p in ("rollout", "train") if p in a.parts]
+        if train_parts and a.cuda_graphs:
+            tasks.append(("*_cuda_graphs", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts,
+                                                               cuda_graphs=True)))
+            if a.tf32 and "train" in a.parts:
+                tasks.append(("train_cuda_graphs_tf32", lambda: bench_train(
+                    a.robot, n, a.device, a.iterations, ["train"], cuda_graphs=True, tf32=True)["train"]))
+        if train_parts:
+            tasks.append(("*", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts)))
+        if a.env_ab:
+            if "physics" in a.parts:
+                tasks.append(("physics_random_targets", lambda: bench_physics(
+                    a.robot, n, a.device, a.steps, random_targets=True)))
+            if "env" in a.parts:
+                tasks.append(("env_unconditional_reset", lambda: bench_env(
+                    a.robot, n, a.device, a.steps, profile=False, conditional_reset=False)[0]))
+                tasks.append(("env_block256", lambda: bench_env(
+                    a.robot, n, a.device, a.steps, profile=False, kernel_block_dim=256)[0]))
+            if "physics" in a.parts:
+                tasks.append(("physics_random_targets_it10", lambda: bench_physics(
+                    a.robot, n, a.device, a.steps, random_targets=True, iterations=10, ls_iterations=10)))
+        for name, fn in tasks:
+            t0 = time.perf_counter()
+            try:
+                res = fn()
+            except Exception as exc:  # keep measuring the other parts; the error is recorded
+                res = {"error": f"{type(exc).__name__}: {exc}"[:500]}
+                if name.startswith("*"):
+                    res = {name.replace("*", "train"): res}
+            if name.startswith("*"):
+                row.update({name.replace("*", k): v for k, v in res.items()})
+            else:
+                row[name] = res
+            row.setdefault("wall_s", {})[name] = round(time.perf_counter() - t0, 1)
+            base = row.get("physics", {}).get("steps_per_s")
+            for v in row.values():
+                if base and isinstance(v, dict) and "steps_per_s" in v:
+                    v["ratio_to_physics"] = v["steps_per_s"] / base
+            if a.device is None and wp.get_cuda_device_count():
+                row["max_mem_allocated_torch_bytes"] = torch.cuda.max_memory_allocated()
+            save()
+            print(n, name, json.dumps(res)[:300], flush=True)
 
 
 if __name__ == "__main__":
