@@ -32,7 +32,7 @@ class EvalArgs:
     device: str = "auto"
     """'auto', 'cpu', 'cuda' or 'cuda:N'."""
     num_envs: Optional[int] = None
-    """Samples simulated at once (default 16384 on CUDA, 64 on CPU)."""
+    """Samples simulated at once (default: equal batches of at most 16384 on CUDA, 64 on CPU)."""
     seed: list[int] = field(default_factory=lambda: [0])
     """One or more seeds; metrics are reported as mean +- std over seeds."""
     output: str = "eval_out"

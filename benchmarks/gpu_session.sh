@@ -16,7 +16,7 @@ if [ "$what" = suite ] || [ "$what" = all ]; then
     --cuda-graphs --tf32 --env-ab --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
 if [ "$what" = eval ] || [ "$what" = all ]; then
-  timeout 300 python3 evaluate.py --samples 200000 --num-envs 16384 \
+  timeout 300 python3 evaluate.py --samples 200000 \
     --checkpoint checkpoints/go1_arx5_roboduet_short_h100.pt --output "$OUT/eval" 2>&1 | quiet | tail -4
   python3 -c "import json,sys; r=json.load(open('$OUT/eval/eval.json'))['results']['default']; print('eval elapsed_s', r['elapsed_s'], 'samples/s', r['samples_per_s'])"
 fi

@@ -152,7 +152,10 @@ def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_00
     from duetwarp.sim import resolve_device
 
     dev = resolve_device(device)
-    n = num_envs or (min(samples, 16384) if dev.startswith("cuda") else min(samples, 64))
+    if num_envs is None:  # equal batches of at most 16384 (CUDA) / 64 (CPU) envs: no padded partial batch
+        cap = 16384 if dev.startswith("cuda") else 64
+        num_envs = -(-samples // -(-samples // cap))
+    n = num_envs
     ecfg = EnvConfig(randomize=False, seed=0, push_interval_s=0.0)
     env = DuetEnv(robot, n, device=dev, cfg=ecfg, stage=2)
     policy = PolicyAdapter(ck, torch.device(dev))
