@@ -2,6 +2,10 @@
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab,
 # then the four bundle calls and the install line it prints). Results land in $OUT.
+# The first bundle (56 MiB) plus the working tree must stay under the 64 MiB a call may carry: move
+# checkpoints/*.pt (9 MiB) out of the tree for the bundle calls and back before the call that needs it
+# (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
+# time limit still returns what it measured.
 #   bash benchmarks/gpu_session.sh [tests|suite|eval|all]
 set -uo pipefail
 cd "$(dirname "$0")/.."
