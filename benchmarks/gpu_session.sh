@@ -16,7 +16,7 @@ if [ "$what" = tests ] || [ "$what" = all ]; then
   timeout 100 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py 2>&1 | tail -15
 fi
 if [ "$what" = suite ] || [ "$what" = all ]; then
-  timeout 470 python3 benchmarks/suite.py --num-envs 4096 16384 --steps 100 --iterations 3 \
+  timeout 470 python3 benchmarks/suite.py --num-envs 1024 4096 16384 --steps 100 --iterations 3 \
     --cuda-graphs --tf32 --env-ab --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
 if [ "$what" = eval ] || [ "$what" = all ]; then

@@ -250,6 +250,9 @@ def main() -> None:
                     v["ratio_to_physics"] = v["steps_per_s"] / base
             if a.device is None and wp.get_cuda_device_count():
                 row["max_mem_allocated_torch_bytes"] = torch.cuda.max_memory_allocated()
+                # process-wide high-water marks: per-env figures are upper bounds (list env counts ascending)
+                row["warp_mempool_high_bytes"] = wp.get_mempool_used_mem_high("cuda:0")
+                row["bytes_per_env"] = (row["max_mem_allocated_torch_bytes"] + row["warp_mempool_high_bytes"]) / n
             save()
             print(n, name, json.dumps(res)[:300], flush=True)
 
