@@ -76,17 +76,18 @@ def check_standing(robot: str, n: int, device: str | None) -> dict:
             "overflow_worlds": sim.overflow_count()}
 
 
-def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bool = True,
+def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bool = True, action_std: float = 0.3,
               **env_overrides) -> tuple[dict, object]:
-    """DuetEnv step with random actions (stage 2, so every kernel and the arm are active)."""
+    """DuetEnv step with random actions of std action_std (stage 2, so every kernel and the arm are active);
+    action_std=0 holds the default pose, the same physics workload as the PD-standing baseline."""
     from duetwarp.env import DuetEnv
     from duetwarp.env_config import EnvConfig
 
     env = DuetEnv(robot, n, device=device, stage=2, cfg=EnvConfig(**env_overrides))
     v = env.torch()
     gen = torch.Generator(device=v.leg_actions.device).manual_seed(0)
-    la = torch.randn(steps, n, 12, device=v.leg_actions.device, generator=gen) * 0.3
-    aa = torch.randn(steps, n, 8, device=v.leg_actions.device, generator=gen) * 0.3
+    la = torch.randn(steps, n, 12, device=v.leg_actions.device, generator=gen) * action_std
+    aa = torch.randn(steps, n, 8, device=v.leg_actions.device, generator=gen) * action_std
     for i in range(10):
         v.leg_actions.copy_(la[i % steps])
         v.arm_actions.copy_(aa[i % steps])
@@ -224,6 +225,8 @@ def main() -> None:
                 tasks.append(("physics_random_targets", lambda: bench_physics(
                     a.robot, n, a.device, a.steps, random_targets=True)))
             if "env" in a.parts:
+                tasks.append(("env_zero_actions", lambda: bench_env(
+                    a.robot, n, a.device, a.steps, profile=False, action_std=0.0)[0]))
                 tasks.append(("env_unconditional_reset", lambda: bench_env(
                     a.robot, n, a.device, a.steps, profile=False, conditional_reset=False)[0]))
                 tasks.append(("env_block256", lambda: bench_env(
