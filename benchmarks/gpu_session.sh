@@ -6,20 +6,22 @@
 # checkpoints/*.pt (9 MiB) out of the tree for the bundle calls and back before the call that needs it
 # (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
 # time limit still returns what it measured.
-#   bash benchmarks/gpu_session.sh [tests|suite|eval|all]
+#   bash benchmarks/gpu_session.sh [tests] [suite] [eval] | all
+# One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 300 s) in the next call on the warm machine.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
-what=${1:-all}
+what=" ${*:-all} "
+[[ "$what" == *" all "* ]] && what=" tests suite eval "
 quiet() { grep -v "^Module\|linesearch\|To disable\|^   "; }
-if [ "$what" = tests ] || [ "$what" = all ]; then
+if [[ "$what" == *" tests "* ]]; then
   timeout 100 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py 2>&1 | tail -15
 fi
-if [ "$what" = suite ] || [ "$what" = all ]; then
-  timeout 470 python3 benchmarks/suite.py --num-envs 1024 4096 16384 --steps 100 --iterations 3 \
+if [[ "$what" == *" suite "* ]]; then
+  timeout 470 python3 benchmarks/suite.py --num-envs 4096 16384 1024 --steps 100 --iterations 3 \
     --cuda-graphs --tf32 --env-ab --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
-if [ "$what" = eval ] || [ "$what" = all ]; then
+if [[ "$what" == *" eval "* ]]; then
   timeout 300 python3 evaluate.py --samples 200000 \
     --checkpoint checkpoints/go1_arx5_roboduet_short_h100.pt --output "$OUT/eval" 2>&1 | quiet | tail -4
   python3 -c "import json,sys; r=json.load(open('$OUT/eval/eval.json'))['results']['default']; print('eval elapsed_s', r['elapsed_s'], 'samples/s', r['samples_per_s'])"

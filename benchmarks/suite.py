@@ -83,7 +83,10 @@ def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bo
     from duetwarp.env import DuetEnv
     from duetwarp.env_config import EnvConfig
 
+    on_cuda = wp.get_device(device).is_cuda
+    mem0 = wp.get_mempool_used_mem_current(device) if on_cuda else 0
     env = DuetEnv(robot, n, device=device, stage=2, cfg=EnvConfig(**env_overrides))
+    warp_bytes = (wp.get_mempool_used_mem_current(device) - mem0) if on_cuda else None
     v = env.torch()
     gen = torch.Generator(device=v.leg_actions.device).manual_seed(0)
     la = torch.randn(steps, n, 12, device=v.leg_actions.device, generator=gen) * action_std
@@ -102,6 +105,7 @@ def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bo
     dt = time.perf_counter() - t0
     st = env.pop_episode_stats()
     return {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "nan_resets": st["nan_resets"],
+            "warp_bytes_per_env": None if warp_bytes is None else warp_bytes / n,
             "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy())),
             **({"eager_phase_ms": env.profile_step(10), **kernel_profile(env)} if profile else {})}, env
 
@@ -206,6 +210,8 @@ def main() -> None:
     for n in a.num_envs:
         row: dict = {"num_envs": n}
         rows.append(row)
+        if torch.cuda.is_available():
+            torch.cuda.reset_peak_memory_stats()
         tasks: list[tuple[str, object]] = []
         if "physics" in a.parts:
             tasks.append(("physics", lambda: bench_physics(a.robot, n, a.device, a.steps)))
@@ -253,9 +259,7 @@ def main() -> None:
                     v["ratio_to_physics"] = v["steps_per_s"] / base
             if a.device is None and wp.get_cuda_device_count():
                 row["max_mem_allocated_torch_bytes"] = torch.cuda.max_memory_allocated()
-                # process-wide high-water marks: per-env figures are upper bounds (list env counts ascending)
-                row["warp_mempool_high_bytes"] = wp.get_mempool_used_mem_high("cuda:0")
-                row["bytes_per_env"] = (row["max_mem_allocated_torch_bytes"] + row["warp_mempool_high_bytes"]) / n
+                row["torch_peak_bytes_per_env"] = row["max_mem_allocated_torch_bytes"] / n
             save()
             print(n, name, json.dumps(res)[:300], flush=True)
 
