@@ -406,3 +406,82 @@ def test_two_rank_gloo_update_keeps_parameters_identical() -> None:
     assert r0["lr"] == r1["lr"]
     assert r0["lr_shared"] == r1["lr_shared"] == pytest.approx(1e-3 / 1.5)
     assert torch.equal(r0["norm_mean"], r1["norm_mean"])  # normalizer merged over ranks
+
+
+# --------------------------------------------------------------------------- graph-path logic (runs eagerly on CPU)
+def _copy_storage(src: PPO, dst: PPO) -> None:
+    """Make dst's (full) rollout storage an exact copy of src's."""
+    for name in ("actor_obs", "critic_obs", "actions", "mean", "std", "log_probs", "values", "rewards",
+                 "returns", "advantages", "dones"):
+        getattr(dst.storage, name).copy_(getattr(src.storage, name))
+    dst.storage.step = src.storage.step
+
+
+def test_index_buffer_update_body_equals_eager_update() -> None:
+    """The sequence the CUDA graph captures (index buffer + in-body gathers) is the eager update, bit for bit."""
+    torch.manual_seed(0)
+    a = PPO(ActorCritic(5, 7, 3, hidden=(16, 16)), seed=3)
+    b = copy.deepcopy(a)
+    for p in (a, b):
+        p.init_storage(16, 8)
+    gen = torch.Generator().manual_seed(5)
+    fill_random(a, 16, 8, gen)
+    _copy_storage(a, b)
+    stats_a = a.update()
+    params = [p for p in b.actor_critic.parameters() if p.requires_grad]
+    b._fill_perm(b.storage.batch_size)
+    sums = b._graph_body(b.storage, params)
+    n = b.epochs * b.mini_batches
+    for key, val in zip(("surrogate", "value", "entropy", "kl"), sums):
+        assert float(val) / n == pytest.approx(stats_a[key], rel=1e-6, abs=1e-9)
+    for pa, pb in zip(a.actor_critic.parameters(), b.actor_critic.parameters()):
+        assert torch.equal(pa, pb)
+    assert a.lr == b.lr
+
+
+def test_snapshot_restore_undoes_warm_up_steps() -> None:
+    """Warm-up steps before a capture leave no trace: parameters, Adam moments/step and lr are restored."""
+    torch.manual_seed(0)
+    ppo = PPO(ActorCritic(5, 7, 3, hidden=(16, 16)), seed=3)
+    ppo.init_storage(16, 8)
+    gen = torch.Generator().manual_seed(5)
+    fill_random(ppo, 16, 8, gen)
+    ppo.update()  # Adam state exists now
+    params = [p for p in ppo.actor_critic.parameters() if p.requires_grad]
+    before = [p.detach().clone() for p in params]
+    adam_before = [{k: v.clone() for k, v in ppo.optimizer.state[p].items()} for p in params]
+    lr_before = ppo.lr
+    fill_random(ppo, 16, 8, gen)
+    saved = ppo._snapshot(params)
+    mb = next(ppo.storage.mini_batch_generator(ppo.mini_batches, 1, ppo.generator))
+    for _ in range(3):
+        ppo._mb_step(mb, params, False)
+    assert any(not torch.equal(p, q) for p, q in zip(params, before))
+    ppo._restore(params, saved)
+    for p, q in zip(params, before):
+        assert torch.equal(p, q)
+    for p, st in zip(params, adam_before):
+        for k, v in st.items():
+            assert torch.equal(ppo.optimizer.state[p][k], v), k
+    assert ppo.lr == lr_before
+
+
+def test_restore_before_first_update_matches_a_fresh_learner() -> None:
+    """Undoing warm-up on a learner with no Adam state yet (the first capture) leaves it equal to a fresh one."""
+    torch.manual_seed(0)
+    ppo = PPO(ActorCritic(5, 7, 3, hidden=(16, 16)), seed=3)
+    fresh = copy.deepcopy(ppo)
+    for p in (ppo, fresh):
+        p.init_storage(16, 8)
+    fill_random(ppo, 16, 8, torch.Generator().manual_seed(5))
+    _copy_storage(ppo, fresh)
+    params = [p for p in ppo.actor_critic.parameters() if p.requires_grad]
+    saved = ppo._snapshot(params)
+    mb = next(ppo.storage.mini_batch_generator(ppo.mini_batches, 1, torch.Generator().manual_seed(9)))
+    for _ in range(2):
+        ppo._mb_step(mb, params, False)
+    ppo._restore(params, saved)
+    ppo.update()
+    fresh.update()
+    for pa, pb in zip(ppo.actor_critic.parameters(), fresh.actor_critic.parameters()):
+        assert torch.equal(pa, pb)

@@ -301,10 +301,16 @@ class PPO:
         key = (id(st), B, self.beta)
         if self._graph is None or self._graph_key != key:
             self._capture_update(st, params, key)
-        for e in range(self.epochs):
-            self._perm[e].copy_(torch.randperm(B, generator=self.generator, device=self.device))
+        self._fill_perm(B)
         self._graph.replay()
         return list(self._static_out), self.epochs * self.mini_batches
+
+    def _fill_perm(self, batch: int) -> None:
+        """Refill the static index buffer with one randperm per epoch (the eager generator's draws, same order)."""
+        if self._perm.shape != (self.epochs, batch) or self._perm.device != self.device:
+            self._perm = torch.empty(self.epochs, batch, dtype=torch.long, device=self.device)
+        for e in range(self.epochs):
+            self._perm[e].copy_(torch.randperm(batch, generator=self.generator, device=self.device))
 
     def _graph_body(self, st: RolloutStorage, params: list[torch.Tensor]) -> tuple[torch.Tensor, ...]:
         """All minibatch steps, indexing the storage with self._perm (the captured sequence)."""
