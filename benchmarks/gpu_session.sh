@@ -6,7 +6,7 @@
 # checkpoints/*.pt (9 MiB) out of the tree for the bundle calls and back before the call that needs it
 # (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
 # time limit still returns what it measured.
-#   bash benchmarks/gpu_session.sh [tests] [suite] [eval] | all
+#   bash benchmarks/gpu_session.sh [tests] [suite] [quick] [eval] | all
 # One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 300 s) in the next call on the warm machine.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -20,6 +20,10 @@ fi
 if [[ "$what" == *" suite "* ]]; then
   timeout 470 python3 benchmarks/suite.py --num-envs 4096 16384 1024 --steps 100 --iterations 3 \
     --cuda-graphs --tf32 --env-ab --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
+fi
+if [[ "$what" == *" quick "* ]]; then  # low budget: standing + 4096 envs, eager vs graphed learner
+  timeout 300 python3 benchmarks/suite.py --num-envs 4096 --steps 100 --iterations 3 --cuda-graphs --tf32 \
+    --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite_quick.json" 2>&1 | quiet | tail -8
 fi
 if [[ "$what" == *" eval "* ]]; then
   timeout 300 python3 evaluate.py --samples 200000 \
