@@ -62,6 +62,13 @@ _LOSS_KEYS = ("surrogate", "value", "entropy", "kl")
 """Names of the per-update mean statistics returned by PPO.update (plus "lr")."""
 
 
+def _flat_fields(st: RolloutStorage) -> list[torch.Tensor]:
+    """The storage buffers in MiniBatch field order, flattened to [num_steps * num_envs, ...] (views)."""
+    B = st.batch_size
+    return [t.reshape(B, *t.shape[2:]) for t in (st.actor_obs, st.critic_obs, st.actions, st.values,
+                                                  st.advantages, st.returns, st.log_probs, st.mean, st.std)]
+
+
 class PPO:
     """Proximal Policy Optimization for one actor-critic (single- or two-head, one or two critics).
 
@@ -314,10 +321,8 @@ class PPO:
 
     def _graph_body(self, st: RolloutStorage, params: list[torch.Tensor]) -> tuple[torch.Tensor, ...]:
         """All minibatch steps, indexing the storage with self._perm (the captured sequence)."""
-        B = st.batch_size
-        mb = B // self.mini_batches
-        flat = [t.reshape(B, *t.shape[2:]) for t in (st.actor_obs, st.critic_obs, st.actions, st.values,
-                                                      st.advantages, st.returns, st.log_probs, st.mean, st.std)]
+        mb = st.batch_size // self.mini_batches
+        flat = _flat_fields(st)
         sums = [torch.zeros((), device=self.device) for _ in _LOSS_KEYS]
         for e in range(self.epochs):
             for i in range(self.mini_batches):
@@ -334,11 +339,8 @@ class PPO:
         side = torch.cuda.Stream()
         side.wait_stream(torch.cuda.current_stream())
         with torch.cuda.stream(side):
-            B = st.batch_size
-            mb = B // self.mini_batches
-            flat = [t.reshape(B, *t.shape[2:]) for t in (st.actor_obs, st.critic_obs, st.actions, st.values,
-                                                          st.advantages, st.returns, st.log_probs, st.mean,
-                                                          st.std)]
+            mb = st.batch_size // self.mini_batches
+            flat = _flat_fields(st)
             for _ in range(2):  # allocates Adam state, autograd and cuBLAS workspaces outside the capture
                 self._mb_step(MiniBatch(*(t[self._perm[0, :mb]] for t in flat)), params, False)
         torch.cuda.current_stream().wait_stream(side)
