@@ -115,14 +115,7 @@ def kernel_profile(env, steps: int = 10, top: int = 20) -> dict:
     so launch overhead is excluded) and the top kernels by time; empty on the CPU."""
     if not str(env.device).startswith("cuda"):
         return {}
-    phases = {
-        "actions": env._apply_actions,
-        "physics": env._physics,
-        "contacts": lambda: env.contact_sensor.update(None, env.contacts, observables=env.observables),
-        "state_rewards": lambda: env._launch_post(env.weights, env.episode_sums, env.rew_loco, env.rew_arm),
-        "masked_reset": env._masked_reset,
-        "commands_obs": env._commands_and_obs,
-    }
+    phases = env.step_phases()
     per_phase, per_kernel = {}, {}
     with wp.ScopedDevice(env.device):
         for name, fn in phases.items():

@@ -392,12 +392,10 @@ class DuetEnv:
         self._physics()
         self._post_physics()
 
-    def profile_step(self, steps: int = 20) -> dict[str, float]:
-        """Mean wall time [ms] of each phase of an *uncaptured* step, synchronizing between phases (profiling
-        only: eager launches add overhead the captured graph does not have)."""
-        import time
-
-        phases = {
+    def step_phases(self) -> dict:
+        """The phases of one step in order, as callables launching their kernels (for profiling; the captured
+        step runs the masked reset conditionally)."""
+        return {
             "actions": self._apply_actions,
             "physics": self._physics,
             "contacts": lambda: self.contact_sensor.update(None, self.contacts, observables=self.observables),
@@ -405,6 +403,13 @@ class DuetEnv:
             "masked_reset": self._masked_reset,
             "commands_obs": self._commands_and_obs,
         }
+
+    def profile_step(self, steps: int = 20) -> dict[str, float]:
+        """Mean wall time [ms] of each phase of an *uncaptured* step, synchronizing between phases (profiling
+        only: eager launches add overhead the captured graph does not have)."""
+        import time
+
+        phases = self.step_phases()
         acc = {k: 0.0 for k in phases}
         with wp.ScopedDevice(self.device):
             for _ in range(steps):
