@@ -4,6 +4,7 @@
   env       DuetEnv step with random actions (physics + all kernels + resets), graph-captured
   rollout   env step + both policies' inference (stage 2)
   train     full PPO iteration (collection + update of both policies), stage 2, with the time split
+  eval      the evaluation protocol (4 s reach + 2 s window + 2 s push per sample, still + move), samples/s
 
 Usage: python benchmarks/suite.py --num-envs 1024 4096 16384 --out bench.json [--parts physics env rollout train]
 """
@@ -167,6 +168,16 @@ def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: 
     return out
 
 
+def bench_eval(checkpoint: str, n: int, device: str | None, batches: int = 1) -> dict:
+    """Evaluation protocol throughput: `batches` batches of n samples per mode (still + move), samples/s."""
+    from duetwarp.evaluation import evaluate
+
+    res = evaluate(checkpoint, samples=n * batches, modes=("still", "move"), device=device, num_envs=n,
+                   progress=None)
+    return {"samples_per_s": res["samples_per_s"], "elapsed_s": res["elapsed_s"], "samples": 2 * n * batches,
+            "seconds_per_200k_both_modes": 2 * 200_000 / res["samples_per_s"]}
+
+
 def main() -> None:
     """CLI entry point."""
     ap = argparse.ArgumentParser(description=__doc__)
@@ -175,7 +186,10 @@ def main() -> None:
     ap.add_argument("--device", default=None)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--iterations", type=int, default=5)
-    ap.add_argument("--parts", nargs="+", default=["physics", "env", "rollout", "train"])
+    ap.add_argument("--parts", nargs="+", default=["physics", "env", "rollout", "train"],
+                    help="any of physics env rollout train eval")
+    ap.add_argument("--eval-checkpoint", default="checkpoints/go1_arx5_roboduet_short_h100.pt",
+                    help="policy for the eval part (the protocol's cost does not depend on its quality)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--cuda-graphs", action="store_true",
                     help="also measure the training iteration with the experimental --cuda-graphs (inference + PPO update)")
@@ -219,6 +233,8 @@ def main() -> None:
                     a.robot, n, a.device, a.iterations, ["train"], cuda_graphs=True, tf32=True)["train"]))
         if train_parts:
             tasks.append(("*", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts)))
+        if "eval" in a.parts:
+            tasks.append(("eval", lambda: bench_eval(a.eval_checkpoint, n, a.device)))
         if a.env_ab:
             if "physics" in a.parts:
                 tasks.append(("physics_random_targets", lambda: bench_physics(
