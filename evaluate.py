@@ -44,6 +44,19 @@ class EvalArgs:
     keys vx vy wz l p y alpha beta gamma, values [low, high] in m/s, rad/s, m, rad."""
 
 
+def _progress_printer():
+    """Progress on stderr: on a terminal one bar per mode/seed, overwritten batch by batch; else one line per batch."""
+    tty = sys.stderr.isatty()
+
+    def show(msg: str, last: bool) -> None:
+        if tty:
+            print("\r" + msg + "\x1b[K", end="\n" if last else "", file=sys.stderr, flush=True)
+        else:
+            print(msg, file=sys.stderr, flush=True)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments, run the protocol and write the report; bad input exits with one line and code 2."""
     import tyro
@@ -93,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                 str(ck), robot=name, samples=args.samples, modes=modes,
                 device=None if args.device == "auto" else args.device, num_envs=args.num_envs, seeds=args.seed,
                 ranges=ranges,
-                progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                progress=_progress_printer())
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -141,7 +141,7 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
 def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_000, modes: Sequence[str] = ("still",
              "move"), device: str | None = None, num_envs: int | None = None, seeds: Sequence[int] = (0,),
              ranges: dict | None = None, proto: EvalProtocol | None = None,
-             progress: Callable[[str], None] | None = print) -> dict[str, Any]:
+             progress: Callable[[str, bool], None] | None = None) -> dict[str, Any]:
     """Run the protocol for every mode and seed; returns {'modes': {mode: metrics (mean, std)}, ...}."""
     ck = load_checkpoint(checkpoint)
     robot = robot or ck["robot"]
@@ -177,8 +177,9 @@ def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_00
                 for k, val in res.items():
                     acc.setdefault(k, []).append(val[:, :m] if k in WINDOWED else val[:m])
                 if progress:
-                    progress(f"[{mode} seed {seed}] batch {b + 1}/{batches} "
-                             f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s)")
+                    done = int(round(20 * (b + 1) / batches))
+                    progress(f"[{mode} seed {seed}] |{'#' * done}{'.' * (20 - done)}| batch {b + 1}/{batches} "
+                             f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s)", b + 1 == batches)
             cat = {k: np.concatenate(v, axis=1 if k in WINDOWED else 0) for k, v in acc.items()}
             tv = np.stack([cmds["vx"], cmds["vy"], cmds["wz"]], axis=1)
             tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)
