@@ -192,8 +192,9 @@ def main() -> None:
                     help="policy for the eval part (the protocol's cost does not depend on its quality)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--cuda-graphs", action="store_true",
-                    help="also measure the training iteration with the experimental --cuda-graphs (inference + PPO update)")
-    ap.add_argument("--env-ab", action="store_true", help="also measure the env step with the reset always run, and with 256-thread blocks")
+                    help="also measure rollout and training with --cuda-graphs (graphed sampling + whole PPO update)")
+    ap.add_argument("--env-ab", action="store_true", help="A/B rows: env with zero actions, reset always run, 256-thread blocks; physics with random "
+                         "PD targets (20 and 10 solver iterations)")
     ap.add_argument("--tf32", action="store_true", help="with --cuda-graphs: also measure it with TF32 matmuls")
     ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")
     a = ap.parse_args()
@@ -206,6 +207,7 @@ def main() -> None:
     stand: list[dict] = []
 
     def save() -> None:
+        """Write everything measured so far (after every part, so a cut-off run keeps its results)."""
         if a.out:
             with open(a.out, "w") as f:
                 json.dump({"meta": meta, "standing": stand, "rows": rows}, f, indent=1)
