@@ -22,21 +22,15 @@ import argparse
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # source checkout without install
+from duetwarp.ppo.distributed import free_port  # noqa: E402
 CURVE_KEYS = ("loco_reward", "term/tracking_lin_vel", "arm_reward", "term/ee_tracking")
-
-
-def _free_port() -> int:
-    """A free TCP port on localhost for the rendezvous."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def read_metrics(run_dir: Path) -> list[dict]:
@@ -89,7 +83,7 @@ def _train_cmd(args: argparse.Namespace, run_dir: Path, num_envs: int, ranks: in
     if ranks == 1:
         return [sys.executable, *train]
     return [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", str(ranks),
-            "--master_addr", "127.0.0.1", "--master_port", str(_free_port()), *train]
+            "--master_addr", "127.0.0.1", "--master_port", str(free_port()), *train]
 
 
 def _run(cmd: list[str], log: Path, timeout: float) -> float:

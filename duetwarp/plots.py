@@ -72,6 +72,13 @@ def _read_json(path: str | Path, what: str) -> Any:
         raise PlotError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
 
 
+def _json_input(obj: str | Path | Mapping[str, Any], what: str) -> tuple[Mapping[str, Any], str]:
+    """(parsed object, name for messages) from an already-loaded mapping or a JSON file path."""
+    if isinstance(obj, Mapping):
+        return obj, what.replace("JSON", "result")
+    return _read_json(obj, what), str(obj)
+
+
 # ------------------------------------------------------------------------------------------ training
 def read_metrics(run_dir: str | Path) -> list[dict[str, float]]:
     """Rows of RUN_DIR/metrics.jsonl (or a metrics.jsonl path), sorted by iteration; blank lines skipped."""
@@ -178,10 +185,7 @@ def plot_workspace(eval_json: str | Path | Mapping[str, Any], out: str | Path) -
     """
     from duetwarp.metrics import convex_hull_volume
 
-    if isinstance(eval_json, Mapping):
-        result, source = eval_json, "evaluation result"
-    else:
-        result, source = _read_json(eval_json, "evaluation JSON"), str(eval_json)
+    result, source = _json_input(eval_json, "evaluation JSON")
     pts = workspace_points(result, source)
     plt = _pyplot()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -235,10 +239,7 @@ def throughput_series(bench: Mapping[str, Any], source: str = "benchmark JSON") 
 
 def plot_throughput(bench_json: str | Path | Mapping[str, Any], out: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Env steps/s vs env count (log x), one line per part; returns the plotted series."""
-    if isinstance(bench_json, Mapping):
-        bench, source = bench_json, "benchmark result"
-    else:
-        bench, source = _read_json(bench_json, "benchmark JSON"), str(bench_json)
+    bench, source = _json_input(bench_json, "benchmark JSON")
     series = throughput_series(bench, source)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import os
-import socket
 import tempfile
 
 import numpy as np
@@ -15,6 +14,7 @@ import torch.multiprocessing as mp
 
 from duetwarp.ppo import (PPO, ActorCritic, CooperativePPO, EmpiricalNormalizer, RolloutStorage,
                           UnifiedActorCritic, adaptive_lr, gaussian_kl, mix_advantages)
+from duetwarp.ppo.distributed import free_port
 
 torch.set_num_threads(1)  # tiny nets: threading only adds overhead
 
@@ -364,11 +364,6 @@ def test_cooperative_stage1_updates_only_loco() -> None:
 
 
 # --------------------------------------------------------------------------- distributed (gloo)
-def _free_port() -> int:
-    """A free TCP port on localhost."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
@@ -398,7 +393,7 @@ def test_two_rank_gloo_update_keeps_parameters_identical() -> None:
     """Two gloo ranks with different init and data hold identical parameters after an update."""
     world = 2
     with tempfile.TemporaryDirectory() as d:
-        mp.spawn(_ddp_worker, args=(world, _free_port(), d), nprocs=world, join=True)
+        mp.spawn(_ddp_worker, args=(world, free_port(), d), nprocs=world, join=True)
         r0, r1 = (torch.load(os.path.join(d, f"rank{r}.pt")) for r in range(world))
     assert torch.equal(r0["init"], r1["init"])          # broadcast from rank 0
     assert not torch.equal(r0["init"], r0["final"])     # the update did something
@@ -417,16 +412,21 @@ def _copy_storage(src: PPO, dst: PPO) -> None:
     dst.storage.step = src.storage.step
 
 
-def test_index_buffer_update_body_equals_eager_update() -> None:
-    """The sequence the CUDA graph captures (index buffer + in-body gathers) is the eager update, bit for bit."""
+def _twin_learners() -> tuple[PPO, PPO]:
+    """Two identical small learners whose storages hold the same full random rollout."""
     torch.manual_seed(0)
     a = PPO(ActorCritic(5, 7, 3, hidden=(16, 16)), seed=3)
     b = copy.deepcopy(a)
     for p in (a, b):
         p.init_storage(16, 8)
-    gen = torch.Generator().manual_seed(5)
-    fill_random(a, 16, 8, gen)
+    fill_random(a, 16, 8, torch.Generator().manual_seed(5))
     _copy_storage(a, b)
+    return a, b
+
+
+def test_index_buffer_update_body_equals_eager_update() -> None:
+    """The sequence the CUDA graph captures (index buffer + in-body gathers) is the eager update, bit for bit."""
+    a, b = _twin_learners()
     stats_a = a.update()
     params = [p for p in b.actor_critic.parameters() if p.requires_grad]
     b._fill_perm(b.storage.batch_size)
@@ -468,13 +468,7 @@ def test_snapshot_restore_undoes_warm_up_steps() -> None:
 
 def test_restore_before_first_update_matches_a_fresh_learner() -> None:
     """Undoing warm-up on a learner with no Adam state yet (the first capture) leaves it equal to a fresh one."""
-    torch.manual_seed(0)
-    ppo = PPO(ActorCritic(5, 7, 3, hidden=(16, 16)), seed=3)
-    fresh = copy.deepcopy(ppo)
-    for p in (ppo, fresh):
-        p.init_storage(16, 8)
-    fill_random(ppo, 16, 8, torch.Generator().manual_seed(5))
-    _copy_storage(ppo, fresh)
+    ppo, fresh = _twin_learners()
     params = [p for p in ppo.actor_critic.parameters() if p.requires_grad]
     saved = ppo._snapshot(params)
     mb = next(ppo.storage.mini_batch_generator(ppo.mini_batches, 1, torch.Generator().manual_seed(9)))

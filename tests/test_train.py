@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ import pytest
 import torch
 
 from duetwarp.config import TrainConfig
+from duetwarp.ppo.distributed import free_port
 from duetwarp.env_config import CommandRanges, EnvConfig
 from duetwarp.rewards import stage_weights
 from duetwarp.runner import CheckpointError, Runner, load_checkpoint
@@ -132,11 +132,6 @@ def test_cli_bad_input_one_line(args: list[str], needle: str) -> None:
     assert len(err_lines) == 1 and needle in err_lines[0], p.stderr[-2000:]
 
 
-def _free_port() -> int:
-    """A free TCP port on the loopback interface."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 _DDP_SCRIPT = r"""
@@ -160,7 +155,7 @@ def test_two_process_gloo_identical_parameters(tmp_path: Path) -> None:
     """2 ranks (gloo) with different env seeds hold identical parameters after two updates."""
     script = tmp_path / "ddp.py"
     script.write_text(_DDP_SCRIPT)
-    env = dict(os.environ, MASTER_ADDR="127.0.0.1", MASTER_PORT=str(_free_port()), WORLD_SIZE="2")
+    env = dict(os.environ, MASTER_ADDR="127.0.0.1", MASTER_PORT=str(free_port()), WORLD_SIZE="2")
     procs = []
     for rank in range(2):
         e = dict(env, RANK=str(rank), LOCAL_RANK=str(rank))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 from dataclasses import dataclass
 from typing import Iterable
 
@@ -43,6 +44,13 @@ def init_distributed(backend: str | None = None, device: str | None = None) -> D
         dist.init_process_group(backend=backend, init_method="env://", rank=rank,
                                 world_size=world, **kwargs)
     return DistInfo(rank=rank, world_size=world, local_rank=local_rank, device=dev)
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 for a single-host rendezvous (MASTER_PORT)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def is_distributed() -> bool:
