@@ -6,7 +6,7 @@
 # checkpoints/*.pt (9 MiB) out of the tree for the bundle calls and back before the call that needs it
 # (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
 # time limit still returns what it measured.
-#   bash benchmarks/gpu_session.sh [tests] [suite] [quick] [parity] [eval] | all
+#   bash benchmarks/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] | all
 # One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 300 s) in the next call on the warm machine.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -21,13 +21,17 @@ if [[ "$what" == *" suite "* ]]; then
   timeout 470 python3 benchmarks/suite.py --num-envs 4096 16384 1024 --steps 100 --iterations 3 \
     --cuda-graphs --tf32 --env-ab --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
+if [[ "$what" == *" train "* ]]; then  # learner rows only: eager vs graphed vs graphed+TF32 at 4096 and 16384 envs
+  timeout 400 python3 benchmarks/suite.py --num-envs 16384 4096 --steps 100 --iterations 3 --parts physics rollout train \
+    --cuda-graphs --tf32 --out "$OUT/suite_train.json" 2>&1 | quiet | tail -12
+fi
 if [[ "$what" == *" quick "* ]]; then  # low budget: standing + 4096 envs, eager vs graphed learner
   timeout 300 python3 benchmarks/suite.py --num-envs 4096 --steps 100 --iterations 3 --cuda-graphs --tf32 \
     --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite_quick.json" 2>&1 | quiet | tail -8
 fi
-if [[ "$what" == *" parity "* ]]; then  # eager vs --cuda-graphs learning curves, same seed, 100 stage-1 iterations
+if [[ "$what" == *" parity "* ]]; then  # eager vs --cuda-graphs --tf32 learning curves, same seed, 100 stage-1 iterations
   for mode in eager graphs; do
-    flag=$([ $mode = graphs ] && echo --cuda-graphs)
+    flag=$([ $mode = graphs ] && echo --cuda-graphs --tf32)
     timeout 200 python3 train.py --robot go1_arx5 --num-envs ${PARITY_ENVS:-4096} --stage1-iterations ${PARITY_ITERS:-100} --max-iterations ${PARITY_ITERS:-100} \
       --save-interval 1000000 --no-tensorboard --log-interval 25 --run-dir "/tmp/parity_$mode" $flag 2>&1 | quiet | tail -2
     mkdir -p "$OUT/parity_$mode" && cp "/tmp/parity_$mode/metrics.jsonl" "$OUT/parity_$mode/"  # no 50 MB checkpoints in $OUT

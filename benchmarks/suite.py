@@ -12,6 +12,7 @@ Usage: python benchmarks/suite.py --num-envs 1024 4096 16384 --out bench.json [-
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import platform
 import time
@@ -227,14 +228,14 @@ def main() -> None:
         if "env" in a.parts:
             tasks.append(("env", lambda: bench_env(a.robot, n, a.device, a.steps)[0]))
         train_parts = [p for p in ("rollout", "train") if p in a.parts]
+        if train_parts:  # eager first: a failed graph capture would leave torch's CUDA RNG unusable after it
+            tasks.append(("*", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts)))
         if train_parts and a.cuda_graphs:
             tasks.append(("*_cuda_graphs", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts,
                                                                cuda_graphs=True)))
             if a.tf32 and "train" in a.parts:
                 tasks.append(("train_cuda_graphs_tf32", lambda: bench_train(
                     a.robot, n, a.device, a.iterations, ["train"], cuda_graphs=True, tf32=True)["train"]))
-        if train_parts:
-            tasks.append(("*", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts)))
         if "eval" in a.parts:
             tasks.append(("eval", lambda: bench_eval(a.eval_checkpoint, n, a.device)))
         if a.env_ab:
@@ -258,7 +259,7 @@ def main() -> None:
             except Exception as exc:  # keep measuring the other parts; the error is recorded
                 res = {"error": f"{type(exc).__name__}: {exc}"[:500]}
                 if name.startswith("*"):
-                    res = {name.replace("*", "train"): res}
+                    res = {"train": res}
             if name.startswith("*"):
                 row.update({name.replace("*", k): v for k, v in res.items()})
             else:
@@ -273,6 +274,8 @@ def main() -> None:
                 row["torch_peak_bytes_per_env"] = row["max_mem_allocated_torch_bytes"] / n
             save()
             print(n, name, json.dumps(res)[:300], flush=True)
+            gc.collect()  # free this part's Warp arrays/graphs now, not during the next part's graph capture
+            _sync(a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu"))
 
 
 if __name__ == "__main__":

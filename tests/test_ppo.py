@@ -330,6 +330,31 @@ def test_state_dict_round_trip_gives_identical_next_update() -> None:
     assert ppo2.actor_critic.actor_obs_normalizer.count.item() == 3 * 32 * 16
 
 
+def test_checkpoint_from_another_adam_mode_resumes_with_this_learners_flags() -> None:
+    """A checkpoint written by a graphed (capturable) CUDA learner loads into an eager CPU learner keeping the
+    CPU flags and host step counters, and the next update gives the same result as from an eager checkpoint."""
+    ppo = _make_ppo(0)
+    env = PointMass(32, seed=0)
+    rollout(ppo, env, 16)
+    ppo.update()
+    saved = copy.deepcopy(ppo.state_dict())
+    foreign = copy.deepcopy(saved)
+    for g in foreign["optimizer"]["param_groups"]:
+        g["capturable"], g["fused"] = True, True
+    results = []
+    for st in (saved, foreign):
+        p2 = _make_ppo(3)
+        p2.load_state_dict(st)
+        group = p2.optimizer.param_groups[0]
+        assert group["capturable"] is False and not group["fused"]
+        assert all(s["step"].device.type == "cpu" for s in p2.optimizer.state.values())
+        e = PointMass(32, seed=1)
+        torch.manual_seed(5)
+        rollout(p2, e, 16)
+        results.append((p2.update(), torch.cat([p.detach().reshape(-1) for p in p2.actor_critic.parameters()])))
+    assert results[0][0] == results[1][0] and torch.equal(results[0][1], results[1][1])
+
+
 # --------------------------------------------------------------------------- cooperative wrapper
 def test_cooperative_stage1_updates_only_loco() -> None:
     """Stage 1 trains only the loco learner; activating the arm trains both."""

@@ -20,7 +20,9 @@ normalizers merge all ranks' samples, so all ranks keep identical parameters.
 
 from __future__ import annotations
 
-from typing import Any
+import gc
+from contextlib import contextmanager
+from typing import Any, Iterator
 
 import torch
 from torch import nn
@@ -60,6 +62,23 @@ def mix_advantages(adv: torch.Tensor, beta: float) -> torch.Tensor:
 
 _LOSS_KEYS = ("surrogate", "value", "entropy", "kl")
 """Names of the per-update mean statistics returned by PPO.update (plus "lr")."""
+
+
+@contextmanager
+def _capturing(graph: "torch.cuda.CUDAGraph") -> Iterator[None]:
+    """torch.cuda.graph with Python's garbage collector paused: a collection during capture could free Warp
+    arrays or graphs of an earlier env (cudaFree, graph destruction), which invalidates the capture and leaves
+    torch's CUDA RNG in capture state. Collects and synchronizes first, so those frees happen before."""
+    gc.collect()
+    torch.cuda.synchronize()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        with torch.cuda.graph(graph):
+            yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _flat_fields(st: RolloutStorage) -> list[torch.Tensor]:
@@ -118,10 +137,10 @@ class PPO:
         self._act_in: tuple[torch.Tensor, ...] = ()
         self._act_out: tuple[torch.Tensor, ...] = ()
         on_cuda = self.device.type == "cuda"
-        if self.cuda_graph and on_cuda:
-            self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, capturable=True)
-        else:
-            self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=on_cuda)
+        # fused Adam on CUDA in both modes (same kernel, so graphed and eager updates round alike); capturable
+        # (step counter on device, checked by torch during capture) only for the graphed update
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self._lr, fused=on_cuda,
+                                          capturable=self.cuda_graph and on_cuda)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(seed) + 1_000_003 * dist_utils.rank())
 
@@ -176,7 +195,7 @@ class PPO:
                     self.actor_critic.value(self._act_in[1])
             torch.cuda.current_stream().wait_stream(side)
             self._act_graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(self._act_graph):
+            with _capturing(self._act_graph):
                 out = self.actor_critic.act(self._act_in[0])
                 self._act_out = (*out, self.actor_critic.value(self._act_in[1]))
         self._act_in[0].copy_(actor_obs)
@@ -296,7 +315,7 @@ class PPO:
 
         The graph gathers each minibatch from the (preallocated) storage through a static index buffer that
         is refilled eagerly with the same per-epoch ``randperm`` draws as the eager path, so both paths see
-        the same minibatch order. Adam runs with ``capturable=True`` (step counter and lr on the device) and
+        the same minibatch order. Adam (fused, as eager) runs with ``capturable=True`` (step counter and lr on the device) and
         the KL-adaptive lr updates in-graph between minibatches as in eager mode. Capture needs eager warm-up
         steps; parameters, Adam state and lr are restored afterwards, so warm-up leaves no trace.
         Recaptured when beta (baked in) or the storage changes.
@@ -347,7 +366,7 @@ class PPO:
         self._restore(params, saved)
         self.optimizer.zero_grad(set_to_none=True)
         self._graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(self._graph):
+        with _capturing(self._graph):
             self._static_out = self._graph_body(st, params)
         self._graph_key = key
 
@@ -391,7 +410,12 @@ class PPO:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore everything saved by state_dict (the lr tensor stays shared with the optimizer)."""
         self.actor_critic.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        # keep this learner's Adam implementation flags (a checkpoint from an eager/CPU run resumes graphed/on
+        # CUDA and vice versa); torch places the step counters by these flags while loading
+        mine = {k: self.optimizer.param_groups[0][k] for k in ("fused", "capturable")}
+        opt = dict(state["optimizer"])
+        opt["param_groups"] = [{**g, **mine} for g in opt["param_groups"]]
+        self.optimizer.load_state_dict(opt)
         self._lr.fill_(float(state["lr"]))
         for g in self.optimizer.param_groups:
             g["lr"] = self._lr
