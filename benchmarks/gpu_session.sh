@@ -22,7 +22,7 @@ if [[ "$what" == *" suite "* ]]; then
     --cuda-graphs --tf32 --env-ab --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite.json" 2>&1 | quiet | tail -8
 fi
 if [[ "$what" == *" train "* ]]; then  # learner rows only: eager vs graphed vs graphed+TF32 at 4096 and 16384 envs
-  timeout 400 python3 benchmarks/suite.py --num-envs 16384 4096 --steps 100 --iterations 3 --parts physics rollout train \
+  timeout 400 python3 benchmarks/suite.py --num-envs ${TRAIN_ENVS:-16384 4096} --steps 100 --iterations 3 --parts physics rollout train \
     --cuda-graphs --tf32 --out "$OUT/suite_train.json" 2>&1 | quiet | tail -12
 fi
 if [[ "$what" == *" quick "* ]]; then  # low budget: standing + 4096 envs, eager vs graphed learner
