@@ -53,6 +53,13 @@ def _data(ppo: PPO, gen: torch.Generator) -> dict[str, torch.Tensor]:
             "dones": (torch.rand(T, N, 1, generator=gen, device="cuda") < 0.05).float()}
 
 
+def test_graphed_and_eager_learners_use_the_same_adam_kernel() -> None:
+    """Both paths run fused Adam (only the graphed one capturable): foreach vs fused Adam round differently, and
+    the KL-adaptive lr's thresholds amplify that into percent-level loss differences (seen for the unified model)."""
+    e, g = _make(False).optimizer.param_groups[0], _make(True).optimizer.param_groups[0]
+    assert e["fused"] and g["fused"] and g["capturable"] and not e["capturable"]
+
+
 @pytest.mark.parametrize("unified", [False, True])
 def test_graphed_update_matches_eager(unified: bool) -> None:
     """Three updates replayed as one CUDA graph each give the eager path's parameters, lr and losses."""
