@@ -47,7 +47,9 @@ json.dump(res, open(f"{out}/parity.json", "w"), indent=1); print(json.dumps(res)
 PY
 fi
 if [[ "$what" == *" eval "* ]]; then
+  # progress lines (batch, samples, elapsed s) go to $OUT as they come, so a call cut short still shows the rate
   timeout 300 python3 evaluate.py --samples 200000 \
-    --checkpoint checkpoints/go1_arx5_roboduet_short_h100.pt --output "$OUT/eval" 2>&1 | quiet | tail -4
+    --checkpoint checkpoints/go1_arx5_roboduet_short_h100.pt --output "$OUT/eval" 2>&1 | grep --line-buffered -v \
+    "^Module\|linesearch\|To disable\|^   " | tee "$OUT/eval_progress.log" | tail -4
   python3 -c "import json,sys; r=json.load(open('$OUT/eval/eval.json'))['results']['default']; print('eval elapsed_s', r['elapsed_s'], 'samples/s', r['samples_per_s'])"
 fi
