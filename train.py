@@ -25,10 +25,15 @@ def main(argv: list[str] | None = None) -> int:
     except (UnknownRobotError, UnknownVariantError, CheckpointError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    from duetwarp.ppo import GraphCaptureError
+
     try:
         path = runner.learn()
     except KeyboardInterrupt:
         return 130
+    except GraphCaptureError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     if path is not None:
         print(f"final checkpoint: {path}")
     return 0

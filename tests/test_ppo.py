@@ -504,3 +504,39 @@ def test_restore_before_first_update_matches_a_fresh_learner() -> None:
     fresh.update()
     for pa, pb in zip(ppo.actor_critic.parameters(), fresh.actor_critic.parameters()):
         assert torch.equal(pa, pb)
+
+
+def test_failed_graph_capture_is_one_clear_error_and_restores_the_collector(monkeypatch) -> None:
+    """A capture that fails inside `_capturing` surfaces as GraphCaptureError naming the way out, the garbage
+    collector is paused during the capture and enabled again afterwards (checked without a GPU)."""
+    import contextlib
+    import gc
+
+    from duetwarp.ppo import GraphCaptureError
+    from duetwarp.ppo.algorithm import _capturing
+
+    seen = {}
+
+    @contextlib.contextmanager
+    def fake_graph(graph):
+        seen["gc_during"] = gc.isenabled()
+        yield
+        raise RuntimeError("CUDA error: operation failed due to a previous error during capture\nmore lines")
+
+    monkeypatch.setattr(torch.cuda, "graph", fake_graph)
+    monkeypatch.setattr(torch.cuda, "synchronize", lambda: None)
+    assert gc.isenabled()
+    with pytest.raises(GraphCaptureError, match="capture of the PPO update failed .*run without --cuda-graphs"):
+        with _capturing(object(), "the PPO update"):
+            pass
+    assert seen["gc_during"] is False and gc.isenabled()
+
+    @contextlib.contextmanager
+    def ok_graph(graph):
+        seen["gc_ok"] = gc.isenabled()
+        yield
+
+    monkeypatch.setattr(torch.cuda, "graph", ok_graph)
+    with _capturing(object(), "policy sampling"):
+        pass
+    assert seen["gc_ok"] is False and gc.isenabled()

@@ -64,11 +64,16 @@ _LOSS_KEYS = ("surrogate", "value", "entropy", "kl")
 """Names of the per-update mean statistics returned by PPO.update (plus "lr")."""
 
 
+class GraphCaptureError(RuntimeError):
+    """A CUDA graph capture of the learner failed (the process's CUDA RNG may be unusable afterwards)."""
+
+
 @contextmanager
-def _capturing(graph: "torch.cuda.CUDAGraph") -> Iterator[None]:
+def _capturing(graph: "torch.cuda.CUDAGraph", what: str) -> Iterator[None]:
     """torch.cuda.graph with Python's garbage collector paused: a collection during capture could free Warp
     arrays or graphs of an earlier env (cudaFree, graph destruction), which invalidates the capture and leaves
-    torch's CUDA RNG in capture state. Collects and synchronizes first, so those frees happen before."""
+    torch's CUDA RNG in capture state. Collects and synchronizes first, so those frees happen before.
+    A failed capture is raised as GraphCaptureError naming `what` and the way out (run eager)."""
     gc.collect()
     torch.cuda.synchronize()
     was_enabled = gc.isenabled()
@@ -76,6 +81,10 @@ def _capturing(graph: "torch.cuda.CUDAGraph") -> Iterator[None]:
     try:
         with torch.cuda.graph(graph):
             yield
+    except RuntimeError as exc:
+        raise GraphCaptureError(f"CUDA graph capture of {what} failed ({type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}); run without --cuda-graphs "
+                                f"(--resume the last checkpoint to continue)") from exc
     finally:
         if was_enabled:
             gc.enable()
@@ -195,7 +204,7 @@ class PPO:
                     self.actor_critic.value(self._act_in[1])
             torch.cuda.current_stream().wait_stream(side)
             self._act_graph = torch.cuda.CUDAGraph()
-            with _capturing(self._act_graph):
+            with _capturing(self._act_graph, "policy sampling"):
                 out = self.actor_critic.act(self._act_in[0])
                 self._act_out = (*out, self.actor_critic.value(self._act_in[1]))
         self._act_in[0].copy_(actor_obs)
@@ -366,7 +375,7 @@ class PPO:
         self._restore(params, saved)
         self.optimizer.zero_grad(set_to_none=True)
         self._graph = torch.cuda.CUDAGraph()
-        with _capturing(self._graph):
+        with _capturing(self._graph, "the PPO update"):
             self._static_out = self._graph_body(st, params)
         self._graph_key = key
 
