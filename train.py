@@ -16,6 +16,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = tyro.cli(TrainConfig, args=argv, description=__doc__)
     from duetwarp.config import UnknownVariantError
+    from duetwarp.ppo import GraphCaptureError
     from duetwarp.robot_spec import UnknownRobotError
     from duetwarp.runner import CheckpointError, Runner
     from duetwarp.sim import DeviceUnavailableError
@@ -25,8 +26,6 @@ def main(argv: list[str] | None = None) -> int:
     except (UnknownRobotError, UnknownVariantError, CheckpointError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    from duetwarp.ppo import GraphCaptureError
-
     try:
         path = runner.learn()
     except KeyboardInterrupt:

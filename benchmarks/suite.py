@@ -79,7 +79,7 @@ def check_standing(robot: str, n: int, device: str | None) -> dict:
 
 
 def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bool = True, action_std: float = 0.3,
-              **env_overrides) -> tuple[dict, object]:
+              **env_overrides) -> dict:
     """DuetEnv step with random actions of std action_std (stage 2, so every kernel and the arm are active);
     action_std=0 holds the default pose, the same physics workload as the PD-standing baseline."""
     from duetwarp.env import DuetEnv
@@ -109,7 +109,7 @@ def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bo
     return {"steps_per_s": n * steps / dt, "step_ms": 1e3 * dt / steps, "nan_resets": st["nan_resets"],
             "warp_bytes_per_env": None if warp_bytes is None else warp_bytes / n,
             "overflow_worlds": int(np.count_nonzero(env.observables.overflow.numpy())),
-            **({"eager_phase_ms": env.profile_step(10), **kernel_profile(env)} if profile else {})}, env
+            **({"eager_phase_ms": env.profile_step(10), **kernel_profile(env)} if profile else {})}
 
 
 def kernel_profile(env, steps: int = 10, top: int = 20) -> dict:
@@ -201,7 +201,8 @@ def main() -> None:
     a = ap.parse_args()
     import newton
 
-    dev_name = wp.get_device(a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu")).name
+    dev = a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu")
+    dev_name = wp.get_device(dev).name
     meta = {"host": platform.node(), "device": dev_name, "warp": wp.__version__, "newton": newton.__version__,
             "torch": torch.__version__, "date": time.strftime("%Y-%m-%d"), "robot": a.robot}
     rows: list[dict] = []
@@ -226,7 +227,7 @@ def main() -> None:
         if "physics" in a.parts:
             tasks.append(("physics", lambda: bench_physics(a.robot, n, a.device, a.steps)))
         if "env" in a.parts:
-            tasks.append(("env", lambda: bench_env(a.robot, n, a.device, a.steps)[0]))
+            tasks.append(("env", lambda: bench_env(a.robot, n, a.device, a.steps)))
         train_parts = [p for p in ("rollout", "train") if p in a.parts]
         if train_parts:  # eager first: a failed graph capture would leave torch's CUDA RNG unusable after it
             tasks.append(("*", lambda: bench_train(a.robot, n, a.device, a.iterations, train_parts)))
@@ -244,11 +245,11 @@ def main() -> None:
                     a.robot, n, a.device, a.steps, random_targets=True)))
             if "env" in a.parts:
                 tasks.append(("env_zero_actions", lambda: bench_env(
-                    a.robot, n, a.device, a.steps, profile=False, action_std=0.0)[0]))
+                    a.robot, n, a.device, a.steps, profile=False, action_std=0.0)))
                 tasks.append(("env_unconditional_reset", lambda: bench_env(
-                    a.robot, n, a.device, a.steps, profile=False, conditional_reset=False)[0]))
+                    a.robot, n, a.device, a.steps, profile=False, conditional_reset=False)))
                 tasks.append(("env_block256", lambda: bench_env(
-                    a.robot, n, a.device, a.steps, profile=False, kernel_block_dim=256)[0]))
+                    a.robot, n, a.device, a.steps, profile=False, kernel_block_dim=256)))
             if "physics" in a.parts:
                 tasks.append(("physics_random_targets_it10", lambda: bench_physics(
                     a.robot, n, a.device, a.steps, random_targets=True, iterations=10, ls_iterations=10)))
@@ -274,8 +275,8 @@ def main() -> None:
                 row["torch_peak_bytes_per_env"] = row["max_mem_allocated_torch_bytes"] / n
             save()
             print(n, name, json.dumps(res)[:300], flush=True)
-            gc.collect()  # free this part's Warp arrays/graphs now, not during the next part's graph capture
-            _sync(a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu"))
+            gc.collect()  # free this part's env/runner before the next part measures its memory and captures
+            _sync(dev)
 
 
 if __name__ == "__main__":

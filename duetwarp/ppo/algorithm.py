@@ -97,6 +97,11 @@ def _flat_fields(st: RolloutStorage) -> list[torch.Tensor]:
                                                   st.advantages, st.returns, st.log_probs, st.mean, st.std)]
 
 
+def _gather(flat: list[torch.Tensor], idx: torch.Tensor) -> MiniBatch:
+    """The minibatch of rows idx from the flattened storage fields (gathered copies)."""
+    return MiniBatch(*(t[idx] for t in flat))
+
+
 class PPO:
     """Proximal Policy Optimization for one actor-critic (single- or two-head, one or two critics).
 
@@ -355,7 +360,7 @@ class PPO:
         for e in range(self.epochs):
             for i in range(self.mini_batches):
                 idx = self._perm[e, i * mb:(i + 1) * mb]
-                losses = self._mb_step(MiniBatch(*(t[idx] for t in flat)), params, False)
+                losses = self._mb_step(_gather(flat, idx), params, False)
                 for acc, val in zip(sums, losses):
                     acc.add_(val)
         return tuple(sums)
@@ -370,7 +375,7 @@ class PPO:
             mb = st.batch_size // self.mini_batches
             flat = _flat_fields(st)
             for _ in range(2):  # allocates Adam state, autograd and cuBLAS workspaces outside the capture
-                self._mb_step(MiniBatch(*(t[self._perm[0, :mb]] for t in flat)), params, False)
+                self._mb_step(_gather(flat, self._perm[0, :mb]), params, False)
         torch.cuda.current_stream().wait_stream(side)
         self._restore(params, saved)
         self.optimizer.zero_grad(set_to_none=True)
