@@ -11,7 +11,6 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 import warp as wp
-from scipy.spatial.transform import Rotation
 
 from duetwarp import metrics as M
 from duetwarp.env import DuetEnv
@@ -34,10 +33,6 @@ class EvalProtocol:
     """Push magnitude range [N], horizontal, random direction, on the base COM."""
     survival_height: float = M.SURVIVAL_HEIGHT
     """A sample survives if the trunk stays above this height [m] during the push."""
-
-
-WINDOWED = ("achieved_vel", "achieved_lpy", "achieved_quat")
-"""run_batch outputs that carry the measurement-window axis first: (T, n, k)."""
 
 
 class PolicyAdapter:
@@ -80,28 +75,83 @@ class PolicyAdapter:
             v.arm_actions[:, 6:].zero_()
 
 
-def _rot6d_to_quat(r6: np.ndarray) -> np.ndarray:
-    """(.., 6) first two rotation columns -> (.., 4) xyzw quaternions (Gram-Schmidt)."""
+def rot6d_to_matrix(r6: torch.Tensor) -> torch.Tensor:
+    """(..., 6) first two rotation-matrix columns -> (..., 3, 3) rotation matrices (Gram-Schmidt, columns x y z)."""
     a, b = r6[..., 0:3], r6[..., 3:6]
-    x = a / np.linalg.norm(a, axis=-1, keepdims=True)
-    b = b - (x * b).sum(-1, keepdims=True) * x
-    y = b / np.linalg.norm(b, axis=-1, keepdims=True)
-    z = np.cross(x, y)
-    R = np.stack([x, y, z], axis=-1)
-    flat = R.reshape(-1, 3, 3)
-    q = Rotation.from_matrix(flat).as_quat()  # xyzw
-    return q.reshape(*r6.shape[:-1], 4)
+    x = a / torch.linalg.vector_norm(a, dim=-1, keepdim=True)
+    b = b - (x * b).sum(-1, keepdim=True) * x
+    y = b / torch.linalg.vector_norm(b, dim=-1, keepdim=True)
+    return torch.stack([x, y, torch.linalg.cross(x, y, dim=-1)], dim=-1)
+
+
+def _wrap(a: torch.Tensor) -> torch.Tensor:
+    """Angles (rad) to [-pi, pi), as metrics.wrap_to_pi."""
+    return torch.remainder(a + torch.pi, 2 * torch.pi) - torch.pi
+
+
+def _lpy_to_xyz(lpy: torch.Tensor) -> torch.Tensor:
+    """Spherical (l m, p rad, y rad) (..., 3) -> Cartesian (..., 3) m, as metrics.lpy_to_xyz."""
+    l, p, y = lpy.unbind(-1)
+    return torch.stack([l * torch.cos(p) * torch.cos(y), l * torch.cos(p) * torch.sin(y), l * torch.sin(p)], -1)
+
+
+def _included_angles(m: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> the paper's [alpha, beta, gamma] (rad), as metrics.included_angles."""
+    return torch.stack([torch.atan2(m[..., 1, 0], m[..., 0, 0]), torch.atan2(m[..., 2, 1], m[..., 1, 1]),
+                        torch.atan2(m[..., 0, 2], m[..., 2, 2])], dim=-1)
+
+
+def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch.Tensor, target_lpy: torch.Tensor,
+                  target_rot: torch.Tensor, u: Sequence[float] = M.THETA_AXIS) -> dict[str, torch.Tensor]:
+    """Per-sample errors averaged over the measurement window, computed where the tensors live (float64).
+
+    win_vel (T, n, 3): achieved [v_x, v_y (m/s), omega_z (rad/s)] in the base frame; win_ee (T, n, 12): EE
+    state [l (m), p, y (rad), 3 unused, 6D orientation = first two rotation-matrix columns] in the yaw-only base
+    frame; targets (n, 3) velocity, (n, 3) (l, p, y) and (n, 3, 3) rotation matrices in the same frames.
+    Returns the keys of metrics.sample_errors, each (n,), with the same definitions (metrics.py is the
+    reference; tests/test_evaluate.py checks the two agree).
+    """
+    wv, we = win_vel.double(), win_ee.double()
+    tv, tl, rt = target_vel.double(), target_lpy.double(), target_rot.double()
+    out: dict[str, torch.Tensor] = {}
+    dv = (wv - tv).abs()
+    out["vx"], out["vy"], out["wz"] = dv[..., 0], dv[..., 1], dv[..., 2]
+    al = we[..., 0:3]
+    out["l"] = (al[..., 0] - tl[..., 0]).abs()
+    out["p"] = _wrap(al[..., 1] - tl[..., 1]).abs()
+    out["y"] = _wrap(al[..., 2] - tl[..., 2]).abs()
+    out["D"] = torch.linalg.vector_norm(_lpy_to_xyz(al) - _lpy_to_xyz(tl), dim=-1)
+    ra = rot6d_to_matrix(we[..., 6:12])
+    dabg = _wrap(_included_angles(ra) - _included_angles(rt)).abs()
+    out["alpha"], out["beta"], out["gamma"] = dabg[..., 0], dabg[..., 1], dabg[..., 2]
+    rel = rt.transpose(-1, -2) @ ra  # relative rotation; its angle is the quaternion geodesic distance
+    sin_axis = torch.stack([rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0],
+                            rel[..., 1, 0] - rel[..., 0, 1]], dim=-1)
+    two_cos = rel[..., 0, 0] + rel[..., 1, 1] + rel[..., 2, 2] - 1.0  # |sin_axis| = 2 sin(zeta), this 2 cos(zeta)
+    out["zeta"] = torch.atan2(torch.linalg.vector_norm(sin_axis, dim=-1), two_cos)
+    uu = torch.as_tensor(u, dtype=torch.float64, device=wv.device)
+    uu = uu / torch.linalg.vector_norm(uu)
+    vt, va = rt @ uu, ra @ uu
+    out["theta"] = torch.atan2(torch.linalg.vector_norm(torch.linalg.cross(vt.expand_as(va), va, dim=-1), dim=-1),
+                               (vt * va).sum(-1))
+    return {k: v.mean(0) for k, v in out.items()}
 
 
 def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto: EvalProtocol,
-              rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Evaluate num_envs samples at once; returns per-sample achieved values (window means) and flags."""
+              rng: np.random.Generator) -> dict[str, Any]:
+    """Evaluate num_envs samples at once.
+
+    Returns {"errors": {metric: (n,) window-averaged error, SI}, "self_collision": (n,) bool, "min_base_height":
+    (n,) m during the push (0 if the env terminated), "final_lpy": (n, 3) and "final_rot": (n, 3, 3) the EE pose
+    at the window's last step (yaw-only base frame)}.  Only these (n,)-sized results leave the device.
+    """
     n = env.num_envs
     v = env.torch()
     dev = v.loco_obs.device
     env.reset_all()
     vel = np.stack([cmds["vx"], cmds["vy"], cmds["wz"]], axis=1)
-    ee = np.stack([cmds["l"], cmds["p"], cmds["y"], cmds["roll"], cmds["pitch"], cmds["yaw"]], axis=1)
+    lpy = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)
+    ee = np.concatenate([lpy, np.stack([cmds["roll"], cmds["pitch"], cmds["yaw"]], axis=1)], axis=1)
     env.set_commands(velocity=vel, ee_lpy_rpy=ee, freeze=True)
     base = wp.to_torch(env.base_state)
     ee_state = wp.to_torch(env.ee_state)
@@ -131,11 +181,11 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
         if t >= reach + meas:
             min_h = torch.minimum(min_h, base[:, 2])
     min_h = torch.where(ended, torch.zeros_like(min_h), min_h)
-    wv, we = win_vel.cpu().numpy(), win_ee.cpu().numpy()
-    return {
-        "achieved_vel": wv, "achieved_lpy": we[..., 0:3], "achieved_quat": _rot6d_to_quat(we[..., 6:12]),
-        "self_collision": (collided | ended).cpu().numpy(), "min_base_height": min_h.cpu().numpy(),
-    }
+    as_t = lambda a: torch.as_tensor(a, dtype=torch.float64, device=dev)  # noqa: E731
+    errs = window_errors(win_vel, win_ee, as_t(vel), as_t(lpy), as_t(M.quat_to_matrix(cmds["quat"])))
+    return {"errors": {k: e.cpu().numpy() for k, e in errs.items()}, "self_collision": (collided | ended).cpu().numpy(),
+            "min_base_height": min_h.cpu().numpy(), "final_lpy": win_ee[-1, :, 0:3].double().cpu().numpy(),
+            "final_rot": rot6d_to_matrix(win_ee[-1, :, 6:12].double()).cpu().numpy()}
 
 
 def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_000, modes: Sequence[str] = ("still",
@@ -174,22 +224,19 @@ def evaluate(checkpoint: str, *, robot: str | None = None, samples: int = 200_00
                 idx = np.arange(lo, lo + n) % samples  # pad the last batch by wrapping, then drop the pad
                 res = run_batch(env, policy, {k: v[idx] for k, v in cmds.items()}, proto, rng)
                 m = hi - lo
-                for k, val in res.items():
-                    acc.setdefault(k, []).append(val[:, :m] if k in WINDOWED else val[:m])
+                for k, val in (*res["errors"].items(), ("self_collision", res["self_collision"]),
+                               ("min_base_height", res["min_base_height"])):
+                    acc.setdefault(k, []).append(val[:m])
                 if progress:
                     done = int(round(20 * (b + 1) / batches))
                     progress(f"[{mode} seed {seed}] |{'#' * done}{'.' * (20 - done)}| batch {b + 1}/{batches} "
                              f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s)", b + 1 == batches)
-            cat = {k: np.concatenate(v, axis=1 if k in WINDOWED else 0) for k, v in acc.items()}
-            tv = np.stack([cmds["vx"], cmds["vy"], cmds["wz"]], axis=1)
+            cat = {k: np.concatenate(v) for k, v in acc.items()}
+            coll, min_h = cat.pop("self_collision"), cat.pop("min_base_height")
             tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)
-            per_seed.append(M.summarize_metrics(tv, cat["achieved_vel"], tl, cat["achieved_lpy"], cmds["quat"],
-                                                cat["achieved_quat"], cat["self_collision"],
-                                                cat["min_base_height"], window_axis=0))
+            per_seed.append(M.summarize_errors(cat, tl, coll, min_h))
             if seed == seeds[0]:
-                pos = M.position_errors(tl, cat["achieved_lpy"], window_axis=0)
-                ori = M.orientation_errors(cmds["quat"], cat["achieved_quat"], window_axis=0)
-                ok = M.success_mask(pos["D"], ori["theta"]) & ~cat["self_collision"]
+                ok = M.success_mask(cat["D"], cat["theta"]) & ~coll
                 points[mode] = cmds["xyz"][ok].round(4).tolist()
         per_mode[mode] = M.aggregate_seeds(per_seed)
     elapsed = time.perf_counter() - t0

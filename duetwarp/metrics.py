@@ -55,6 +55,8 @@ __all__ = [
     "workspace_volume",
     "mean_std",
     "aggregate_seeds",
+    "sample_errors",
+    "summarize_errors",
     "summarize_metrics",
 ]
 
@@ -488,6 +490,70 @@ def aggregate_seeds(
     return {k: mean_std([float(d[k]) for d in per_seed], ddof=ddof) for k in keys}
 
 
+def sample_errors(
+    target_vel: np.ndarray,
+    achieved_vel: np.ndarray,
+    target_lpy: np.ndarray,
+    achieved_lpy: np.ndarray,
+    target_quat: np.ndarray,
+    achieved_quat: np.ndarray,
+    window_axis: int | None = None,
+    u: Sequence[float] = THETA_AXIS,
+) -> dict[str, np.ndarray]:
+    """Per-sample errors {vx, vy, wz, l, p, y, D, alpha, beta, gamma, zeta, theta} in SI units (m/s, rad/s, m,
+    rad), flattened to (N,) and averaged over window_axis if given.
+
+    Inputs as in velocity_errors / position_errors / orientation_errors (target arrays may be (N, k) even when
+    achieved ones carry a window axis: they are broadcast).
+    """
+    av, al, aq = (np.asarray(x, dtype=np.float64) for x in (achieved_vel, achieved_lpy, achieved_quat))
+    tv = np.broadcast_to(np.asarray(target_vel, dtype=np.float64), av.shape)
+    tl = np.broadcast_to(np.asarray(target_lpy, dtype=np.float64), al.shape)
+    tq = np.broadcast_to(np.asarray(target_quat, dtype=np.float64), aq.shape)
+    errs: dict[str, np.ndarray] = {}
+    errs.update(velocity_errors(tv, av, window_axis))
+    errs.update(position_errors(tl, al, window_axis))
+    errs.update(orientation_errors(tq, aq, u, window_axis))
+    return {k: v.reshape(-1) for k, v in errs.items()}
+
+
+def summarize_errors(
+    errs: Mapping[str, np.ndarray],
+    target_lpy: np.ndarray,
+    self_collision: np.ndarray | None = None,
+    min_base_height: np.ndarray | None = None,
+    exclude_collided: bool = True,
+) -> dict[str, float]:
+    """All paper metrics as SI scalars from per-sample errors (the keys of sample_errors, each (N,)).
+
+    target_lpy (N, 3) are the commanded (l m, p rad, y rad) for the workspace; self_collision (N,) bool,
+    min_base_height (N,) m during the push.  Keys: vx, vy (m/s), wz (rad/s), l (m), p, y (rad), D (m), alpha,
+    beta, gamma, zeta, theta (rad), success (%), solvability (%), workspace (m^3), survival (%, only if
+    min_base_height is given), n (sample count).  Tracking errors average samples with finite errors and, if
+    exclude_collided, no self-collision (as in the released evaluation code); success/solvability/workspace
+    count over all samples.
+    """
+    flat = {k: np.asarray(v, dtype=np.float64).reshape(-1) for k, v in errs.items()}
+    n = flat["D"].shape[0]
+    coll = np.zeros(n, dtype=bool) if self_collision is None else np.asarray(self_collision, bool).reshape(-1)
+    if coll.shape[0] != n:
+        raise ValueError(f"self_collision has {coll.shape[0]} samples, expected {n}")
+    valid = np.all(np.stack([np.isfinite(v) for v in flat.values()]), axis=0)
+    if exclude_collided:
+        valid &= ~coll
+    out: dict[str, float] = {
+        k: (float(np.mean(v[valid])) if valid.any() else float("nan")) for k, v in flat.items()
+    }
+    ok = success_mask(flat["D"], flat["theta"])
+    out["success"] = float(100.0 * ok.mean()) if n else float("nan")
+    out["solvability"] = solvability(flat["D"], flat["theta"], coll)
+    out["workspace"] = workspace_volume(np.asarray(target_lpy).reshape(-1, 3), flat["D"], flat["theta"], coll)
+    if min_base_height is not None:
+        out["survival"] = survival_rate(np.asarray(min_base_height).reshape(-1))
+    out["n"] = float(n)
+    return out
+
+
 def summarize_metrics(
     target_vel: np.ndarray,
     achieved_vel: np.ndarray,
@@ -501,43 +567,11 @@ def summarize_metrics(
     exclude_collided: bool = True,
     u: Sequence[float] = THETA_AXIS,
 ) -> dict[str, float]:
-    """All paper metrics of one evaluation run as SI scalars (errors: mean over samples).
-
-    Inputs as in velocity_errors / position_errors / orientation_errors (target arrays may be (N, k)
-    even when achieved ones carry a window axis: they are broadcast).  Keys: vx, vy (m/s), wz (rad/s),
-    l (m), p, y (rad), D (m), alpha, beta, gamma, zeta, theta (rad), success (%), solvability (%),
-    workspace (m^3), survival (%, only if min_base_height is given), n (sample count).
-    Tracking errors average samples with finite errors and, if exclude_collided, no self-collision
-    (as in the released evaluation code); success/solvability/workspace count over all samples.
-    """
-    av, al, aq = (np.asarray(x, dtype=np.float64) for x in (achieved_vel, achieved_lpy, achieved_quat))
-    tv = np.broadcast_to(np.asarray(target_vel, dtype=np.float64), av.shape)
+    """All paper metrics of one evaluation run as SI scalars: summarize_errors of sample_errors (see both)."""
+    errs = sample_errors(target_vel, achieved_vel, target_lpy, achieved_lpy, target_quat, achieved_quat,
+                         window_axis, u)
+    al = np.asarray(achieved_lpy)
     tl = np.broadcast_to(np.asarray(target_lpy, dtype=np.float64), al.shape)
-    tq = np.broadcast_to(np.asarray(target_quat, dtype=np.float64), aq.shape)
-    errs: dict[str, np.ndarray] = {}
-    errs.update(velocity_errors(tv, av, window_axis))
-    errs.update(position_errors(tl, al, window_axis))
-    errs.update(orientation_errors(tq, aq, u, window_axis))
-    n = errs["D"].reshape(-1).shape[0]
-    coll = (
-        np.zeros(n, dtype=bool) if self_collision is None else np.asarray(self_collision, bool).reshape(-1)
-    )
-    if coll.shape[0] != n:
-        raise ValueError(f"self_collision has {coll.shape[0]} samples, expected {n}")
-    flat = {k: v.reshape(-1) for k, v in errs.items()}
-    valid = np.all(np.stack([np.isfinite(v) for v in flat.values()]), axis=0)
-    if exclude_collided:
-        valid &= ~coll
-    out: dict[str, float] = {
-        k: (float(np.mean(v[valid])) if valid.any() else float("nan")) for k, v in flat.items()
-    }
-    ok = success_mask(flat["D"], flat["theta"])
-    out["success"] = float(100.0 * ok.mean()) if n else float("nan")
-    out["solvability"] = solvability(flat["D"], flat["theta"], coll)
     ax = _window_axis(window_axis, al.ndim)
     tl_samples = tl if ax is None else np.take(tl, 0, axis=ax)
-    out["workspace"] = workspace_volume(tl_samples.reshape(-1, 3), flat["D"], flat["theta"], coll)
-    if min_base_height is not None:
-        out["survival"] = survival_rate(np.asarray(min_base_height).reshape(-1))
-    out["n"] = float(n)
-    return out
+    return summarize_errors(errs, tl_samples.reshape(-1, 3), self_collision, min_base_height, exclude_collided)

@@ -83,22 +83,52 @@ def test_zero_policy_tracks_its_own_pose_but_not_real_targets() -> None:
     # measure the EE pose the zero policy settles at (same reset, same commands -> same pose)
     probe = M.sample_commands(n, M.EVAL_RANGES, rng=0, mode="still")
     res0 = run_batch(env, zero_policy, probe, proto, np.random.default_rng(0))
-    lpy = res0["achieved_lpy"][-1]
-    q = res0["achieved_quat"][-1]
+    lpy = res0["final_lpy"]
     from scipy.spatial.transform import Rotation
 
-    yaw, pitch, roll = Rotation.from_quat(q).as_euler("ZYX").T
+    yaw, pitch, roll = Rotation.from_matrix(res0["final_rot"]).as_euler("ZYX").T
     own = dict(probe, l=lpy[:, 0], p=lpy[:, 1], y=lpy[:, 2], roll=roll, pitch=pitch, yaw=yaw)
     own["quat"] = M.euler_zyx_to_quat(roll, pitch, yaw)
     res_own = run_batch(env, zero_policy, own, proto, np.random.default_rng(0))
-    pos_own = M.position_errors(np.stack([own["l"], own["p"], own["y"]], 1), res_own["achieved_lpy"], window_axis=0)
-    ori_own = M.orientation_errors(own["quat"], res_own["achieved_quat"], window_axis=0)
-    assert pos_own["D"].max() < 0.01 and ori_own["zeta"].max() < 0.03
-    pos_real = M.position_errors(np.stack([probe["l"], probe["p"], probe["y"]], 1), res0["achieved_lpy"],
-                                 window_axis=0)
-    assert pos_real["D"].mean() > 0.2
+    assert res_own["errors"]["D"].max() < 0.01 and res_own["errors"]["zeta"].max() < 0.03
+    assert res0["errors"]["D"].mean() > 0.2
     assert np.all(res0["min_base_height"] > M.SURVIVAL_HEIGHT)  # a standing robot survives a 10-20 N push
-    assert torch.isfinite(torch.as_tensor(res0["achieved_vel"])).all()
+    assert all(np.isfinite(e).all() for e in res0["errors"].values())
+
+
+def test_window_errors_match_numpy_metrics() -> None:
+    """The device-side window errors of run_batch equal metrics.sample_errors (numpy, quaternions via scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    from duetwarp.evaluation import window_errors
+
+    rng = np.random.default_rng(3)
+    T, n = 7, 50
+    win_vel = rng.normal(size=(T, n, 3))
+    win_ee = np.concatenate([np.abs(rng.normal(size=(T, n, 1))) + 0.2, rng.uniform(-3, 3, size=(T, n, 2)),
+                             np.zeros((T, n, 3)), rng.normal(size=(T, n, 6))], axis=-1)
+    cmds = M.sample_commands(n, M.EVAL_RANGES, rng=4, mode="move")
+    tv = np.stack([cmds["vx"], cmds["vy"], cmds["wz"]], 1)
+    tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], 1)
+    a, b = win_ee[..., 6:9], win_ee[..., 9:12]  # Gram-Schmidt in numpy for the reference quaternions
+    x = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b - (x * b).sum(-1, keepdims=True) * x
+    y = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    aq = Rotation.from_matrix(np.stack([x, y, np.cross(x, y)], -1).reshape(-1, 3, 3)).as_quat().reshape(T, n, 4)
+    ref = M.sample_errors(tv, win_vel, tl, win_ee[..., 0:3], cmds["quat"], aq, window_axis=0)
+    t = lambda v: torch.as_tensor(v, dtype=torch.float32)  # noqa: E731  (the env's float32 buffers)
+    got = window_errors(t(win_vel), t(win_ee), torch.as_tensor(tv), torch.as_tensor(tl),
+                        torch.as_tensor(M.quat_to_matrix(cmds["quat"])))
+    assert set(got) == set(ref)
+    for k in ref:
+        np.testing.assert_allclose(got[k].numpy(), ref[k], rtol=1e-4, atol=1e-5, err_msg=k)
+    # the identity case: achieved = target gives zero orientation errors
+    r6 = torch.as_tensor(M.quat_to_matrix(cmds["quat"]))[..., :, 0:2].transpose(-1, -2).reshape(n, 6)
+    ee = torch.cat([torch.as_tensor(tl), torch.zeros(n, 3), r6], 1)[None]
+    zero = window_errors(torch.as_tensor(tv)[None], ee, torch.as_tensor(tv), torch.as_tensor(tl),
+                         torch.as_tensor(M.quat_to_matrix(cmds["quat"])))
+    for k, v in zero.items():
+        assert float(v.abs().max()) < 1e-6, k
 
 
 def test_zero_shot_transfer_and_size_mismatch(tiny_checkpoint: Path, tmp_path: Path) -> None:
