@@ -7,7 +7,7 @@
 # (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
 # time limit still returns what it measured.
 #   bash benchmarks/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] | all
-# One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 300 s) in the next call on the warm machine.
+# One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 420 s, ~200 s expected) in its own call.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
@@ -48,7 +48,7 @@ PY
 fi
 if [[ "$what" == *" eval "* ]]; then
   # progress lines (batch, samples, elapsed s) go to $OUT as they come, so a call cut short still shows the rate
-  timeout 300 python3 evaluate.py --samples 200000 \
+  timeout 420 python3 evaluate.py --samples 200000 \
     --checkpoint checkpoints/go1_arx5_roboduet_short_h100.pt --output "$OUT/eval" 2>&1 | grep --line-buffered -v \
     "^Module\|linesearch\|To disable\|^   " | tee "$OUT/eval_progress.log" | tail -4
   python3 -c "import json,sys; r=json.load(open('$OUT/eval/eval.json'))['results']['default']; print('eval elapsed_s', r['elapsed_s'], 'samples/s', r['samples_per_s'])"
