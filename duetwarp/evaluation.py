@@ -108,8 +108,8 @@ def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch
     win_vel (T, n, 3): achieved [v_x, v_y (m/s), omega_z (rad/s)] in the base frame; win_ee (T, n, 12): EE
     state [l (m), p, y (rad), alpha, beta, gamma (rad, not read here), 6D orientation = first two rotation-matrix
     columns] in the yaw-only base frame; targets (n, 3) velocity, (n, 3) (l, p, y) and (n, 3, 3) rotation
-    matrices in the same frames.  Returns the keys of metrics.sample_errors, each (n,), with the same definitions (metrics.py is the
-    reference; tests/test_evaluate.py checks the two agree).
+    matrices in the same frames.  Returns the keys of metrics.sample_errors, each (n,), with the same
+    definitions (metrics.py is the reference; tests/test_evaluate.py checks the two agree).
     """
     wv, we = win_vel.double(), win_ee.double()
     tv, tl, rt = target_vel.double(), target_lpy.double(), target_rot.double()
