@@ -79,7 +79,8 @@ class TrainConfig:
     """Domain randomization (friction, added mass, motor strength, motor offset)."""
     cuda_graphs: bool = False
     """CUDA only: replay policy sampling and the whole PPO update (all minibatch steps, the same fused Adam made
-    capturable) as CUDA graphs instead of eager launches (same minibatch order and math as eager; see BENCHMARKS.md)."""
+    capturable) as CUDA graphs instead of eager launches (same minibatch order and math as eager; see
+    BENCHMARKS.md)."""
     tf32: bool = False
     """CUDA only: allow TF32 tensor-core matmuls in the policies (faster learner, ~1e-3 relative matmul error)."""
     max_iterations: Optional[int] = None

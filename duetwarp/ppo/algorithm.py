@@ -329,8 +329,8 @@ class PPO:
 
         The graph gathers each minibatch from the (preallocated) storage through a static index buffer that
         is refilled eagerly with the same per-epoch ``randperm`` draws as the eager path, so both paths see
-        the same minibatch order. Adam (fused, as eager) runs with ``capturable=True`` (step counter and lr on the device) and
-        the KL-adaptive lr updates in-graph between minibatches as in eager mode. Capture needs eager warm-up
+        the same minibatch order. Adam (fused, as eager) runs with ``capturable=True`` (step counter and lr on
+        the device) and the KL-adaptive lr updates in-graph between minibatches as in eager mode. Capture needs eager warm-up
         steps; parameters, Adam state and lr are restored afterwards, so warm-up leaves no trace.
         Recaptured when beta (baked in) or the storage changes.
         """
