@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     except GraphCaptureError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    from duetwarp.ppo.distributed import shutdown
+
+    shutdown()  # torchrun: leave the process group together
     if path is not None:
         print(f"final checkpoint: {path}")
     return 0

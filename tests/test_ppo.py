@@ -14,7 +14,7 @@ import torch.multiprocessing as mp
 
 from duetwarp.ppo import (PPO, ActorCritic, CooperativePPO, EmpiricalNormalizer, RolloutStorage,
                           UnifiedActorCritic, adaptive_lr, gaussian_kl, mix_advantages)
-from duetwarp.ppo.distributed import free_port
+from duetwarp.ppo.distributed import free_port, shutdown
 
 torch.set_num_threads(1)  # tiny nets: threading only adds overhead
 
@@ -411,7 +411,7 @@ def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
                     "norm_mean": ac.actor_obs_normalizer.mean.clone()},
                    os.path.join(out_dir, f"rank{rank}.pt"))
     finally:
-        dist.destroy_process_group()
+        shutdown()
 
 
 def test_two_rank_gloo_update_keeps_parameters_identical() -> None:

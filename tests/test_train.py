@@ -147,7 +147,8 @@ import torch.distributed as dist
 flat = torch.cat([p.detach().reshape(-1) for p in r.alg.loco.actor_critic.parameters()] +
                  [p.detach().reshape(-1) for p in r.alg.arm.actor_critic.parameters()])
 torch.save({"params": flat, "obs": r.views.loco_obs.clone()}, f"{out}/rank{dist.get_rank()}.pt")
-dist.destroy_process_group()
+from duetwarp.ppo.distributed import shutdown
+shutdown()
 """
 
 

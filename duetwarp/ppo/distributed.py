@@ -79,6 +79,18 @@ def barrier() -> None:
         dist.barrier()
 
 
+def shutdown() -> None:
+    """Destroy the process group after all ranks reach this point (no-op without one).
+
+    Without the barrier a rank that tears down its gloo connections while a peer is still finishing its last
+    collective can abort the peer's process (std::terminate in the transport thread).
+    """
+    if dist.is_available() and dist.is_initialized():
+        if dist.get_world_size() > 1:
+            dist.barrier()
+        dist.destroy_process_group()
+
+
 def all_reduce_mean_(t: torch.Tensor) -> torch.Tensor:
     """Average tensor t over ranks in place (no-op single-process); returns t."""
     if is_distributed():
