@@ -29,20 +29,26 @@ if [[ "$what" == *" quick "* ]]; then  # low budget: standing + 4096 envs, eager
   timeout 300 python3 benchmarks/suite.py --num-envs 4096 --steps 100 --iterations 3 --cuda-graphs --tf32 \
     --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite_quick.json" 2>&1 | quiet | tail -8
 fi
-if [[ "$what" == *" parity "* ]]; then  # eager vs --cuda-graphs --tf32 learning curves, same seed, 100 stage-1 iterations
-  for mode in eager graphs; do
-    flag=$([ $mode = graphs ] && echo --cuda-graphs --tf32)
-    timeout 200 python3 train.py --robot go1_arx5 --num-envs ${PARITY_ENVS:-4096} --stage1-iterations ${PARITY_ITERS:-100} --max-iterations ${PARITY_ITERS:-100} \
-      --save-interval 1000000 --no-tensorboard --log-interval 25 --run-dir "/tmp/parity_$mode" $flag 2>&1 | quiet | tail -2
-    mkdir -p "$OUT/parity_$mode" && cp "/tmp/parity_$mode/metrics.jsonl" "$OUT/parity_$mode/"  # no 50 MB checkpoints in $OUT
+if [[ "$what" == *" parity "* ]]; then
+  # eager vs --cuda-graphs --tf32 learning curves (seed 0), with a second eager seed as the run-to-run noise
+  # reference; PARITY_STAGE1 < PARITY_ITERS also covers stage 2 (both policies updating)
+  iters=${PARITY_ITERS:-100}; stage1=${PARITY_STAGE1:-$iters}
+  for run in eager eager_seed1 graphs; do
+    flag=$([ $run = graphs ] && echo --cuda-graphs --tf32); seed=$([ $run = eager_seed1 ] && echo 1 || echo 0)
+    timeout 330 python3 train.py --robot go1_arx5 --num-envs ${PARITY_ENVS:-4096} --stage1-iterations $stage1 --max-iterations $iters \
+      --seed $seed --save-interval 1000000 --no-tensorboard --log-interval 25 --run-dir "/tmp/parity_$run" $flag 2>&1 | quiet | tail -2
+    mkdir -p "$OUT/parity_$run" && cp "/tmp/parity_$run/metrics.jsonl" "$OUT/parity_$run/"  # no 50 MB checkpoints in $OUT
   done
   python3 - <<'PY'
 import importlib.util, json, os
 spec = importlib.util.spec_from_file_location("scaling", "benchmarks/scaling.py"); m = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(m)
-out = os.environ["OUT"]; a, b = (m.read_metrics(f"{out}/parity_{k}") for k in ("eager", "graphs"))
-res = {"eager": m.throughput(a, 3), "graphs": m.throughput(b, 3),
-       "curves": {k: m.curve_gap(a, b, k, 10) for k in ("loco_reward", "term/tracking_lin_vel")}}
+out = os.environ["OUT"]; runs = {k: m.read_metrics(f"{out}/parity_{k}") for k in ("eager", "eager_seed1", "graphs")}
+keys = ("loco_reward", "arm_reward", "term/tracking_lin_vel", "term/ee_tracking")
+res = {"throughput": {k: {s: m.throughput([r for r in v if r["stage"] == s], 3) for s in (1, 2)
+                          if any(r["stage"] == s for r in v)} for k, v in runs.items()},
+       "graphs_vs_eager": {k: m.curve_gap(runs["eager"], runs["graphs"], k, 10) for k in keys},
+       "seed1_vs_eager": {k: m.curve_gap(runs["eager"], runs["eager_seed1"], k, 10) for k in keys}}
 json.dump(res, open(f"{out}/parity.json", "w"), indent=1); print(json.dumps(res))
 PY
 fi
