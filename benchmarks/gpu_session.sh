@@ -6,7 +6,7 @@
 # checkpoints/*.pt (9 MiB) out of the tree for the bundle calls and back before the call that needs it
 # (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
 # time limit still returns what it measured.
-#   bash benchmarks/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] | all
+#   bash benchmarks/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] [check] | all
 # One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 420 s, ~200 s expected) in its own call.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -30,11 +30,12 @@ if [[ "$what" == *" quick "* ]]; then  # low budget: standing + 4096 envs, eager
     --stand-robots go1_arx5 go2_arx5 a1_arx5 --out "$OUT/suite_quick.json" 2>&1 | quiet | tail -8
 fi
 if [[ "$what" == *" parity "* ]]; then
-  # eager vs --cuda-graphs --tf32 learning curves (seed 0), with a second eager seed as the run-to-run noise
-  # reference; PARITY_STAGE1 < PARITY_ITERS also covers stage 2 (both policies updating)
-  iters=${PARITY_ITERS:-100}; stage1=${PARITY_STAGE1:-$iters}
+  # eager (--no-cuda-graphs) vs --cuda-graphs $PARITY_GRAPH_FLAGS (e.g. --tf32) learning curves (seed 0), with a
+  # second eager seed as the run-to-run noise reference; PARITY_STAGE1 < PARITY_ITERS also covers stage 2
+  iters=${PARITY_ITERS:-140}; stage1=${PARITY_STAGE1:-40}
   for run in eager eager_seed1 graphs; do
-    flag=$([ $run = graphs ] && echo --cuda-graphs --tf32); seed=$([ $run = eager_seed1 ] && echo 1 || echo 0)
+    flag=$([ $run = graphs ] && echo --cuda-graphs ${PARITY_GRAPH_FLAGS:-} || echo --no-cuda-graphs)
+    seed=$([ $run = eager_seed1 ] && echo 1 || echo 0)
     timeout 330 python3 train.py --robot go1_arx5 --num-envs ${PARITY_ENVS:-4096} --stage1-iterations $stage1 --max-iterations $iters \
       --seed $seed --save-interval 1000000 --no-tensorboard --log-interval 25 --run-dir "/tmp/parity_$run" $flag 2>&1 | quiet | tail -2
     mkdir -p "$OUT/parity_$run" && cp "/tmp/parity_$run/metrics.jsonl" "$OUT/parity_$run/"  # no 50 MB checkpoints in $OUT
@@ -51,6 +52,9 @@ res = {"throughput": {k: {s: m.throughput([r for r in v if r["stage"] == s], 3) 
        "seed1_vs_eager": {k: m.curve_gap(runs["eager"], runs["eager_seed1"], k, 10) for k in keys}}
 json.dump(res, open(f"{out}/parity.json", "w"), indent=1); print(json.dumps(res))
 PY
+fi
+if [[ "$what" == *" check "* ]]; then  # torch only: graphed vs eager updates x FP32/TF32 on the real loco/arm models
+  timeout 150 python3 benchmarks/graph_parity_check.py --updates 4 --num-envs 4096 --out "$OUT/graph_parity_check.json"
 fi
 if [[ "$what" == *" eval "* ]]; then
   # progress lines (batch, samples, elapsed s) go to $OUT as they come, so a call cut short still shows the rate

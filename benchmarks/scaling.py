@@ -79,7 +79,8 @@ def _train_cmd(args: argparse.Namespace, run_dir: Path, num_envs: int, ranks: in
     train = [str(REPO / "train.py"), "--robot", args.robot, "--variant", args.variant, "--device", args.device,
              "--num-envs", str(num_envs), "--seed", str(args.seed), "--run-dir", str(run_dir),
              "--max-iterations", str(args.iterations), "--save-interval", str(10**6), "--no-tensorboard",
-             "--log-interval", "10", *args.extra]
+             "--log-interval", "10",
+             "--no-cuda-graphs", *args.extra]  # the update is eager under torchrun: all three runs alike
     if ranks == 1:
         return [sys.executable, *train]
     return [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", str(ranks),
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", nargs="+", default=["single", "multi", "big"], choices=["single", "multi", "big"])
     ap.add_argument("--timeout", type=float, default=3600.0, help="per run [s]")
     ap.add_argument("--out", default="runs/scaling")
-    ap.add_argument("extra", nargs="*", help="extra train.py flags after --, e.g. -- --cuda-graphs")
+    ap.add_argument("extra", nargs="*", help="extra train.py flags after --, e.g. -- --tf32 (all runs start from --no-cuda-graphs)")
     args = ap.parse_args(argv)
     if args.gpus < 2:
         ap.error("--gpus must be >= 2")

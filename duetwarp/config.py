@@ -77,12 +77,14 @@ class TrainConfig:
     """Write TensorBoard scalars to the run dir."""
     randomize: bool = True
     """Domain randomization (friction, added mass, motor strength, motor offset)."""
-    cuda_graphs: bool = False
-    """CUDA only: replay policy sampling and the whole PPO update (all minibatch steps, the same fused Adam made
-    capturable) as CUDA graphs instead of eager launches (same minibatch order and math as eager; see
-    BENCHMARKS.md)."""
+    cuda_graphs: bool = True
+    """CUDA only (ignored on the CPU and, for the update, under torchrun): replay policy sampling and the whole
+    PPO update (all minibatch steps, the same fused Adam made capturable) as CUDA graphs instead of eager
+    launches. Same minibatch order and math as eager: bit-identical updates on the H100 (BENCHMARKS.md);
+    --no-cuda-graphs for the eager path."""
     tf32: bool = False
-    """CUDA only: allow TF32 tensor-core matmuls in the policies (faster learner, ~1e-3 relative matmul error)."""
+    """CUDA only: allow TF32 tensor-core matmuls in the policies. Faster learner, but it slows the arm policy's
+    learning (std 0.1: TF32 rounding raises its KL ~10x and pins the KL-adaptive lr low; BENCHMARKS.md)."""
     max_iterations: Optional[int] = None
     """Stop after this many iterations in total (default: stage1 + stage2)."""
 

@@ -46,7 +46,7 @@ class PolicyAdapter:
                           ("leg_action_dim", DuetEnv.LEG_ACTION_DIM), ("arm_action_dim", DuetEnv.ARM_ACTION_DIM)):
             if meta.get(key, want) != want:
                 raise CheckpointError(f"checkpoint has {key}={meta.get(key)} but this robot's env uses {want}")
-        train_cfg = TrainConfig(variant=self.variant,
+        train_cfg = TrainConfig(variant=self.variant, cuda_graphs=False,  # inference only
                                 normalize_obs=bool(ck.get("config", {}).get("normalize_obs", False)))
         self.alg = build_policies(self.variant, device, train_cfg)
         pol = ck["policies"]

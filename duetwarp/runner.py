@@ -130,8 +130,8 @@ class Runner:
         if self.torch_device.type == "cuda":
             torch.backends.cuda.matmul.allow_tf32 = bool(cfg.tf32)
             torch.backends.cudnn.allow_tf32 = bool(cfg.tf32)
-        elif (cfg.cuda_graphs or cfg.tf32) and not quiet and dist_utils.rank() == 0:
-            print("warning: --cuda-graphs/--tf32 only apply on CUDA; running the eager CPU path", file=sys.stderr)
+        elif cfg.tf32 and not quiet and dist_utils.rank() == 0:
+            print("warning: --tf32 only applies on CUDA; ignored on the CPU", file=sys.stderr)
         if cfg.num_envs is None:
             cfg.num_envs = 4096 if device.startswith("cuda") else 64
             if device == "cpu" and self.rank == 0 and not quiet:

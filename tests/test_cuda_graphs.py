@@ -10,11 +10,13 @@ from duetwarp.ppo import PPO, ActorCritic, UnifiedActorCritic
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 
 
-def _make(graph: bool, unified: bool = False, seed: int = 0) -> PPO:
-    """A PPO on cuda with the real model sizes (loco-like obs), identical initial weights for a given seed."""
+def _make(graph: bool, model: str = "loco", seed: int = 0) -> PPO:
+    """A PPO on cuda with a real model's sizes (loco, arm or unified), identical initial weights for a given seed."""
     torch.manual_seed(seed)
-    if unified:
+    if model == "unified":
         ac = UnifiedActorCritic(78, 102, normalize_obs=True)
+    elif model == "arm":  # std 0.1 and 2 tanh guidance outputs, as duetwarp.runner builds it
+        ac = ActorCritic(31, 55, 8, init_std=0.1, tanh_last=2, normalize_obs=True)
     else:
         ac = ActorCritic(47, 71, 12, normalize_obs=True)
     ppo = PPO(ac.cuda(), seed=seed, cuda_graph=graph)
@@ -60,11 +62,11 @@ def test_graphed_and_eager_learners_use_the_same_adam_kernel() -> None:
     assert e["fused"] and g["fused"] and g["capturable"] and not e["capturable"]
 
 
-@pytest.mark.parametrize("unified", [False, True])
-def test_graphed_update_matches_eager(unified: bool) -> None:
+@pytest.mark.parametrize("model", ["loco", "arm", "unified"])
+def test_graphed_update_matches_eager(model: str) -> None:
     """Three updates replayed as one CUDA graph each give the eager path's parameters, lr and losses."""
-    eager, graphed = _make(False, unified), _make(True, unified)
-    if unified:
+    eager, graphed = _make(False, model), _make(True, model)
+    if model == "unified":
         eager.beta = graphed.beta = 0.5
     gen = torch.Generator(device="cuda").manual_seed(1)
     for it in range(3):
@@ -77,7 +79,7 @@ def test_graphed_update_matches_eager(unified: bool) -> None:
         for pe, pg in zip(eager.actor_critic.parameters(), graphed.actor_critic.parameters()):
             torch.testing.assert_close(pg, pe, rtol=1e-3, atol=1e-5)
     # the parameters really moved (the comparison above is not between two untouched models)
-    fresh = _make(False, unified)
+    fresh = _make(False, model)
     moved = sum(float((p - q).abs().max()) for p, q in zip(fresh.actor_critic.parameters(),
                                                               eager.actor_critic.parameters()))
     assert moved > 1e-3

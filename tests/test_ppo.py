@@ -526,7 +526,7 @@ def test_failed_graph_capture_is_one_clear_error_and_restores_the_collector(monk
     monkeypatch.setattr(torch.cuda, "graph", fake_graph)
     monkeypatch.setattr(torch.cuda, "synchronize", lambda: None)
     assert gc.isenabled()
-    with pytest.raises(GraphCaptureError, match="capture of the PPO update failed .*run without --cuda-graphs"):
+    with pytest.raises(GraphCaptureError, match="capture of the PPO update failed .*run with --no-cuda-graphs"):
         with _capturing(object(), "the PPO update"):
             pass
     assert seen["gc_during"] is False and gc.isenabled()

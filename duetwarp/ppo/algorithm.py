@@ -83,7 +83,7 @@ def _capturing(graph: "torch.cuda.CUDAGraph", what: str) -> Iterator[None]:
             yield
     except RuntimeError as exc:
         raise GraphCaptureError(f"CUDA graph capture of {what} failed ({type(exc).__name__}: "
-                                f"{str(exc).splitlines()[0] if str(exc) else ''}); run without --cuda-graphs "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}); run with --no-cuda-graphs "
                                 f"(--resume the last checkpoint to continue)") from exc
     finally:
         if was_enabled:

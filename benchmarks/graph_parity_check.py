@@ -1,0 +1,111 @@
+"""Graphed vs eager PPO update, with and without TF32, for the real loco and arm models (CUDA; torch only).
+
+Separates the two sources of a learning-curve difference between `--cuda-graphs --tf32` and eager runs:
+identical synthetic rollouts are fed to four learners per model (eager/graphed x FP32/TF32 matmuls) for a
+few updates, and the per-update KL, lr and surrogate loss plus the parameter drift from the eager FP32
+learner are written as JSON.
+
+Usage: python benchmarks/graph_parity_check.py [--updates 4] [--num-envs 4096] [--out check.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from duetwarp.ppo import PPO, ActorCritic  # noqa: E402
+
+# (actor obs, critic obs, actions, init std, tanh outputs) as duetwarp.runner.build_learner makes them
+MODELS = {"loco": (47, 71, 12, 1.0, 0), "arm": (31, 55, 8, 0.1, 2)}
+
+
+def make(model: str, graph: bool, envs: int, steps: int) -> PPO:
+    """A learner with the model's real sizes; identical initial weights for every call."""
+    a, c, n, std, tanh = MODELS[model]
+    torch.manual_seed(0)
+    ppo = PPO(ActorCritic(a, c, n, init_std=std, tanh_last=tanh).cuda(), seed=0, cuda_graph=graph)
+    ppo.init_storage(envs, steps)
+    return ppo
+
+
+def rollout(ppo: PPO, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    """A synthetic rollout sampled from `ppo`'s current policy in FP32 (actions, mean, std, log-probs)."""
+    st, ac = ppo.storage, ppo.actor_critic
+    T, N = st.num_steps, st.num_envs
+    torch.backends.cuda.matmul.allow_tf32 = False
+    a_obs = torch.randn(T, N, ac.num_actor_obs, generator=gen, device="cuda")
+    c_obs = torch.randn(T, N, ac.num_critic_obs, generator=gen, device="cuda")
+    with torch.no_grad():
+        out = ac.evaluate_full(a_obs.reshape(T * N, -1), c_obs.reshape(T * N, -1),
+                               torch.zeros(T * N, ac.num_actions, device="cuda"))
+        mean = out.mean.reshape(T, N, -1)
+        std = out.std.expand_as(out.mean).reshape(T, N, -1)
+        actions = mean + std * torch.randn(mean.shape, generator=gen, device="cuda")
+        lp = ac.evaluate_full(a_obs.reshape(T * N, -1), c_obs.reshape(T * N, -1),
+                              actions.reshape(T * N, -1)).log_prob.reshape(T, N, -1)
+    return {"actor_obs": a_obs, "critic_obs": c_obs, "actions": actions, "mean": mean, "std": std,
+            "log_probs": lp, "values": out.value.reshape(T, N, -1),
+            "rewards": torch.randn(T, N, 1, generator=gen, device="cuda"),
+            "dones": (torch.rand(T, N, 1, generator=gen, device="cuda") < 0.02).float()}
+
+
+def fill(ppo: PPO, data: dict[str, torch.Tensor]) -> None:
+    """Write the rollout into the learner's storage and compute returns (FP32)."""
+    st = ppo.storage
+    for k, v in data.items():
+        getattr(st, k).copy_(v)
+    st.step = st.num_steps
+    torch.backends.cuda.matmul.allow_tf32 = False
+    ppo.compute_returns(data["critic_obs"][-1])
+
+
+def check(model: str, updates: int, envs: int, steps: int) -> dict:
+    """Per-update stats of the four learners; rollouts always come from the eager FP32 learner's policy."""
+    names = [("eager", False, False), ("eager_tf32", False, True), ("graphs", True, False),
+             ("graphs_tf32", True, True)]
+    learners = {n: make(model, g, envs, steps) for n, g, _ in names}
+    gen = torch.Generator(device="cuda").manual_seed(1)
+    out: dict = {n: [] for n, _, _ in names}
+    for _ in range(updates):
+        data = rollout(learners["eager"], gen)
+        for n, _, tf32 in names:
+            fill(learners[n], data)
+            torch.backends.cuda.matmul.allow_tf32 = tf32
+            s = learners[n].update()
+            with torch.no_grad():
+                ref = learners["eager"].actor_critic.parameters()
+                drift = max(float((p - q).abs().max()) for p, q in zip(learners[n].actor_critic.parameters(), ref))
+            out[n].append({"kl": s["kl"], "lr": s["lr"], "surrogate": s["surrogate"], "max_param_diff": drift})
+    torch.backends.cuda.matmul.allow_tf32 = False
+    return out
+
+
+def main() -> int:
+    """Run the check for both models and write/print the JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--updates", type=int, default=4)
+    ap.add_argument("--num-envs", type=int, default=4096)
+    ap.add_argument("--steps", type=int, default=24)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    if not torch.cuda.is_available():
+        print("error: graph_parity_check needs a CUDA device", file=sys.stderr)
+        return 2
+    res = {"device": torch.cuda.get_device_name(), "torch": torch.__version__, "num_envs": a.num_envs,
+           "models": {m: check(m, a.updates, a.num_envs, a.steps) for m in MODELS}}
+    text = json.dumps(res, indent=1)
+    if a.out:
+        Path(a.out).write_text(text)
+    for m, runs in res["models"].items():
+        for n, rows in runs.items():
+            print(m, n, " ".join(f"kl {r['kl']:.4f} lr {r['lr']:.5f} d {r['max_param_diff']:.1e}" for r in rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
