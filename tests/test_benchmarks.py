@@ -1,4 +1,4 @@
-"""benchmarks/suite.py on the CPU: every requested part is measured, ratios are computed against raw physics."""
+"""benchmarks/ on the CPU: suite.py measures every requested part with ratios to raw physics; CUDA-only scripts say so."""
 
 from __future__ import annotations
 
@@ -6,6 +6,9 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
+import torch
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,3 +32,12 @@ def test_suite_cpu_parts_and_ratios(tmp_path: Path) -> None:
     assert row["physics"]["overflow_worlds"] == 0 and row["env"]["nan_resets"] == 0
     assert set(row["env"]["eager_phase_ms"]) == {"actions", "physics", "contacts", "state_rewards", "masked_reset",
                                                  "commands_obs"}
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the no-CUDA message")
+def test_graph_parity_check_without_cuda_says_so() -> None:
+    """The torch-only graphed-vs-eager check needs CUDA: one clear line and exit code 2 on a CPU machine."""
+    p = subprocess.run([sys.executable, str(REPO / "benchmarks" / "graph_parity_check.py")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == ["error: graph_parity_check needs a CUDA device"]
