@@ -83,8 +83,9 @@ class TrainConfig:
     launches. Same minibatch order and math as eager: bit-identical updates on the H100 (BENCHMARKS.md);
     --no-cuda-graphs for the eager path."""
     tf32: bool = False
-    """CUDA only: allow TF32 tensor-core matmuls in the policies. Faster learner, but it slows the arm policy's
-    learning (std 0.1: TF32 rounding raises its KL ~10x and pins the KL-adaptive lr low; BENCHMARKS.md)."""
+    """CUDA only: allow TF32 tensor-core matmuls in the policies. Faster learner; it slowed the arm policy's
+    learning in the H100 parity run (through the lr rule on the first minibatch step, fixed since, not yet
+    re-measured on a GPU; BENCHMARKS.md)."""
     max_iterations: Optional[int] = None
     """Stop after this many iterations in total (default: stage1 + stage2)."""
 

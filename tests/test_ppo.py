@@ -221,8 +221,24 @@ def test_update_divides_lr_when_kl_large() -> None:
     with torch.no_grad():  # move the policy far from the rollout policy: KL >> 0.02 on every minibatch
         ac.actor[-1].bias.add_(5.0)
     stats = ppo.update()
-    assert stats["lr"] == pytest.approx(5e-4 / 1.5 ** 4, rel=1e-5)
+    # 4 steps; the first one never adapts (it is the rollout policy's step, see PPO.update)
+    assert stats["lr"] == pytest.approx(5e-4 / 1.5 ** 3, rel=1e-5)
     assert stats["kl"] > 0.02
+
+
+def test_first_step_kl_noise_does_not_raise_lr() -> None:
+    """Float noise in the first step's KL (rollout by other kernels / TF32) leaves the update bit-identical.
+
+    The original's rule multiplies the lr by 1.5 for any 0 < kl < desired/2, so a 1e-6 KL on the first step
+    (where the policy is the rollout policy) used to raise the lr; the update now skips the rule there."""
+    a, b = _twin_learners()
+    with torch.no_grad():
+        b.storage.mean.add_(1e-3)  # KL ~1e-6, the size TF32 gave; only the KL sees `mean` (surrogate: log-probs)
+    stats_a, stats_b = a.update(), b.update()
+    assert stats_b["kl"] != stats_a["kl"]  # the noise reached the KL ...
+    assert stats_b["lr"] == stats_a["lr"]  # ... but not the lr schedule
+    for pa, pb in zip(a.actor_critic.parameters(), b.actor_critic.parameters()):
+        assert torch.equal(pa, pb)
 
 
 # --------------------------------------------------------------------------- models

@@ -265,8 +265,12 @@ class PPO:
         lo, hi = self.lr_bounds
         self._lr.copy_(adaptive_lr(self._lr, kl, self.desired_kl, lo, hi))
 
-    def _mb_step(self, mb: MiniBatch, params: list[torch.Tensor], dist_on: bool) -> tuple[torch.Tensor, ...]:
-        """One PPO minibatch step (forward, losses, backward, clip, Adam); returns 0-d loss tensors, no host sync."""
+    def _mb_step(self, mb: MiniBatch, params: list[torch.Tensor], dist_on: bool, *,
+                 adapt: bool = True) -> tuple[torch.Tensor, ...]:
+        """One PPO minibatch step (forward, losses, backward, clip, Adam); returns 0-d loss tensors, no host sync.
+
+        adapt=False skips the KL-adaptive lr rule: the update's first step, where the policy still is the
+        rollout policy and the KL is zero up to float rounding (see update)."""
         ac = self.actor_critic
         out = ac.evaluate_full(mb.actor_obs, mb.critic_obs, mb.actions)
         B = mb.actions.shape[0]
@@ -274,7 +278,7 @@ class PPO:
         value = out.value.reshape(B, -1)
         with torch.no_grad():
             kl = gaussian_kl(mb.mean, mb.std, out.mean, out.std)
-            if self.schedule == "adaptive":
+            if self.schedule == "adaptive" and adapt:
                 self.adapt_lr(kl)
         mixing = ac.num_heads == 2 and ac.num_values == 2
         adv = mix_advantages(mb.advantages, self.beta) if mixing else mb.advantages
@@ -299,7 +303,12 @@ class PPO:
         return surrogate_loss.detach(), value_loss.detach(), entropy.detach(), kl
 
     def update(self) -> dict[str, float]:
-        """Run epochs x mini_batches PPO steps on the full storage; returns mean losses, kl and final lr."""
+        """Run epochs x mini_batches PPO steps on the full storage; returns mean losses, kl and final lr.
+
+        The KL-adaptive lr rule runs before every step but the first: there the policy is the rollout
+        policy, so the KL is exactly 0 or float noise (1e-7 when the rollout ran other kernels, TF32 or
+        another batch shape), and the original's rule (x1.5 for 0 < kl < desired/2) would raise the lr on
+        that noise only. Skipping it keeps the exact-zero behaviour of the original for every path."""
         st = self.storage
         if st is None or not st.full:
             raise RuntimeError("update needs a full rollout storage (num_steps transitions)")
@@ -312,8 +321,8 @@ class PPO:
             zero = torch.zeros((), device=self.device)
             sums = [zero.clone() for _ in _LOSS_KEYS]
             n = 0
-            for mb in st.mini_batch_generator(self.mini_batches, self.epochs, self.generator):
-                for acc, val in zip(sums, self._mb_step(mb, params, dist_on)):
+            for k, mb in enumerate(st.mini_batch_generator(self.mini_batches, self.epochs, self.generator)):
+                for acc, val in zip(sums, self._mb_step(mb, params, dist_on, adapt=k > 0)):
                     acc += val
                 n += 1
         # normalizer statistics change only between iterations, so rollout and update see the same inputs
@@ -360,7 +369,7 @@ class PPO:
         for e in range(self.epochs):
             for i in range(self.mini_batches):
                 idx = self._perm[e, i * mb:(i + 1) * mb]
-                losses = self._mb_step(_gather(flat, idx), params, False)
+                losses = self._mb_step(_gather(flat, idx), params, False, adapt=(e, i) != (0, 0))
                 for acc, val in zip(sums, losses):
                     acc.add_(val)
         return tuple(sums)
