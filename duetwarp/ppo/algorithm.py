@@ -306,7 +306,7 @@ class PPO:
         """Run epochs x mini_batches PPO steps on the full storage; returns mean losses, kl and final lr.
 
         The KL-adaptive lr rule runs before every step but the first: there the policy is the rollout
-        policy, so the KL is exactly 0 or float noise (1e-7 when the rollout ran other kernels, TF32 or
+        policy, so the KL is exactly 0 or float noise (~1e-6 when the rollout ran other kernels, TF32 or
         another batch shape), and the original's rule (x1.5 for 0 < kl < desired/2) would raise the lr on
         that noise only. Skipping it keeps the exact-zero behaviour of the original for every path."""
         st = self.storage
