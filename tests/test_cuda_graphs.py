@@ -104,3 +104,29 @@ def test_graphed_act_matches_eager_mean_and_value() -> None:
     ppo.act(obs * 0.5, cobs)
     ref.act(obs * 0.5, cobs)
     torch.testing.assert_close(st.mean[0], sr.mean[0])
+
+
+def test_graphed_act_capture_leaves_the_cuda_rng_where_it_was() -> None:
+    """Capturing the sampling graph (warm-up included) does not advance the default CUDA generator, so a run
+    that captures after --resume replays the noise of a run that captured at the start."""
+    obs, cobs = torch.randn(64, 47, device="cuda"), torch.randn(64, 71, device="cuda")
+    torch.cuda.manual_seed(123)
+    a = _make(True)
+    torch.cuda.manual_seed(123)
+    before = torch.cuda.get_rng_state()
+    a.act(obs, cobs)  # captures, then replays once
+    a.storage.clear()
+    # a learner that captured long ago, replaying from the same generator state, draws the same actions
+    b = _make(True)
+    b.act(obs, cobs)  # capture (restores the state) + one replay
+    b.storage.clear()
+    torch.cuda.set_rng_state(before)
+    x = a.act(obs, cobs).clone()
+    torch.cuda.set_rng_state(before)
+    y = b.act(obs, cobs).clone()
+    torch.testing.assert_close(x, y)
+    # and the capture itself left the generator as it found it: the first replay equals a replay from `before`
+    c = _make(True)
+    torch.cuda.set_rng_state(before)
+    z = c.act(obs, cobs).clone()  # capture + first replay, starting at `before`
+    torch.testing.assert_close(z, x)

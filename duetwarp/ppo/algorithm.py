@@ -200,6 +200,9 @@ class PPO:
         The outputs are static tensors: callers copy them (record_policy and the env action buffers do).
         """
         if self._act_graph is None or self._act_in[0].shape != actor_obs.shape:
+            # warm-up and capture draw from the default CUDA generator; put its state back so a run that
+            # (re)captures here, e.g. after --resume, replays the same noise as one that captured earlier
+            rng = torch.cuda.get_rng_state(self.device)
             self._act_in = (actor_obs.clone(), critic_obs.clone())
             side = torch.cuda.Stream()
             side.wait_stream(torch.cuda.current_stream())
@@ -212,6 +215,7 @@ class PPO:
             with _capturing(self._act_graph, "policy sampling"):
                 out = self.actor_critic.act(self._act_in[0])
                 self._act_out = (*out, self.actor_critic.value(self._act_in[1]))
+            torch.cuda.set_rng_state(rng, self.device)
         self._act_in[0].copy_(actor_obs)
         self._act_in[1].copy_(critic_obs)
         self._act_graph.replay()
