@@ -24,7 +24,7 @@ else
 fi
 echo "chunk: ${how[*]:-new run} for ${CHUNK_MINUTES:-6} min" | tee "$OUT/train.log"
 t0=$(date +%s)
-timeout $(( ${CHUNK_MINUTES%.*} * 60 + 200 )) python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4096}" \
+timeout $(( ${CHUNK_MINUTES%.*} * 60 + 280 )) python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4096}" \
   --stage1-iterations "${STAGE1:-600}" --stage2-iterations "${STAGE2:-40000}" --run-dir "$RUN" \
   --max-minutes "${CHUNK_MINUTES:-6}" --save-interval 200 --log-interval 50 --no-tensorboard \
   ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | quiet | tee -a "$OUT/train.log" | tail -6
