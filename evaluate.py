@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Literal, Optional
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "go1_arx5_roboduet.pt"
-"""Where the pretrained full-schedule (10k + 40k iterations) policy ships; --checkpoint defaults to it only once
-the file exists (until then --checkpoint is required and --help says so)."""
+"""Where the shipped RoboDuet policy lives (weights only, `python -m duetwarp.ship`; the .json beside it says how far
+it was trained and how it evaluated); --checkpoint defaults to it once the file exists (until then --checkpoint is
+required and --help says so)."""
 
 
 @dataclass
@@ -90,9 +91,9 @@ def parse_args(argv: list[str] | None = None):
         EvalArgs, argv, prog="evaluate.py", description=__doc__, aliases={"out": ("--output",)},
         defaults={"checkpoint": str(DEFAULT_CHECKPOINT)} if has_default else None,
         required=() if has_default or pd_stand else ("checkpoint",),
-        help_notes=None if has_default else {"checkpoint": "No fully trained checkpoint ships yet, so it is required "
-                                             "(except with --baseline ... --loco pd_stand); checkpoints/training/lean.pt "
-                                             "is the RoboDuet run in progress (issue 16)."})
+        help_notes=None if has_default else {"checkpoint": "The shipped policy (checkpoints/go1_arx5_roboduet.pt) is "
+                                             "missing, so it is required (except with --baseline ... --loco "
+                                             "pd_stand)."})
     return args, ns
 
 
@@ -122,12 +123,18 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         if baseline is not None and baseline.loco == "pd_stand" and args.checkpoint in (None, str(DEFAULT_CHECKPOINT)):
             ck = None
+    from duetwarp.ship import ShipError, describe, read_metadata
+
+    shipped = None
     try:
         check_output_dir(args.out, "--out")
         if ck is not None and not ck.is_file():
             raise CheckpointError(f"checkpoint not found: {ck}")
-    except (CliError, CheckpointError) as exc:
+        shipped = None if ck is None else read_metadata(ck)  # a shipped policy's .json must describe this file
+    except (CliError, CheckpointError, ShipError) as exc:
         return print_error(exc)
+    if shipped is not None:
+        print(describe(shipped), file=sys.stderr)
     if args.scenario != "protocol":
         from duetwarp.scenarios import scenario_main
 
@@ -195,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         md.append(transfer_table_markdown(ours, robots=ROBOTS))
     text = "\n".join(md)
     payload = {"config": vars(args), "checkpoint_sha256": None if ck is None else file_sha256(ck), "results": results}
+    if shipped is not None:
+        payload["shipped_policy"] = shipped
     write_json(out / "eval.json", payload)
     (out / "table.md").write_text(text)
     print(text)

@@ -123,6 +123,9 @@ class Runner:
         init_ck = None
         if cfg.init_from:  # read and check before the env is built (fail fast)
             init_ck = load_checkpoint(cfg.init_from)
+            if init_ck.get("policy_only"):
+                raise CheckpointError(f"checkpoint {cfg.init_from} is a shipped policy (weights only, no optimizer "
+                                      "state): continue training from its run's lean.pt (checkpoints/training/lean.pt)")
             _check_same_policy(init_ck, cfg, cfg.init_from)
             seed = continuation_seed(seed, int(init_ck["iteration"]))
         random.seed(seed)

@@ -317,17 +317,20 @@ def test_progress_names_the_robot_and_help_names_no_missing_default(evaluated, t
     names the default (used when --checkpoint is left out) once the file exists."""
     _, err = evaluated
     assert "[go1_arx5 still seed 0]" in err
-    if not EVALUATE.DEFAULT_CHECKPOINT.is_file():
-        with pytest.raises(SystemExit) as exc:
-            EVALUATE.main(["--help"])
-        assert exc.value.code == 0
-        text = " ".join(capsys.readouterr().out.split())
-        assert "--checkpoint CHECKPOINT" in text and "(required)" in text and "go1_arx5_roboduet.pt" not in text
-        with pytest.raises(SystemExit) as exc:
-            EVALUATE.main(["--samples", "4"])
-        assert exc.value.code == 2
-        assert _error_lines(capsys.readouterr().err) == [
-            "error: the following arguments are required: --checkpoint (see evaluate.py --help)"]
+    missing = tmp_path / "none" / "go1_arx5_roboduet.pt"
+    monkeypatch.setattr(EVALUATE, "DEFAULT_CHECKPOINT", missing)  # as if no policy shipped
+    with pytest.raises(SystemExit) as exc:
+        EVALUATE.main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    text, joined = " ".join(out.split()), "".join(out.split())
+    assert "--checkpoint CHECKPOINT" in text and "(required)" in text and f"(default:{missing})" not in joined
+    assert "ismissing,soitisrequired" in joined
+    with pytest.raises(SystemExit) as exc:
+        EVALUATE.main(["--samples", "4"])
+    assert exc.value.code == 2
+    assert _error_lines(capsys.readouterr().err) == [
+        "error: the following arguments are required: --checkpoint (see evaluate.py --help)"]
     shipped = tmp_path / "go1_arx5_roboduet.pt"
     shipped.write_bytes(b"not yet")
     monkeypatch.setattr(EVALUATE, "DEFAULT_CHECKPOINT", shipped)
