@@ -7,6 +7,9 @@
 #   3. evaluates the lean checkpoint with the paper's protocol on $EVAL_SAMPLES samples per mode;
 #   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (8 files, each
 #      < 16 MiB); benchmarks/training_progress.py turns the chunks into a table and a plot.
+# Carrying it (2026-12-16): the tree with checkpoints/training/lean.pt is ~15 MiB, so it fits only beside a bundle of
+# <= 48 MiB; prepare-wheels.sh's b1-b3 are 49-55 MiB (move lean.pt out of the tree for those calls, then back) and its
+# b4 (mujoco + usd-core, 54 MiB) was split into b4 = usd-core and b5 = mujoco; the b5 call installs and runs this.
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
 # INIT (checkpoints/training/lean.pt), EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags).
 set -uo pipefail
