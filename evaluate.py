@@ -41,6 +41,9 @@ class EvalArgs:
     """Output folder for eval.json and table.md (also accepted as --output); checked before the evaluation."""
     transfer: bool = False
     """Also evaluate on go1_arx5, go2_arx5 and a1_arx5 and write the zero-shot transfer table."""
+    per_sample: bool = False
+    """Also write samples_<robot>_<mode>.npz (first seed): every target and its per-sample errors, self-collision,
+    lowest base height during the push and success, for analyses beyond the table."""
     ranges: Optional[str] = None
     """JSON object (inline or a file path) overriding evaluation ranges, e.g. '{"l": [0.3, 0.7]}';
     keys vx vy wz l p y alpha beta gamma, values [low, high] in m/s, rad/s, m, rad."""
@@ -136,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     if shipped is not None:
         print(describe(shipped), file=sys.stderr)
     if args.scenario != "protocol":
+        if args.per_sample:
+            print("error: --per-sample applies to the sampled-target protocol, not to --scenario", file=sys.stderr)
+            return 2
         from duetwarp.scenarios import scenario_main
 
         return scenario_main(args, ck, baseline, _progress_printer())
@@ -169,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             results[name or "default"] = evaluate(
                 None if ck is None else str(ck), robot=name, samples=args.samples, modes=modes,
                 device=None if args.device == "auto" else args.device, num_envs=args.num_envs, seeds=args.seed,
-                ranges=ranges, baseline=baseline,
+                ranges=ranges, baseline=baseline, keep_samples=args.per_sample,
                 progress=_progress_printer())
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -204,6 +210,13 @@ def main(argv: list[str] | None = None) -> int:
     payload = {"config": vars(args), "checkpoint_sha256": None if ck is None else file_sha256(ck), "results": results}
     if shipped is not None:
         payload["shipped_policy"] = shipped
+    if args.per_sample:
+        import numpy as _np
+
+        out.mkdir(parents=True, exist_ok=True)
+        for name, res in results.items():
+            for mode, arrays in res.pop("per_sample").items():
+                _np.savez_compressed(out / f"samples_{res['robot']}_{mode}.npz", **arrays)
     write_json(out / "eval.json", payload)
     (out / "table.md").write_text(text)
     print(text)

@@ -181,8 +181,14 @@ def load_policy_source(checkpoint: str | None, baseline, robot: str | None) -> t
 def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int = 200_000,
              modes: Sequence[str] = ("still", "move"), device: str | None = None, num_envs: int | None = None,
              seeds: Sequence[int] = (0,), ranges: dict | None = None, proto: EvalProtocol | None = None,
-             progress: Callable[[str, bool], None] | None = None, baseline=None) -> dict[str, Any]:
+             progress: Callable[[str, bool], None] | None = None, baseline=None,
+             keep_samples: bool = False) -> dict[str, Any]:
     """Run the protocol for every mode and seed; returns {'modes': {mode: metrics (mean, std)}, ...}.
+
+    keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
+    seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
+    per-sample error (``err_<metric>``, SI, window-averaged), ``self_collision``, ``min_base_height`` [m] and
+    ``success`` (D <= 3 cm, theta <= 5 deg, no self-collision).
 
     baseline: a duetwarp.baselines.BaselineConfig to evaluate FB+IK / AFB+ID instead of the checkpoint's policy
     (the checkpoint then only provides the loco actor; None is allowed with loco 'pd_stand').  Results gain
@@ -206,6 +212,7 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     t0 = time.perf_counter()
     per_mode: dict[str, Any] = {}
     points: dict[str, list] = {}
+    per_sample: dict[str, dict[str, np.ndarray]] = {}
     for mode in modes:
         per_seed = []
         for seed in seeds:
@@ -239,6 +246,10 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
             if seed == seeds[0]:
                 ok = M.success_mask(cat["D"], cat["theta"]) & ~coll
                 points[mode] = cmds["xyz"][ok].round(4).tolist()
+                if keep_samples:
+                    per_sample[mode] = {**{f"target_{k}": v for k, v in cmds.items()},
+                                        **{f"err_{k}": v for k, v in cat.items()},
+                                        "self_collision": coll, "min_base_height": min_h, "success": ok}
         per_mode[mode] = M.aggregate_seeds(per_seed)
     elapsed = time.perf_counter() - t0
     return {"robot": robot, "trained_robot": ck["robot"] if ck else None, "variant": ck["variant"] if ck else None,
@@ -247,4 +258,5 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
             "samples": samples, "seeds": list(seeds), "num_envs": n, "device": wp.get_device(dev).name,
             "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": per_mode,
             "workspace_points": points, "elapsed_s": elapsed,
-            "samples_per_s": samples * len(seeds) * len(modes) / elapsed}
+            "samples_per_s": samples * len(seeds) * len(modes) / elapsed,
+            **({"per_sample": per_sample} if keep_samples else {})}

@@ -52,6 +52,30 @@ def test_evaluate_cli_end_to_end(tiny_checkpoint: Path, tmp_path: Path) -> None:
     assert "85.79" in table and "Cooperative (ours)" in table  # paper column beside ours
 
 
+def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny_checkpoint: Path,
+                                                                           tmp_path: Path) -> None:
+    """--per-sample: the npz holds the targets metrics.sample_commands draws for the seed (re-drawn here), one error
+    per sample whose mean is the reported metric, and success = D <= 3 cm & theta <= 5 deg & no self-collision."""
+    out = tmp_path / "ev"
+    rc = script("evaluate").main(["--samples", "6", "--num-envs", "3", "--device", "cpu", "--mode", "move",
+                                  "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--per-sample"])
+    assert rc == 0
+    res = json.loads((out / "eval.json").read_text())["results"]["default"]
+    assert "per_sample" not in res
+    z = np.load(out / "samples_go1_arx5_move.npz")
+    ref = M.sample_commands(6, res["ranges"], np.random.default_rng(0), mode="move")
+    for k in ("vx", "wz", "l", "p", "yaw", "quat"):
+        np.testing.assert_array_equal(z[f"target_{k}"], ref[k])
+    for k in ("D", "zeta", "vx", "theta"):
+        assert z[f"err_{k}"].shape == (6,)
+        assert z[f"err_{k}"].mean() == pytest.approx(res["modes"]["move"][k][0], rel=1e-6, abs=1e-9)
+    want = (z["err_D"] <= 0.03) & (z["err_theta"] <= np.pi / 36) & ~z["self_collision"]
+    np.testing.assert_array_equal(z["success"], want)
+    assert 100.0 * z["success"].mean() == pytest.approx(res["modes"]["move"]["success"][0])
+    assert script("evaluate").main(["--scenario", "extreme_poses", "--per-sample", "--checkpoint",
+                                    str(tiny_checkpoint), "--out", str(tmp_path / "x")]) == 2
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--checkpoint", "/nonexistent.pt"], "checkpoint not found"),
     ([], "the following arguments are required: --checkpoint"),
@@ -64,7 +88,9 @@ def test_evaluate_cli_end_to_end(tiny_checkpoint: Path, tmp_path: Path) -> None:
 def test_evaluate_bad_input(args: list[str], needle: str, capsys, monkeypatch) -> None:
     """Missing checkpoint, no default checkpoint, unknown robot: one line, exit code 2 (evaluate.py's main)."""
     monkeypatch.chdir(REPO)
-    rc, lines, err = run_main(script("evaluate").main, ["--samples", "4", "--device", "cpu", *args], capsys)
+    evaluate = script("evaluate")
+    monkeypatch.setattr(evaluate, "DEFAULT_CHECKPOINT", REPO / "no-such-dir" / "go1_arx5_roboduet.pt")  # none shipped
+    rc, lines, err = run_main(evaluate.main, ["--samples", "4", "--device", "cpu", *args], capsys)
     assert rc == 2
     assert len(lines) == 1 and needle in lines[0], err[-2000:]
 
