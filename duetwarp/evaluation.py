@@ -187,8 +187,9 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
 
     keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
-    per-sample error (``err_<metric>``, SI, window-averaged), ``self_collision``, ``min_base_height`` [m] and
-    ``success`` (D <= 3 cm, theta <= 5 deg, no self-collision).
+    per-sample error (``err_<metric>``, SI, window-averaged), ``self_collision``, ``min_base_height`` [m],
+    ``success`` (D <= 3 cm and theta <= 5 deg) and ``solvable`` (success without self-collision). The tables'
+    tracking errors average the samples without self-collision (as the released evaluation code does).
 
     baseline: a duetwarp.baselines.BaselineConfig to evaluate FB+IK / AFB+ID instead of the checkpoint's policy
     (the checkpoint then only provides the loco actor; None is allowed with loco 'pd_stand').  Results gain
@@ -249,7 +250,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 if keep_samples:
                     per_sample[mode] = {**{f"target_{k}": v for k, v in cmds.items()},
                                         **{f"err_{k}": v for k, v in cat.items()},
-                                        "self_collision": coll, "min_base_height": min_h, "success": ok}
+                                        "self_collision": coll, "min_base_height": min_h,
+                                        "success": M.success_mask(cat["D"], cat["theta"]), "solvable": ok}
         per_mode[mode] = M.aggregate_seeds(per_seed)
     elapsed = time.perf_counter() - t0
     return {"robot": robot, "trained_robot": ck["robot"] if ck else None, "variant": ck["variant"] if ck else None,

@@ -55,7 +55,8 @@ def test_evaluate_cli_end_to_end(tiny_checkpoint: Path, tmp_path: Path) -> None:
 def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny_checkpoint: Path,
                                                                            tmp_path: Path) -> None:
     """--per-sample: the npz holds the targets metrics.sample_commands draws for the seed (re-drawn here), one error
-    per sample whose mean is the reported metric, and success = D <= 3 cm & theta <= 5 deg & no self-collision."""
+    per sample whose mean over the samples without self-collision is the reported metric, success = D <= 3 cm &
+    theta <= 5 deg, solvable = success without self-collision."""
     out = tmp_path / "ev"
     rc = script("evaluate").main(["--samples", "6", "--num-envs", "3", "--device", "cpu", "--mode", "move",
                                   "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--per-sample"])
@@ -66,12 +67,15 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
     ref = M.sample_commands(6, res["ranges"], np.random.default_rng(0), mode="move")
     for k in ("vx", "wz", "l", "p", "yaw", "quat"):
         np.testing.assert_array_equal(z[f"target_{k}"], ref[k])
+    kept = ~z["self_collision"]  # the tables' tracking errors leave self-collided samples out
     for k in ("D", "zeta", "vx", "theta"):
         assert z[f"err_{k}"].shape == (6,)
-        assert z[f"err_{k}"].mean() == pytest.approx(res["modes"]["move"][k][0], rel=1e-6, abs=1e-9)
-    want = (z["err_D"] <= 0.03) & (z["err_theta"] <= np.pi / 36) & ~z["self_collision"]
+        assert z[f"err_{k}"][kept].mean() == pytest.approx(res["modes"]["move"][k][0], rel=1e-6, abs=1e-9)
+    want = (z["err_D"] <= 0.03) & (z["err_theta"] <= np.pi / 36)
     np.testing.assert_array_equal(z["success"], want)
+    np.testing.assert_array_equal(z["solvable"], want & kept)
     assert 100.0 * z["success"].mean() == pytest.approx(res["modes"]["move"]["success"][0])
+    assert 100.0 * z["solvable"].mean() == pytest.approx(res["modes"]["move"]["solvability"][0])
     assert script("evaluate").main(["--scenario", "extreme_poses", "--per-sample", "--checkpoint",
                                     str(tiny_checkpoint), "--out", str(tmp_path / "x")]) == 2
 
