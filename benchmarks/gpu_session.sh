@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
-# (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab,
-# then the four bundle calls and the install line it prints). Results land in $OUT.
-# The first bundle (56 MiB) plus the working tree must stay under the 64 MiB a call may carry: move
-# checkpoints/*.pt (9 MiB) out of the tree for the bundle calls and back before the call that needs it
-# (never commit while it is out). The suite writes its JSON after every part, so a call cut short by the
-# time limit still returns what it measured.
+# (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab).
+# A call carries at most 64 MiB, working tree included (~21 MiB with the committed checkpoints), so re-cut the
+# bundles first: `python benchmarks/rebundle.py` writes .device/c1..cN of <= 36 MiB. Calls 1..N-1:
+# `mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/` with carry [".device/cK"], back to back (a machine goes back
+# after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
+#   cp .device/cN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
+#   cat "$w".part.* > "$w"; done && python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site
+#   /tmp/dw/*.whl; cd - && bash benchmarks/gpu_session.sh ...   (or bash benchmarks/train_chunk.sh)
+# Results land in $OUT. The suite writes its JSON after every part, so a call cut short by the time limit still
+# returns what it measured.
 #   bash benchmarks/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] [check] [baselines] | all
 # One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 420 s, ~200 s expected) in its own call.
 set -uo pipefail
@@ -67,7 +71,7 @@ if [[ "$what" == *" baselines "* ]]; then
   # issue 19: FB+IK and AFB+ID on the 200k-sample protocol (still + move), IK thresholds = the RoboDuet
   # checkpoint's own mean D / zeta (its eval.json first, from the "eval" part or run here), then the two
   # scenarios for RoboDuet and the baselines. One 600 s call may not hold it all: BASELINE_PARTS picks parts.
-  ck=${BASELINE_CK:-checkpoints/training/lean.pt}
+  ck=${BASELINE_CK:-checkpoints/go1_arx5_roboduet.pt}
   parts=" ${BASELINE_PARTS:-roboduet fb_ik afb_id extreme transfer} "
   q() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   " | tail -${1:-4}; }
   [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --samples 200000 --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | q

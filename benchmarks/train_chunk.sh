@@ -7,9 +7,10 @@
 #   3. evaluates the lean checkpoint with the paper's protocol on $EVAL_SAMPLES samples per mode;
 #   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (8 files, each
 #      < 16 MiB); benchmarks/training_progress.py turns the chunks into a table and a plot.
-# Carrying it (2026-12-16): the tree with checkpoints/training/lean.pt is ~15 MiB, so it fits only beside a bundle of
-# <= 48 MiB; prepare-wheels.sh's b1-b3 are 49-55 MiB (move lean.pt out of the tree for those calls, then back) and its
-# b4 (mujoco + usd-core, 54 MiB) was split into b4 = usd-core and b5 = mujoco; the b5 call installs and runs this.
+# Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
+# bundles, so re-cut them first: `python benchmarks/rebundle.py` (.device/c1..c7 of <= 36 MiB). Call K copies its
+# bundle (`mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/`, carry [".device/cK"]); the last call also reassembles,
+# installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
 # INIT (checkpoints/training/lean.pt), EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags).
 set -uo pipefail

@@ -80,3 +80,29 @@ def test_graph_parity_check_without_cuda_says_so(capsys) -> None:
     assert rc == 2
     assert err.strip().splitlines() == [
         "error: graph_parity_check needs a CUDA device (or --device cpu for the TF32 emulation)"]
+
+
+def test_rebundle_cuts_every_wheel_into_small_bundles_that_reassemble_exactly(tmp_path: Path) -> None:
+    """benchmarks/rebundle.py: wheels spread over b1..b2 in parts come back byte for byte when every new bundle is
+    copied into one folder and the parts are concatenated in name order (the device's install loop), and no new
+    bundle exceeds the limit."""
+    rb = script("rebundle", REPO / "benchmarks")
+    rng = np.random.default_rng(0)
+    data = {"a-1.0-py3-none-any.whl": rng.bytes(2500), "b-2.0-py3-none-any.whl": rng.bytes(700)}
+    (tmp_path / "b1").mkdir()
+    (tmp_path / "b2").mkdir()
+    a = data["a-1.0-py3-none-any.whl"]
+    (tmp_path / "b1" / "a-1.0-py3-none-any.whl.part.00").write_bytes(a[:1800])
+    (tmp_path / "b2" / "a-1.0-py3-none-any.whl.part.01").write_bytes(a[1800:])
+    (tmp_path / "b2" / "b-2.0-py3-none-any.whl.part.00").write_bytes(data["b-2.0-py3-none-any.whl"])
+    folders = rb.rebundle(tmp_path, str(tmp_path / "c"), 1000)
+    assert [f.name for f in folders] == ["c1", "c2", "c3", "c4"]  # 3200 bytes in bundles of <= 1000
+    assert all(sum(p.stat().st_size for p in f.iterdir()) <= 1000 for f in folders)
+    flat = tmp_path / "device"
+    flat.mkdir()
+    for f in folders:
+        for p in f.iterdir():
+            (flat / p.name).write_bytes(p.read_bytes())
+    for wheel, want in data.items():
+        got = b"".join(p.read_bytes() for p in sorted(flat.glob(f"{wheel}.part.*")))
+        assert got == want

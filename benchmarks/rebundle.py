@@ -1,0 +1,75 @@
+"""Re-cut the wheel bundles of ../shared/device/prepare-wheels.sh (.device/b1..b4) into bundles small enough to travel
+beside this repository's tree in one device call (a call carries at most 64 MiB, tree included; the tree holds the
+committed checkpoints, ~21 MiB on 2026-12-16).
+
+    python benchmarks/rebundle.py --src .device --dst .device/c --max-mib 36
+
+writes .device/c1, .device/c2, ... of at most --max-mib each. Each wheel is cut into parts named
+``<wheel>.part.NN`` (NN counts on across the bundles), so the device side reassembles exactly as before:
+``for w in $(ls *.part.* | sed 's/\\.part\\.[0-9]*$//' | sort -u); do cat "$w".part.* > "$w"; done``.
+Prints the carry list of each call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import sys
+from pathlib import Path
+
+PART = re.compile(r"^(?P<wheel>.+\.whl)\.part\.(?P<n>\d+)$")
+"""Name of one part of a wheel in a bundle folder."""
+
+
+def wheels(src: Path) -> dict[str, bytes]:
+    """Every wheel of the bundle folders src/b*, reassembled from its parts in part order."""
+    parts: dict[str, list[tuple[int, Path]]] = {}
+    for f in sorted(src.glob("b*/*")):
+        m = PART.match(f.name)
+        if m:
+            parts.setdefault(m["wheel"], []).append((int(m["n"]), f))
+    if not parts:
+        raise SystemExit(f"error: no <wheel>.part.NN files under {src}/b*")
+    return {w: b"".join(p.read_bytes() for _, p in sorted(ps)) for w, ps in sorted(parts.items())}
+
+
+def rebundle(src: Path, dst_prefix: str, max_bytes: int) -> list[Path]:
+    """Cut the wheels of src/b* into folders dst_prefix1, dst_prefix2, ... of at most max_bytes each."""
+    folders: list[Path] = []
+    room = 0
+    for old in Path(dst_prefix).parent.glob(Path(dst_prefix).name + "[0-9]*"):
+        shutil.rmtree(old)
+    for wheel, data in wheels(src).items():
+        off, n = 0, 0
+        while off < len(data):
+            if room == 0:
+                folders.append(Path(f"{dst_prefix}{len(folders) + 1}"))
+                folders[-1].mkdir(parents=True)
+                room = max_bytes
+            chunk = data[off:off + room]
+            (folders[-1] / f"{wheel}.part.{n:02d}").write_bytes(chunk)
+            off += len(chunk)
+            room -= len(chunk)
+            n += 1
+    return folders
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of rebundle()."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--src", default=".device", help="folder holding prepare-wheels.sh's b1..b4")
+    ap.add_argument("--dst", default=".device/c", help="prefix of the new bundle folders")
+    ap.add_argument("--max-mib", type=float, default=36.0, help="largest bundle [MiB] (64 minus the tree, with room)")
+    a = ap.parse_args(argv)
+    if a.max_mib <= 0:
+        print("error: --max-mib must be > 0", file=sys.stderr)
+        return 2
+    for f in rebundle(Path(a.src), a.dst, int(a.max_mib * 2**20)):
+        size = sum(p.stat().st_size for p in f.iterdir()) / 2**20
+        print(f"{f}: {size:.1f} MiB, carry [\"{f}\"]")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
