@@ -49,9 +49,24 @@ def test_resume_settings_from_nested_and_flat_configs() -> None:
         assert set(taken) == {"lr", "normalize_obs", "num_envs"}
 
 
+FLAT_CONFIG = {'robot': 'go1_arx5', 'variant': 'roboduet', 'device': 'auto', 'num_envs': 4096, 'seed': 0,
+               'run_dir': '/tmp/duet_run', 'resume': None, 'init_from': None, 'max_minutes': 5.0,
+               'stage1_iterations': 600, 'stage2_iterations': 40000, 'blend_iterations': 0, 'steps_per_env': 24,
+               'epochs': 5, 'mini_batches': 4, 'lr': 0.0005, 'desired_kl': 0.01, 'clip': 0.2, 'gamma': 0.99,
+               'lam': 0.95, 'entropy_coef': 0.01, 'max_grad_norm': 1.0, 'normalize_obs': False, 'save_interval': 200,
+               'log_interval': 50, 'tensorboard': False, 'randomize': True, 'cuda_graphs': True, 'tf32': False,
+               'max_iterations': None}
+"""The config of a checkpoint written by the flat-config code (2026-12-16, chunk 2 of the RoboDuet run), verbatim."""
+
+
 def test_model_config_of_a_flat_checkpoint() -> None:
+    """A flat checkpoint config gives the ModelConfig defaults plus its flat model settings; a nested one its
+    'model' section (the committed lean checkpoint is nested since 2026-12-16)."""
     import torch
 
+    assert model_config_from_checkpoint({"config": FLAT_CONFIG}) == ModelConfig(normalize_obs=False)
+    assert model_config_from_checkpoint({"config": dict(FLAT_CONFIG, normalize_obs=True)}) == ModelConfig(
+        normalize_obs=True)
     ck = torch.load(REPO / "checkpoints/training/lean.pt", map_location="cpu", weights_only=False)
-    assert "ppo" not in ck["config"]  # written by the flat-config code
-    assert model_config_from_checkpoint(ck) == ModelConfig(normalize_obs=bool(ck["config"]["normalize_obs"]))
+    assert "model" in ck["config"]
+    assert model_config_from_checkpoint(ck) == ModelConfig(**ck["config"]["model"])
