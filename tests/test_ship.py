@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from cli_harness import REPO, run_main, script
+from duetwarp import export as E
 from duetwarp import ship as SH
 from duetwarp.config import TrainConfig
 from duetwarp.env import DuetEnv
@@ -55,6 +56,10 @@ def test_shipped_policy_holds_the_same_weights_and_nothing_to_train_on(shipped) 
     with torch.no_grad():
         assert torch.equal(p_src.loco.act_inference(loco_obs), p_dst.loco.act_inference(loco_obs))
         assert torch.equal(p_src.arm.act_inference(arm_obs), p_dst.arm.act_inference(arm_obs))
+        deploy, _ = E.load_deploy_policy(out)  # export / deployment read the shipped file too
+        acts = deploy(loco_obs, arm_obs)
+        torch.testing.assert_close(acts[3], p_src.loco.act_inference(loco_obs), atol=1e-5, rtol=0)
+        torch.testing.assert_close(acts[4], p_src.arm.act_inference(arm_obs), atol=1e-5, rtol=0)
 
 
 def test_metadata_describes_the_file_and_the_run(shipped) -> None:
