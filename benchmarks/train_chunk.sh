@@ -12,16 +12,18 @@
 # bundle (`mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/`, carry [".device/cK"]); the last call also reassembles,
 # installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
-# INIT (checkpoints/training/lean.pt), EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags).
+# INIT (checkpoints/training/lean.pt; "none" = a new run), RUN (/tmp/duet_run: the run folder on the machine),
+# EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags, e.g. --arm-fk-orientation for a new run).
+# A/B of a new run on the same machine: RUN=/tmp/duet_fk INIT=none TRAIN_FLAGS=--arm-fk-orientation.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
 quiet() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   \|^Warp "; }
-RUN=/tmp/duet_run
+RUN=${RUN:-/tmp/duet_run}
 INIT=${INIT:-checkpoints/training/lean.pt}
 if [ -f "$RUN/checkpoints/latest.pt" ]; then
   how=(--resume "$RUN/checkpoints/latest.pt")
-elif [ -f "$INIT" ]; then
+elif [ "$INIT" != none ] && [ -f "$INIT" ]; then
   how=(--init-from "$INIT")
 else
   how=()

@@ -88,6 +88,10 @@ class ModelConfig:
     """Initial action noise std of the unified policy."""
     arm_tanh_outputs: int = 2
     """Last outputs of the arm actor squashed by tanh (the 2 guidance actions)."""
+    arm_fk_orientation: bool = False
+    """Also feed the arm actor its current EE orientation (6D, yaw-only frame), computed by forward kinematics from
+    its own joint-angle and base roll/pitch observations (duetwarp/ppo/arm_fk.py): the deployable form of the
+    original's adaptation estimate of its EE pose. Off = the paper's observation list. Cooperative variants only."""
 
 
 @dataclass
@@ -191,6 +195,8 @@ class TrainConfig:
             raise ValueError("--resume and --init-from exclude each other (exact resume vs continuation)")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError("--max-minutes must be > 0")
+        if self.model.arm_fk_orientation and not is_cooperative(self.variant):
+            raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
 
 
 # ---------------------------------------------------------------------------------------------- nesting

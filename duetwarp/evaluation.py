@@ -160,7 +160,7 @@ def build_policy(env: DuetEnv, ck: dict | None, baseline=None) -> Callable:
     actor comes from ck (loco 'checkpoint') or is zero actions (loco 'pd_stand')."""
     dev = torch.device(str(env.device))  # a Warp device name ('cpu', 'cuda:N') is a torch device name
     if baseline is None:
-        return PolicyAdapter(ck, dev)
+        return PolicyAdapter(ck, dev, env.spec.name)
     from duetwarp.baselines import ModelBasedPolicy, loco_actor_from_checkpoint
 
     actor = loco_actor_from_checkpoint(ck, dev) if baseline.loco == "checkpoint" else None

@@ -88,11 +88,18 @@ class MeanActor(_NormalizedActor):
         self.num_actions = int(model.num_actions)
         self.tanh_last = int(model.tanh_last)
         self.normalize = bool(model.normalize_obs)
+        feats = getattr(model, "actor_features", None)
+        self.has_features = feats is not None
+        self.features = copy.deepcopy(feats).float().eval() if feats is not None else nn.Identity()
         _register_normalizer(self, model)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Action mean [B, A] (unitless raw actions) from raw observations [B, D]."""
-        y = self.mlp(self._normalized(obs))
+        """Action mean [B, A] (unitless raw actions) from raw observations [B, D] (plus the model's actor
+        features of the raw observations, e.g. the arm's forward-kinematics EE orientation)."""
+        x = self._normalized(obs)
+        if self.has_features:
+            x = torch.cat([x, self.features(obs)], dim=1)
+        y = self.mlp(x)
         if self.tanh_last > 0:
             k = self.num_actions - self.tanh_last
             y = torch.cat([y[:, :k], torch.tanh(y[:, k:])], dim=1)

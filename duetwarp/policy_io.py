@@ -18,6 +18,8 @@ from duetwarp.env import DuetEnv
 from duetwarp.kernels.env_kernels import ARM_JOINT_COUNT
 from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT, layout_as_dict
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
+from duetwarp.ppo.arm_fk import FEATURE_DIM as FK_FEATURE_DIM
+from duetwarp.ppo.arm_fk import ArmOrientationFK
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 
 ARM_JOINT_ACTIONS = ARM_JOINT_COUNT
@@ -41,11 +43,15 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
         loco = ActorCritic(DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + P, DuetEnv.LEG_ACTION_DIM,
                            hidden=model.hidden, init_std=model.loco_init_std,
                            normalize_obs=model.normalize_obs).to(device)
+        fk = ArmOrientationFK(cfg.robot) if model.arm_fk_orientation else None
         arm = ActorCritic(DuetEnv.ARM_OBS_DIM, DuetEnv.ARM_OBS_DIM + P, DuetEnv.ARM_ACTION_DIM,
                           hidden=model.hidden, init_std=model.arm_init_std, tanh_last=model.arm_tanh_outputs,
-                          normalize_obs=model.normalize_obs).to(device)
+                          normalize_obs=model.normalize_obs, actor_features=fk,
+                          actor_feature_dim=FK_FEATURE_DIM if fk is not None else 0).to(device)
         return CooperativePPO(PPO(loco, **kw), PPO(arm, **{**kw, "seed": cfg.seed + ppo.arm_seed_offset}),
                               loco_active=True, arm_active=False)
+    if model.arm_fk_orientation:
+        raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
     obs = DuetEnv.LOCO_OBS_DIM + DuetEnv.ARM_OBS_DIM
     unified = UnifiedActorCritic(obs, obs + P, num_leg_actions=DuetEnv.LEG_ACTION_DIM,
                                  num_arm_actions=ARM_JOINT_ACTIONS, hidden=model.unified_hidden,
@@ -77,16 +83,18 @@ def model_config_from_checkpoint(ck: dict[str, Any]) -> ModelConfig:
     return ModelConfig(**{k: v for k, v in stored.items() if k in names})
 
 
-def load_policies(ck: dict[str, Any], device: torch.device | str = "cpu"):
+def load_policies(ck: dict[str, Any], device: torch.device | str = "cpu", robot: str | None = None):
     """Rebuild the learner of a loaded checkpoint on device (eval mode, no CUDA graphs) with its model weights;
-    CheckpointError with one line if the layout or the weights do not fit."""
+    CheckpointError with one line if the layout or the weights do not fit. robot (default: the checkpoint's) is
+    the robot the policy will drive: its arm chain feeds the forward-kinematics actor input, if the model has one."""
     variant = check_variant(str(ck.get("variant")))
     meta = ck.get("meta", {})
     for key, want in (("loco_obs_dim", DuetEnv.LOCO_OBS_DIM), ("arm_obs_dim", DuetEnv.ARM_OBS_DIM),
                       ("leg_action_dim", DuetEnv.LEG_ACTION_DIM), ("arm_action_dim", DuetEnv.ARM_ACTION_DIM)):
         if meta.get(key, want) != want:
             raise CheckpointError(f"checkpoint has {key}={meta.get(key)}, this code uses {want}")
-    tcfg = TrainConfig(variant=variant, cuda_graphs=False, model=model_config_from_checkpoint(ck))  # inference only
+    tcfg = TrainConfig(variant=variant, robot=str(robot or ck.get("robot", TrainConfig.robot)), cuda_graphs=False,
+                       model=model_config_from_checkpoint(ck))  # inference only
     alg = build_policies(variant, torch.device(device), tcfg)
     pol = ck["policies"]
     try:  # models only (optimizer/generator states may come from another device)
@@ -136,10 +144,11 @@ def act_deterministic(alg: Any, cooperative: bool, views: Any) -> None:
 class PolicyAdapter:
     """Deterministic policy from a checkpoint, mapping env observations to env action buffers."""
 
-    def __init__(self, ck: dict[str, Any], device: torch.device) -> None:
-        """Rebuild the learner of the checkpoint's variant and load its weights (load_policies)."""
+    def __init__(self, ck: dict[str, Any], device: torch.device, robot: str | None = None) -> None:
+        """Rebuild the learner of the checkpoint's variant for robot (default: the checkpoint's) and load its
+        weights (load_policies)."""
         self.variant = ck["variant"]
-        self.alg = load_policies(ck, device)
+        self.alg = load_policies(ck, device, robot)
         self.cooperative = is_cooperative(self.variant)
 
     def __call__(self, v) -> None:

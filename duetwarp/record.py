@@ -339,7 +339,7 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
     if progress:
         progress(f"building {num_envs} {robot} envs on {dev} ...")
     env = DuetEnv(robot, num_envs, device=dev, cfg=cfg, stage=2)
-    policy = PolicyAdapter(ck, torch.device(dev))
+    policy = PolicyAdapter(ck, torch.device(dev), env.spec.name)
     views = env.torch()
     dt = env.dt
     steps = max(1, int(round(end / dt)))

@@ -186,17 +186,24 @@ class ActorCritic(GaussianActorCriticBase):
     def __init__(self, num_actor_obs: int, num_critic_obs: int, num_actions: int, *,
                  hidden: Sequence[int] = (512, 256, 128), critic_hidden: Sequence[int] | None = None,
                  activation: str = "elu", init_std: float = 1.0, tanh_last: int = 0,
-                 normalize_obs: bool = False, init: str = "default") -> None:
-        """Build the actor (hidden) and critic (critic_hidden, defaults to hidden) MLPs."""
+                 normalize_obs: bool = False, init: str = "default", actor_features: nn.Module | None = None,
+                 actor_feature_dim: int = 0) -> None:
+        """Build the actor (hidden) and critic (critic_hidden, defaults to hidden) MLPs. actor_features (optional,
+        parameter-free) maps raw actor obs [B, num_actor_obs] to actor_feature_dim extra actor inputs (e.g. the
+        arm's forward-kinematics EE orientation); they are appended after the (normalized) observation."""
         super().__init__(num_actor_obs, num_critic_obs, num_actions, init_std=init_std,
                          normalize_obs=normalize_obs)
+        if (actor_features is None) != (actor_feature_dim == 0):
+            raise ValueError("actor_features and actor_feature_dim > 0 go together")
+        self.actor_features = actor_features
+        self.actor_feature_dim = int(actor_feature_dim)
         if not 0 <= tanh_last <= num_actions:
             raise ValueError(f"tanh_last={tanh_last} must be in [0, {num_actions}]")
         self.head_sizes = (self.num_actions,)
         self.num_values = 1
         self.tanh_last = int(tanh_last)
         critic_hidden = tuple(hidden) if critic_hidden is None else tuple(critic_hidden)
-        self.actor = mlp(self.num_actor_obs, tuple(hidden), self.num_actions, activation)
+        self.actor = mlp(self.num_actor_obs + self.actor_feature_dim, tuple(hidden), self.num_actions, activation)
         self.critic = mlp(self.num_critic_obs, critic_hidden, 1, activation)
         if init == "orthogonal":
             _init_orthogonal(self.actor, 0.01)
@@ -204,8 +211,16 @@ class ActorCritic(GaussianActorCriticBase):
         elif init != "default":
             raise ValueError(f"init must be 'default' or 'orthogonal', got {init!r}")
 
+    def _mean(self, obs: torch.Tensor) -> torch.Tensor:
+        """Action mean [B, A] from raw actor observations (plus the actor features of the raw obs, if any)."""
+        x = self.actor_obs_normalizer(obs)
+        if self.actor_features is not None:
+            x = torch.cat([x, self.actor_features(obs)], dim=-1)
+        return self.actor_mean(x)
+
     def actor_mean(self, obs_n: torch.Tensor) -> torch.Tensor:
-        """Action mean [B, A]; the last tanh_last entries are tanh-squashed."""
+        """Action mean [B, A] from the actor input (normalized obs ++ features); the last tanh_last entries are
+        tanh-squashed."""
         mean = self.actor(obs_n)
         k = self.tanh_last
         if k:

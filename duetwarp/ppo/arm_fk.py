@@ -1,0 +1,106 @@
+"""Forward-kinematics input feature of the arm actor: its current EE orientation, from its own observation.
+
+The original RoboDuet arm actor is fed an adaptation-module estimate of privileged quantities that include its own
+EE pose (docs/CONVENTIONS.md, "Policy inputs"); the paper's observation list has only joint angles and base
+roll/pitch, from which the actor must infer the EE orientation itself. ``ArmOrientationFK`` computes that
+orientation exactly and deployably: the arm joint angles (``arm_q_minus_default`` + the default pose; encoders)
+and the trunk's roll and pitch (``base_roll_pitch``; IMU) through the arm's fixed kinematic chain give the rotation
+of the EE body (``ee_body``) in the yaw-only base frame, returned as its first two columns flattened column-major
+(r11, r21, r31, r12, r22, r32) -- the encoding of the target's ``ee_target_6d`` block. Opt-in with
+``ModelConfig.arm_fk_orientation`` (the actor's MLP input grows by 6). The chain constants are rebuilt from the
+robot the policy runs on (non-persistent buffers), so a Go1-trained policy uses Go2's chain on Go2.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import torch
+from torch import nn
+
+from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
+from duetwarp.robot_spec import get_robot
+
+FEATURE_DIM = 6
+"""Width of the feature: two rotation-matrix columns [-]."""
+
+
+def arm_chain(robot: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(fixed (K, 3, 3), axes (6, 3), joint_at (K,)) of the chain from the trunk to the EE body of a robot's MJCF:
+    body k's rotation relative to its parent is fixed[k] then, if joint_at[k] >= 0, the rotation about
+    axes[joint_at[k]] (body frame) by that arm joint's angle."""
+    spec = get_robot(robot)
+    m = mujoco.MjModel.from_xml_path(str(spec.mjcf_path))
+    base = m.body(spec.base_body).id
+    chain = []
+    b = m.body(spec.ee_body).id
+    while b != base:
+        if b == 0:
+            raise ValueError(f"{robot}: {spec.ee_body} is not below {spec.base_body}")
+        chain.append(b)
+        b = int(m.body_parentid[b])
+    chain.reverse()
+    arm_joint = {m.joint(n).id: i for i, n in enumerate(spec.arm_joint_names)}
+    fixed, joint_at, axes = [], [], np.zeros((len(spec.arm_joint_names), 3))
+    for b in chain:
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, m.body_quat[b])
+        fixed.append(R.reshape(3, 3))
+        joints = [j for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]) if m.body_jntnum[b] > 0]
+        arm = [arm_joint[j] for j in joints if j in arm_joint]
+        if len(joints) != len(arm) or len(arm) > 1:
+            raise ValueError(f"{robot}: body {m.body(b).name} between trunk and EE has joints other than one arm hinge")
+        joint_at.append(arm[0] if arm else -1)
+        if arm:
+            axes[arm[0]] = m.jnt_axis[joints[0]]
+    if sorted(j for j in joint_at if j >= 0) != list(range(len(spec.arm_joint_names))):
+        raise ValueError(f"{robot}: the chain to {spec.ee_body} does not hold every arm joint once")
+    return np.stack(fixed), axes, np.asarray(joint_at)
+
+
+def _axis_rotation(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices [B, 3, 3] about a unit axis [3] by angles [B] [rad] (Rodrigues)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    zero = torch.zeros((), dtype=axis.dtype, device=axis.device)
+    K = torch.stack([torch.stack([zero, -z, y]), torch.stack([z, zero, -x]), torch.stack([-y, x, zero])])
+    s, c = torch.sin(angle)[:, None, None], torch.cos(angle)[:, None, None]
+    eye = torch.eye(3, dtype=axis.dtype, device=axis.device)
+    return eye + s * K + (1.0 - c) * (K @ K)
+
+
+class ArmOrientationFK(nn.Module):
+    """Arm observation [B, 31] -> current EE orientation in the yaw-only frame, 6D [B, 6] (see the module doc)."""
+
+    def __init__(self, robot: str) -> None:
+        """Chain constants of the robot's arm and the observation offsets of ARM_OBS_LAYOUT."""
+        super().__init__()
+        fixed, axes, joint_at = arm_chain(robot)
+        spec = get_robot(robot)
+        f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        self.register_buffer("fixed", f32(fixed), persistent=False)
+        self.register_buffer("axes", f32(axes), persistent=False)
+        self.register_buffer("default_q", f32(spec.default_arm_q), persistent=False)
+        self.joint_at = [int(j) for j in joint_at]
+        slots = block_slots(ARM_OBS_LAYOUT)
+        q, rp = slots["arm_q_minus_default"], slots["base_roll_pitch"]
+        if set(q.scales) != {1.0} or set(rp.scales) != {1.0}:
+            raise ValueError("ArmOrientationFK expects unscaled arm_q_minus_default and base_roll_pitch blocks")
+        self.q_offset, self.rp_offset = q.offset, rp.offset
+
+    def forward(self, arm_obs: torch.Tensor) -> torch.Tensor:
+        """(r11, r21, r31, r12, r22, r32) [B, 6] of R_yaw^T R_ee, from raw (unnormalized) arm observations."""
+        q = arm_obs[:, self.q_offset:self.q_offset + 6] + self.default_q
+        roll, pitch = arm_obs[:, self.rp_offset], arm_obs[:, self.rp_offset + 1]
+        sr, cr, sp, cp = torch.sin(roll), torch.cos(roll), torch.sin(pitch), torch.cos(pitch)
+        zero, one = torch.zeros_like(roll), torch.ones_like(roll)
+        Rx = torch.stack([one, zero, zero, zero, cr, -sr, zero, sr, cr], dim=1).view(-1, 3, 3)
+        Ry = torch.stack([cp, zero, sp, zero, one, zero, -sp, zero, cp], dim=1).view(-1, 3, 3)
+        R = Ry @ Rx  # trunk in the yaw-only frame: Z-Y-X Euler without the yaw
+        for k, j in enumerate(self.joint_at):
+            R = R @ self.fixed[k]
+            if j >= 0:
+                R = R @ _axis_rotation(self.axes[j], q[:, j])
+        return torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)
+
+
+__all__ = ["ArmOrientationFK", "FEATURE_DIM", "arm_chain"]

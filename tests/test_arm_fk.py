@@ -1,0 +1,82 @@
+"""The arm actor's forward-kinematics input (duetwarp/ppo/arm_fk.py, ModelConfig.arm_fk_orientation)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from duetwarp import export as E
+from duetwarp.config import ModelConfig, TrainConfig
+from duetwarp.env import DuetEnv
+from duetwarp.env_config import EnvConfig
+from duetwarp.obs_layout import EE_STATE_COLUMNS
+from duetwarp.policy_io import load_policies
+from duetwarp.ppo.arm_fk import ArmOrientationFK, arm_chain
+from duetwarp.runner import Runner, load_checkpoint
+
+
+def _ee_6d(env: DuetEnv) -> torch.Tensor:
+    """The env's EE orientation in the yaw-only frame (from the physics engine's body pose), 6D column-major."""
+    ee = wp.to_torch(env.ee_state)
+    c = {n: i for i, n in enumerate(EE_STATE_COLUMNS)}
+    return torch.stack([ee[:, c[k]] for k in ("r11", "r21", "r31", "r12", "r22", "r32")], dim=1)
+
+
+@pytest.mark.parametrize("robot", ["go1_arx5", "a1_arx5"])
+def test_fk_orientation_equals_the_simulated_ee_orientation(robot: str) -> None:
+    """After random leg and arm actions on a randomized robot (tilted trunk, arm all over its range), the FK of
+    the arm observation equals the EE body's orientation in the yaw frame from the physics engine."""
+    env = DuetEnv(robot, 12, device="cpu", stage=2, cfg=EnvConfig(seed=3, randomize=True))
+    v = env.torch()
+    g = torch.Generator().manual_seed(0)
+    fk = ArmOrientationFK(robot)
+    for _ in range(30):
+        v.leg_actions.copy_(0.3 * torch.randn(12, 12, generator=g))
+        v.arm_actions.copy_(3.0 * torch.randn(12, 8, generator=g))
+        env.step()
+    ref = _ee_6d(env)
+    assert ref.std(0).min() > 0.1  # the poses really differ
+    torch.testing.assert_close(fk(v.arm_obs.clone()), ref, atol=2e-5, rtol=0)
+    fixed, axes, joint_at = arm_chain(robot)
+    assert sorted(j for j in joint_at if j >= 0) == list(range(6)) and np.allclose(np.linalg.norm(axes, axis=1), 1)
+
+
+def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path) -> None:
+    """With arm_fk_orientation the arm actor's MLP takes obs ++ FK(obs) (37 inputs), a short CPU run saves and
+    reloads it to the same actions, export/TorchScript/ONNX give those actions too, and unified refuses it."""
+    cfg = TrainConfig(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
+                      stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,
+                      model=ModelConfig(arm_fk_orientation=True))
+    r = Runner(cfg, quiet=True)
+    arm = r.alg.arm.actor_critic
+    assert arm.actor[0].in_features == DuetEnv.ARM_OBS_DIM + 6 and arm.critic[0].in_features == (
+        DuetEnv.ARM_OBS_DIM + DuetEnv.PRIV_OBS_DIM)
+    loco = r.alg.loco.actor_critic
+    assert loco.actor[0].in_features == DuetEnv.LOCO_OBS_DIM
+    r.iterate()
+    path = r.save(tmp_path / "fk.pt")
+    obs = r.views.arm_obs.clone()
+    with torch.no_grad():
+        x = torch.cat([obs, ArmOrientationFK("go1_arx5")(obs)], dim=1)
+        y = arm.actor(x)
+        manual = torch.cat([y[:, :6], torch.tanh(y[:, 6:])], dim=1)
+        torch.testing.assert_close(arm.act_inference(obs), manual, atol=1e-6, rtol=0)
+        again = load_policies(load_checkpoint(path)).arm.act_inference(obs)
+        torch.testing.assert_close(again, manual, atol=1e-6, rtol=0)
+        moved = obs.clone()
+        moved[:, 3] += 0.5  # wrist pitch: the FK input (and so the action) must change
+        assert not torch.allclose(arm.act_inference(moved), manual)
+    paths = E.export(path, tmp_path / "exp", verify=True)
+    deploy, _ = E.load_deploy_policy(path)
+    lo = r.views.loco_obs.clone()
+    with torch.no_grad():
+        torch.testing.assert_close(deploy(lo, obs)[4], manual, atol=1e-5, rtol=0)
+    for key in ("onnx", "torchscript"):
+        (out,) = E.run_exported(paths[key], lo, obs).values()
+        torch.testing.assert_close(out[4], manual, atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="cooperative variants"):
+        TrainConfig(variant="unified", model=ModelConfig(arm_fk_orientation=True)).validate()
