@@ -106,3 +106,29 @@ def test_rebundle_cuts_every_wheel_into_small_bundles_that_reassemble_exactly(tm
     for wheel, want in data.items():
         got = b"".join(p.read_bytes() for p in sorted(flat.glob(f"{wheel}.part.*")))
         assert got == want
+
+
+def test_error_breakdown_bins_hand_made_samples(tmp_path: Path, capsys) -> None:
+    """benchmarks/error_breakdown.py on four hand-made samples: error means leave the self-collided one out,
+    threshold shares count all, bins split at the training-range edges; a file without the arrays is one error."""
+    eb = script("error_breakdown", REPO / "benchmarks")
+    z = {"err_D": np.array([0.01, 0.02, 0.5, 0.04]), "err_theta": np.array([0.01, 0.2, 0.01, 0.05]),
+         "err_zeta": np.array([0.1, 0.2, 0.3, 0.4]), "self_collision": np.array([False, False, True, False]),
+         "target_roll": np.array([0.1, 1.5, -1.5, 0.2]), "target_pitch": np.array([0.1, 0.1, 1.2, -1.2]),
+         "target_yaw": np.zeros(4), "target_l": np.array([0.25, 0.5, 0.5, 0.75]),
+         "target_p": np.array([0.1, 0.1, -1.0, 0.1]), "target_y": np.zeros(4)}
+    t = eb.breakdown(z)
+    a = t["all"][0][1]
+    assert a["n"] == 4 and a["collided"] == 25.0
+    assert a["D"] == pytest.approx(0.07 / 3) and a["zeta"] == pytest.approx(0.7 / 3)
+    assert (a["D_ok"], a["theta_ok"], a["both_ok"]) == (50.0, 75.0, 25.0)
+    (lo_name, lo), (hi_name, hi) = t["|roll| [rad]"]
+    assert (lo["n"], hi["n"]) == (2, 2) and lo["D"] == pytest.approx(0.025) and hi["D"] == pytest.approx(0.02)
+    assert hi["collided"] == 50.0 and lo_name == "[0.00, 1.41)"
+    assert [r["n"] for _, r in t["l [m]"]] == [1, 2, 1]
+    np.savez(tmp_path / "s.npz", **z)
+    assert eb.main([str(tmp_path / "s.npz"), "--out", str(tmp_path / "b.md")]) == 0
+    assert "| [1.41, 1.57) | 2 | 50.0 | 0.020 |" in (tmp_path / "b.md").read_text()
+    np.savez(tmp_path / "bad.npz", err_D=z["err_D"])
+    rc, errs, _ = run_main(eb.main, [str(tmp_path / "bad.npz")], capsys)
+    assert rc == 2 and len(errs) == 1 and "lacks err_theta" in errs[0]

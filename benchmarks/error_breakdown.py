@@ -1,0 +1,96 @@
+"""Where the tracking error comes from: per-sample errors of `evaluate.py --per-sample` binned by target component.
+
+    python benchmarks/error_breakdown.py eval_out/samples_go1_arx5_still.npz [--out breakdown.md]
+
+Prints (and writes with --out) markdown tables: the overall D [m], zeta and theta [rad] (means over the samples
+without self-collision, as the evaluation tables average them), the shares within the success thresholds, and
+the same per bin of each target component: |roll|, |pitch|, |yaw| split at the training ranges' edges
+(docs/CONVENTIONS.md: roll +-0.45 pi, pitch +-0.33 pi, yaw +-0.42 pi), l at the training range 0.3-0.7 m, p and
+|y| in bands, with each bin's sample count and self-collision share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+PI = float(np.pi)
+D_SUCCESS = 0.03
+"""Success threshold on D [m]."""
+THETA_SUCCESS = PI / 36
+"""Success threshold on theta [rad]."""
+BINS: tuple[tuple[str, str, bool, tuple[float, ...]], ...] = (
+    ("|roll| [rad]", "target_roll", True, (0.0, 0.45 * PI, 0.5 * PI + 1e-9)),
+    ("|pitch| [rad]", "target_pitch", True, (0.0, 0.33 * PI, 0.5 * PI + 1e-9)),
+    ("|yaw| [rad]", "target_yaw", True, (0.0, 0.42 * PI, 0.5 * PI + 1e-9)),
+    ("l [m]", "target_l", False, (0.0, 0.3, 0.7, 10.0)),
+    ("p [rad]", "target_p", False, (-0.5 * PI - 1e-9, -0.2 * PI, 0.0, 0.2 * PI, 0.5 * PI + 1e-9)),
+    ("|y| [rad]", "target_y", True, (0.0, 0.25 * PI, 0.5 * PI + 1e-9)),
+)
+"""(label, npz key, absolute value?, bin edges) of each breakdown."""
+
+
+def row(z: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
+    """n, self-collision share [%], mean D / zeta / theta over the non-collided samples of mask, and the shares [%]
+    of mask's samples with D <= 3 cm, theta <= 5 deg and both."""
+    coll = z["self_collision"].astype(bool)
+    kept = mask & ~coll
+    n = int(mask.sum())
+    mean = lambda k: float(z[k][kept].mean()) if kept.any() else float("nan")  # noqa: E731
+    share = lambda ok: float(100.0 * ok[mask].mean()) if n else float("nan")  # noqa: E731
+    d_ok, t_ok = z["err_D"] <= D_SUCCESS, z["err_theta"] <= THETA_SUCCESS
+    return {"n": n, "collided": share(coll), "D": mean("err_D"), "zeta": mean("err_zeta"),
+            "theta": mean("err_theta"), "D_ok": share(d_ok), "theta_ok": share(t_ok), "both_ok": share(d_ok & t_ok)}
+
+
+def breakdown(z: dict[str, np.ndarray]) -> dict[str, list[tuple[str, dict[str, float]]]]:
+    """{"all": [("all", row)], label: [(bin label, row), ...]} for every BINS entry."""
+    n = len(z["err_D"])
+    out = {"all": [("all", row(z, np.ones(n, dtype=bool)))]}
+    for label, key, absolute, edges in BINS:
+        x = np.abs(z[key]) if absolute else z[key]
+        out[label] = [(f"[{lo:.2f}, {hi:.2f})", row(z, (x >= lo) & (x < hi))) for lo, hi in zip(edges[:-1], edges[1:])]
+    return out
+
+
+def markdown(tables: dict[str, list[tuple[str, dict[str, float]]]]) -> str:
+    """The breakdown as one markdown table per target component."""
+    head = ("| {} | n | self-collided [%] | D [m] | ζ [rad] | θ [rad] | D ≤ 3 cm [%] | θ ≤ 5° [%] | both [%] |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    parts = []
+    for label, rows in tables.items():
+        lines = [head.format(label)]
+        for name, r in rows:
+            lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['zeta']:.2f} | "
+                         f"{r['theta']:.2f} | {r['D_ok']:.1f} | {r['theta_ok']:.1f} | {r['both_ok']:.1f} |")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: read the npz, print the tables, optionally write them."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("samples", help="samples_<robot>_<mode>.npz written by evaluate.py --per-sample")
+    ap.add_argument("--out", help="markdown file to write")
+    a = ap.parse_args(argv)
+    try:
+        with np.load(a.samples) as f:
+            z = {k: f[k] for k in f.files}
+        missing = sorted(({"err_D", "err_zeta", "err_theta", "self_collision"} | {b[1] for b in BINS}) - set(z))
+        if missing:
+            raise ValueError(f"lacks {', '.join(missing)} (not written by evaluate.py --per-sample?)")
+    except (OSError, ValueError) as exc:
+        print(f"error: {a.samples}: {exc}", file=sys.stderr)
+        return 2
+    text = markdown(breakdown(z))
+    print(text, end="")
+    if a.out:
+        Path(a.out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
