@@ -13,8 +13,12 @@
 # installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
 # INIT (checkpoints/training/lean.pt; "none" = a new run), RUN (/tmp/duet_run: the run folder on the machine),
-# EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags, e.g. --arm-fk-orientation for a new run).
-# A/B of a new run on the same machine: RUN=/tmp/duet_fk INIT=none TRAIN_FLAGS=--arm-fk-orientation.
+# INIT_LOCO (with INIT=none: a new run starting stage 2 from this checkpoint's loco policy, fresh arm),
+# EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
+# chunks resume with the run's own settings, so the flag may stay).
+# A/B of the arm input on one loco prior, two new runs on the same machine:
+#   RUN=/tmp/ab_off INIT=none INIT_LOCO=checkpoints/go1_arx5_roboduet.pt
+#   RUN=/tmp/ab_fk  INIT=none INIT_LOCO=checkpoints/go1_arx5_roboduet.pt TRAIN_FLAGS=--arm-fk-orientation
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
@@ -25,6 +29,8 @@ if [ -f "$RUN/checkpoints/latest.pt" ]; then
   how=(--resume "$RUN/checkpoints/latest.pt")
 elif [ "$INIT" != none ] && [ -f "$INIT" ]; then
   how=(--init-from "$INIT")
+elif [ -n "${INIT_LOCO:-}" ]; then
+  how=(--init-loco-from "$INIT_LOCO")
 else
   how=()
 fi

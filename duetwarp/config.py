@@ -117,6 +117,12 @@ class TrainConfig:
     """Checkpoint (lean.pt or a full one) to continue training from on another machine or env count: policies,
     optimizers, normalizers, schedule position and RNG states are restored, the env restarts from fresh resets
     with a seed derived from --seed and the checkpoint's iteration. Not bit-exact, unlike --resume."""
+    init_loco_from: Optional[str] = None
+    """Checkpoint whose loco policy (weights, normalizers and, if present, optimizer state and lr) starts a new run
+    at the stage switch: stage 1 is skipped (the run begins at iteration --stage1-iterations) and the arm policy
+    starts fresh. For A/B tests of arm settings on one locomotion prior, or restarting stage 2 with a new arm.
+    RoboDuet (cooperative two-stage) only; excludes --resume and --init-from. Env-step and time counters count
+    this run only."""
     max_minutes: Optional[float] = None
     """Wall-clock budget of this invocation [min]: stop at the first iteration boundary after it, with a
     checkpoint (for machines that are held for a limited time)."""
@@ -195,6 +201,10 @@ class TrainConfig:
             raise ValueError("--resume and --init-from exclude each other (exact resume vs continuation)")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError("--max-minutes must be > 0")
+        if self.init_loco_from and (self.resume or self.init_from):
+            raise ValueError("--init-loco-from starts a new run; it excludes --resume and --init-from")
+        if self.init_loco_from and not (self.cooperative and self.two_stage):
+            raise ValueError("--init-loco-from needs the roboduet variant (cooperative and two-stage)")
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
 

@@ -17,7 +17,7 @@ from typing import Any, Iterable
 
 INVOCATION_FIELDS: frozenset[str] = frozenset({
     "resume", "run_dir", "device", "cuda_graphs", "tf32", "log_interval", "tensorboard", "max_minutes",
-    "init_from"})
+    "init_from", "init_loco_from"})
 """TrainConfig fields that belong to one invocation (machine, output, console, wall-clock budget) and are never
 taken from the checkpoint; every other setting is, unless given on the command line."""
 

@@ -19,7 +19,7 @@ import warp as wp
 
 from duetwarp import resume as resume_io
 from duetwarp.command_stats import CommandMonitor
-from duetwarp.config import TrainConfig, check_variant
+from duetwarp.config import TrainConfig, check_variant, is_cooperative
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig
 from duetwarp.logger import TrainLogger
@@ -128,6 +128,12 @@ class Runner:
                                       "state): continue training from its run's lean.pt (checkpoints/training/lean.pt)")
             _check_same_policy(init_ck, cfg, cfg.init_from)
             seed = continuation_seed(seed, int(init_ck["iteration"]))
+        loco_ck = None
+        if cfg.init_loco_from:  # read and check before the env is built (fail fast)
+            loco_ck = load_checkpoint(cfg.init_loco_from)
+            if loco_ck["robot"] != cfg.robot or not is_cooperative(str(loco_ck["variant"])):
+                raise CheckpointError(f"checkpoint {cfg.init_loco_from} is a {loco_ck['variant']} policy for "
+                                      f"{loco_ck['robot']}; --init-loco-from needs a cooperative one for {cfg.robot}")
         random.seed(seed)
         np.random.seed(seed)
         torch.manual_seed(seed)
@@ -160,6 +166,8 @@ class Runner:
             self._resume_ck = None
         elif init_ck is not None:
             self._continue_from(init_ck)
+        elif loco_ck is not None:
+            self._start_from_loco(loco_ck)
         cfg.run_dir = str(self.run_dir)  # checkpoints and config.json name their run dir (resumes continue there)
         self._interrupted = False
 
@@ -370,6 +378,22 @@ class Runner:
         self._restore_rng(ck["rng"])
         if self.stage == 2 and self.cfg.blend_iterations > 0 and self.cfg.two_stage:
             self._update_schedule()
+
+    def _start_from_loco(self, ck: dict[str, Any]) -> None:
+        """--init-loco-from: the checkpoint's loco learner (its whole state, or the weights of a shipped policy),
+        a fresh arm, and the schedule placed at the stage switch."""
+        state = ck["policies"]["loco"]
+        try:
+            if set(state) == {"model"}:  # weights-only (shipped) file: fresh optimizer
+                self.alg.loco.actor_critic.load_state_dict(state["model"])
+            else:
+                self.alg.loco.load_state_dict(state)
+        except (RuntimeError, KeyError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint {self.cfg.init_loco_from}: its loco policy does not fit this run "
+                                  f"({type(exc).__name__})") from None
+        self.iteration = self.cfg.switch_iteration
+        if self.stage == 1:
+            self._enter_stage2()
 
     # ------------------------------------------------------------------ main loop
     def _log(self, stats: dict[str, float]) -> None:

@@ -13,6 +13,7 @@ import torch
 
 from cli_harness import run_main, script
 from duetwarp.config import TrainConfig
+from duetwarp.env import DuetEnv
 from duetwarp.ppo.distributed import free_port
 from duetwarp.env_config import CommandRanges, EnvConfig
 from duetwarp.rewards import stage_weights
@@ -286,3 +287,34 @@ def test_init_from_on_the_command_line_keeps_the_runs_settings(tmp_path: Path) -
     assert ck["env_steps"] == 3 * 16 * 8
     assert train.main(["--device", "cpu", "--init-from", str(dst / "checkpoints" / "lean.pt"),
                        "--no-tensorboard", "--run-dir", str(tmp_path / "x")]) == 2
+
+
+def test_init_loco_from_starts_stage_two_with_that_loco_policy_and_a_fresh_arm(tmp_path: Path) -> None:
+    """--init-loco-from: the run begins at the stage switch in stage 2, the loco learner is the checkpoint's (its
+    weights from a shipped policy; weights, optimizer and lr from a lean one), the arm is a fresh init (here with
+    the FK input, which the checkpoint's arm lacks); bad combinations are one-line errors."""
+    shipped = REPO / "checkpoints" / "go1_arx5_roboduet.pt"
+    lean = REPO / "checkpoints" / "training" / "lean.pt"
+    src = torch.load(lean, map_location="cpu", weights_only=False)
+    cfg = _cfg(tmp_path, num_envs=8, stage1_iterations=5, stage2_iterations=2, init_loco_from=str(shipped))
+    cfg.model.arm_fk_orientation = True
+    r = Runner(cfg, quiet=True)
+    assert (r.iteration, r.stage) == (5, 2) and r.alg.arm_active
+    mine = r.alg.loco.actor_critic.state_dict()
+    assert all(torch.equal(mine[k], v) for k, v in src["policies"]["loco"]["model"].items())
+    assert r.alg.arm.actor_critic.actor[0].in_features == DuetEnv.ARM_OBS_DIM + 6
+    stats = r.iterate()
+    assert r.iteration == 6 and np.isfinite(stats["loco/kl"])
+    r2 = Runner(_cfg(tmp_path / "b", num_envs=8, stage1_iterations=5, stage2_iterations=2, init_loco_from=str(lean)),
+                quiet=True)
+    sa, sb = r2.alg.loco.optimizer.state_dict()["state"], src["policies"]["loco"]["optimizer"]["state"]
+    assert all(torch.equal(sa[k]["exp_avg"], sb[k]["exp_avg"]) for k in sa)
+    assert float(r2.alg.loco.lr) == pytest.approx(float(src["policies"]["loco"]["lr"]))
+    arm_src = src["policies"]["arm"]["model"]
+    assert not all(torch.equal(r2.alg.arm.actor_critic.state_dict()[k], v) for k, v in arm_src.items())
+    with pytest.raises(ValueError, match="excludes --resume"):
+        _cfg(tmp_path, init_loco_from=str(lean), init_from=str(lean)).validate()
+    with pytest.raises(ValueError, match="roboduet variant"):
+        _cfg(tmp_path, init_loco_from=str(lean), variant="cooperated").validate()
+    with pytest.raises(CheckpointError, match="for go1_arx5"):
+        Runner(_cfg(tmp_path / "c", robot="a1_arx5", init_loco_from=str(lean)), quiet=True)
