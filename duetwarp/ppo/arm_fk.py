@@ -58,14 +58,12 @@ def arm_chain(robot: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.stack(fixed), axes, np.asarray(joint_at)
 
 
-def _axis_rotation(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices [B, 3, 3] about a unit axis [3] by angles [B] [rad] (Rodrigues)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    zero = torch.zeros((), dtype=axis.dtype, device=axis.device)
-    K = torch.stack([torch.stack([zero, -z, y]), torch.stack([z, zero, -x]), torch.stack([-y, x, zero])])
-    s, c = torch.sin(angle)[:, None, None], torch.cos(angle)[:, None, None]
-    eye = torch.eye(3, dtype=axis.dtype, device=axis.device)
-    return eye + s * K + (1.0 - c) * (K @ K)
+def _cross_matrices(axes: np.ndarray) -> np.ndarray:
+    """Cross-product matrices K [J, 3, 3] of unit axes [J, 3] (K v = axis x v)."""
+    K = np.zeros((len(axes), 3, 3))
+    for j, (x, y, z) in enumerate(axes):
+        K[j] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
+    return K
 
 
 class ArmOrientationFK(nn.Module):
@@ -78,7 +76,11 @@ class ArmOrientationFK(nn.Module):
         spec = get_robot(robot)
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         self.register_buffer("fixed", f32(fixed), persistent=False)
+        K = _cross_matrices(axes)
         self.register_buffer("axes", f32(axes), persistent=False)
+        self.register_buffer("cross", f32(K), persistent=False)  # Rodrigues: R = I + sin(q) K + (1 - cos(q)) K^2
+        self.register_buffer("cross_sq", f32(K @ K), persistent=False)
+        self.register_buffer("eye", torch.eye(3), persistent=False)
         self.register_buffer("default_q", f32(spec.default_arm_q), persistent=False)
         self.joint_at = [int(j) for j in joint_at]
         slots = block_slots(ARM_OBS_LAYOUT)
@@ -99,7 +101,8 @@ class ArmOrientationFK(nn.Module):
         for k, j in enumerate(self.joint_at):
             R = R @ self.fixed[k]
             if j >= 0:
-                R = R @ _axis_rotation(self.axes[j], q[:, j])
+                s, c = torch.sin(q[:, j])[:, None, None], torch.cos(q[:, j])[:, None, None]
+                R = R @ (self.eye + s * self.cross[j] + (1.0 - c) * self.cross_sq[j])
         return torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)
 
 
