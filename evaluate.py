@@ -128,7 +128,6 @@ def main(argv: list[str] | None = None) -> int:
             ck = None
     from duetwarp.ship import ShipError, describe, read_metadata
 
-    shipped = None
     try:
         check_output_dir(args.out, "--out")
         if ck is not None and not ck.is_file():

@@ -245,13 +245,14 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 summary[k] = float(100.0 * np.concatenate(val).mean())
             per_seed.append(summary)
             if seed == seeds[0]:
-                ok = M.success_mask(cat["D"], cat["theta"]) & ~coll
+                success = M.success_mask(cat["D"], cat["theta"])
+                ok = success & ~coll
                 points[mode] = cmds["xyz"][ok].round(4).tolist()
                 if keep_samples:
                     per_sample[mode] = {**{f"target_{k}": v for k, v in cmds.items()},
                                         **{f"err_{k}": v for k, v in cat.items()},
                                         "self_collision": coll, "min_base_height": min_h,
-                                        "success": M.success_mask(cat["D"], cat["theta"]), "solvable": ok}
+                                        "success": success, "solvable": ok}
         per_mode[mode] = M.aggregate_seeds(per_seed)
     elapsed = time.perf_counter() - t0
     return {"robot": robot, "trained_robot": ck["robot"] if ck else None, "variant": ck["variant"] if ck else None,

@@ -77,7 +77,6 @@ class ArmOrientationFK(nn.Module):
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         self.register_buffer("fixed", f32(fixed), persistent=False)
         K = _cross_matrices(axes)
-        self.register_buffer("axes", f32(axes), persistent=False)
         self.register_buffer("cross", f32(K), persistent=False)  # Rodrigues: R = I + sin(q) K + (1 - cos(q)) K^2
         self.register_buffer("cross_sq", f32(K @ K), persistent=False)
         self.register_buffer("eye", torch.eye(3), persistent=False)
