@@ -4,6 +4,6 @@
 export PYTHONPATH=/tmp/site:$PWD/.gpu_pkg
 mkdir -p .gpu_pkg/duetwarp
 rm -rf .gpu_pkg/duetwarp/*
-for f in duetwarp/*; do ln -sf "$PWD/$f" ".gpu_pkg/duetwarp/$(basename "$f")"; done
+for f in duetwarp/*; do ln -sfn "$PWD/$f" ".gpu_pkg/duetwarp/$(basename "$f")"; done
 ln -sfn "$PWD/kernels" .gpu_pkg/duetwarp/kernels
 ln -sfn "$PWD/robots" .gpu_pkg/duetwarp/robots
