@@ -19,7 +19,7 @@ for arm in ${AB_ARMS:-off fk}; do
     rm -rf "$OUT" && mkdir -p "$OUT"
     bash benchmarks/train_chunk.sh > "$OUT/chunk.log" 2>&1
     tar -czf "$final_out/$arm.tar.gz" -C "$OUT" .
-    echo "== $arm (${TRAIN_FLAGS:-no extra flags})"; tail -25 "$OUT/chunk.log"
+    echo "== $arm (${TRAIN_FLAGS:-no extra flags})"; tail -16 "$OUT/chunk.log"
   ) &
 done
 wait
