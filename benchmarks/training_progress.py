@@ -3,7 +3,8 @@
 Each chunk folder (written by one `benchmarks/train_chunk.sh` call) holds `progress.json` (iteration, stage,
 env steps, cumulative training time, device) and `eval/eval.json` (evaluate.py on that chunk's lean
 checkpoint). This script gathers them into `progress.md` (one table row per chunk, the paper's numbers
-beside) and `progress.png` (D, zeta, survival, workspace and move-mode velocity errors against training
+beside; θ is the pointing error and success the share within 3 cm / 5°, the workspace's criterion) and
+`progress.png` (D, zeta, survival, workspace and move-mode velocity errors against training
 minutes):
 
     python benchmarks/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16
@@ -27,6 +28,10 @@ COLUMNS: tuple[tuple[str, str, str, float], ...] = (
     ("zeta", "move", "ζ move [rad]", 1.0),
     ("survival", "still", "surv. still [%]", 1.0),
     ("survival", "move", "surv. move [%]", 1.0),
+    ("theta", "still", "θ still [rad]", 1.0),
+    ("theta", "move", "θ move [rad]", 1.0),
+    ("success", "still", "succ. still [%]", 1.0),
+    ("success", "move", "succ. move [%]", 1.0),
     ("workspace", "still", "WS still [m³]", 1.0),
     ("workspace", "move", "WS move [m³]", 1.0),
     ("vx", "move", "v_x move [m/s]", 1.0),
@@ -47,7 +52,7 @@ def read_chunks(root: Path) -> list[dict[str, Any]]:
         modes = json.loads(ev.read_text())["results"]["default"]["modes"]
         row = {"chunk": d.name, **p}
         for key, mode, _, scale in COLUMNS:
-            row[f"{key}_{mode}"] = float(modes[mode][key][0]) * scale
+            row[f"{key}_{mode}"] = float(modes[mode][key][0]) * scale if key in modes[mode] else float("nan")
         rows.append(row)
     return rows
 
@@ -70,7 +75,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         cells = [r["chunk"], r.get("device", "?"), str(r["iteration"]), str(r["stage"]),
                  f"{r['env_steps'] / 1e6:.0f}", f"{r['train_seconds'] / 60:.1f}"]
-        cells += [f"{r[f'{k}_{m}']:.3f}" for k, m, _, _ in COLUMNS]
+        cells += ["" if r[f"{k}_{m}"] != r[f"{k}_{m}"] else f"{r[f'{k}_{m}']:.3f}" for k, m, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     p = paper_row()
     lines.append("| paper (RoboDuet) | | 50000 | 2 | 4915 | | " + " | ".join(

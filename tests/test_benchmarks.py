@@ -132,3 +132,39 @@ def test_error_breakdown_bins_hand_made_samples(tmp_path: Path, capsys) -> None:
     np.savez(tmp_path / "bad.npz", err_D=z["err_D"])
     rc, errs, _ = run_main(eb.main, [str(tmp_path / "bad.npz")], capsys)
     assert rc == 2 and len(errs) == 1 and "lacks err_theta" in errs[0]
+
+
+def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -> None:
+    """benchmarks/training_progress.py: one row per chunk folder holding both files, sorted by name, values read
+    from each mode's [mean, spread] pair; a metric missing from an older eval.json is a blank cell, not an error;
+    the paper row carries the paper's D; an empty folder is one error line."""
+    tp = script("training_progress", REPO / "benchmarks")
+    metrics = ("D", "zeta", "theta", "success", "survival", "workspace", "vx", "vy", "wz")
+
+    def chunk(name: str, iteration: int, scale: float, drop: tuple[str, ...] = ()) -> None:
+        d = tmp_path / name
+        (d / "eval").mkdir(parents=True)
+        (d / "progress.json").write_text(json.dumps({"iteration": iteration, "stage": 2, "env_steps": iteration * 1e5,
+                                                     "train_seconds": iteration * 0.3, "device": "cpu"}))
+        modes = {m: {k: [scale * (i + 1) + (m == "move"), 0.0] for i, k in enumerate(metrics) if k not in drop}
+                 for m in ("still", "move")}
+        (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+
+    chunk("chunk02", 2000, 0.2)
+    chunk("chunk01", 1000, 0.1, drop=("theta", "success"))
+    (tmp_path / "chunk03").mkdir()  # no files: skipped
+    rows = tp.read_chunks(tmp_path)
+    assert [r["chunk"] for r in rows] == ["chunk01", "chunk02"]
+    assert rows[1]["D_still"] == pytest.approx(0.2) and rows[1]["D_move"] == pytest.approx(1.2)
+    assert rows[1]["theta_move"] == pytest.approx(0.6 + 1.0) and rows[1]["success_still"] == pytest.approx(0.8)
+    assert rows[0]["theta_still"] != rows[0]["theta_still"]  # NaN: that eval.json predates the column
+    md = tp.markdown(rows).splitlines()
+    head = md[0].split(" | ")
+    c1, c2 = md[2].split(" | "), md[3].split(" | ")
+    assert c1[head.index("θ still [rad]")] == "" and c2[head.index("θ still [rad]")] == "0.600"
+    assert c2[head.index("succ. move [%]")] == "1.800"
+    assert md[-1].startswith("| paper (RoboDuet) |") and "0.111" in md[-1]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, errs, _ = run_main(tp.main, [str(empty)], capsys)
+    assert rc == 2 and len(errs) == 1 and "no chunk folder" in errs[0]
