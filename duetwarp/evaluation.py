@@ -239,7 +239,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
             cat = {k: np.concatenate(v) for k, v in acc.items()}
             coll, min_h = cat.pop("self_collision"), cat.pop("min_base_height")
             tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)
-            summary = M.summarize_errors(cat, tl, coll, min_h)
+            thr = None if baseline is None else (baseline.ik_max_distance, baseline.ik_max_angle)
+            summary = M.summarize_errors(cat, tl, coll, min_h, pose_thresholds=thr)
             summary["self_collision"] = float(100.0 * coll.mean())
             for k, val in flag_acc.items():
                 summary[k] = float(100.0 * np.concatenate(val).mean())

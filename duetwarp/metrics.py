@@ -523,6 +523,7 @@ def summarize_errors(
     self_collision: np.ndarray | None = None,
     min_base_height: np.ndarray | None = None,
     exclude_collided: bool = True,
+    pose_thresholds: tuple[float, float] | None = None,
 ) -> dict[str, float]:
     """All paper metrics as SI scalars from per-sample errors (the keys of sample_errors, each (N,)).
 
@@ -532,6 +533,11 @@ def summarize_errors(
     min_base_height is given), n (sample count).  Tracking errors average samples with finite errors and, if
     exclude_collided, no self-collision (as in the released evaluation code); success/solvability/workspace
     count over all samples.
+
+    The paper's FB+IK comparison judges both methods "under the same error threshold", RoboDuet's mean D and
+    zeta (docs/CONVENTIONS.md): solvability_at_thr (%) and workspace_at_thr (m^3) are solvability and workspace
+    with D <= thr_D [m] and zeta <= thr_zeta [rad] in place of 3 cm / 5 deg. pose_thresholds = (thr_D, thr_zeta)
+    (a baseline: the RoboDuet means its IK was given); None = this run's own mean D and zeta (a RoboDuet run).
     """
     flat = {k: np.asarray(v, dtype=np.float64).reshape(-1) for k, v in errs.items()}
     n = flat["D"].shape[0]
@@ -548,6 +554,11 @@ def summarize_errors(
     out["success"] = float(100.0 * ok.mean()) if n else float("nan")
     out["solvability"] = solvability(flat["D"], flat["theta"], coll)
     out["workspace"] = workspace_volume(np.asarray(target_lpy).reshape(-1, 3), flat["D"], flat["theta"], coll)
+    thr_d, thr_z = (out["D"], out["zeta"]) if pose_thresholds is None else map(float, pose_thresholds)
+    out["thr_D"], out["thr_zeta"] = thr_d, thr_z
+    out["solvability_at_thr"] = solvability(flat["D"], flat["zeta"], coll, thr_d, thr_z)
+    out["workspace_at_thr"] = workspace_volume(np.asarray(target_lpy).reshape(-1, 3), flat["D"], flat["zeta"], coll,
+                                               thr_d, thr_z)
     if min_base_height is not None:
         out["survival"] = survival_rate(np.asarray(min_base_height).reshape(-1))
     out["n"] = float(n)

@@ -225,28 +225,33 @@ PAPER_TRANSFER_TASK = {"FB+IK": (3, 7, 0, 0), "AFB+ID": (9, 13, 6, 4), "RoboDuet
 
 def baseline_table_markdown(rows: Mapping[str, Mapping[str, Any]], modes: Sequence[str] = MODES) -> str:
     """Solvability / workspace / IK failure / self-collision per method (rows[method][mode] = metrics dict, SI:
-    solvability and rates in %, workspace m^3), with the paper's RoboDuet - FB+IK solvability gain beside ours."""
-    header = ["Method"]
-    for m in modes:
-        header += [f"{m.capitalize()}: Solvability (%)", f"{m.capitalize()}: Workspace (m³)",
-                   f"{m.capitalize()}: IK failure (%)", f"{m.capitalize()}: Self-collision (%)"]
+    solvability and rates in %, workspace m^3), with the paper's RoboDuet - FB+IK solvability gain beside ours.
+    Solvability and workspace appear twice: at the protocol's success thresholds (3 cm / 5 deg) and, where the
+    metrics carry them, at RoboDuet's mean D and zeta (``*_at_thr``; the paper's "same error threshold")."""
+    cols = (("solvability", "Solvability (%)", 2), ("workspace", "Workspace (m³)", 4),
+            ("solvability_at_thr", "Solvability at mean D, ζ (%)", 2), ("workspace_at_thr", "Workspace at mean D, ζ (m³)", 4),
+            ("ik_failure", "IK failure (%)", 2), ("self_collision", "Self-collision (%)", 2))
+    header = ["Method"] + [f"{m.capitalize()}: {title}" for m in modes for _, title, _ in cols]
     out = []
     for method, per_mode in rows.items():
         cells = [method]
         for m in modes:
             mm = per_mode.get(m) or {}
-            for key, dec in (("solvability", 2), ("workspace", 4), ("ik_failure", 2), ("self_collision", 2)):
+            for key, _, dec in cols:
                 cells.append(format_mean_std(*as_mean_std(mm.get(key)), decimals=dec))
         out.append(cells)
     lines = [f"Solvability and workspace under the same protocol (paper: RoboDuet's solvability is "
-             f"{PAPER_SOLVABILITY_GAIN:.2f} points above FB+IK's).", "", _table(header, out)]
+             f"{PAPER_SOLVABILITY_GAIN:.2f} points above FB+IK's). \"at mean D, ζ\": a sample counts when D and ζ are "
+             "within RoboDuet's mean errors (a RoboDuet run: its own; a baseline: the thresholds its IK was given) "
+             "instead of 3 cm / 5°.", "", _table(header, out)]
     if "RoboDuet" in rows and "FB+IK" in rows:
         for m in modes:
-            a = as_mean_std((rows["RoboDuet"].get(m) or {}).get("solvability"))[0]
-            b = as_mean_std((rows["FB+IK"].get(m) or {}).get("solvability"))[0]
-            if a is not None and b is not None:
-                lines.append(f"\n{m.capitalize()}: RoboDuet − FB+IK solvability = {a - b:+.2f} points "
-                             f"(paper {PAPER_SOLVABILITY_GAIN:+.2f}).")
+            for key, what in (("solvability", "solvability"), ("solvability_at_thr", "solvability at mean D, ζ")):
+                a = as_mean_std((rows["RoboDuet"].get(m) or {}).get(key))[0]
+                b = as_mean_std((rows["FB+IK"].get(m) or {}).get(key))[0]
+                if a is not None and b is not None:
+                    lines.append(f"\n{m.capitalize()}: RoboDuet − FB+IK {what} = {a - b:+.2f} points "
+                                 f"(paper {PAPER_SOLVABILITY_GAIN:+.2f}).")
     return "\n".join(lines) + "\n"
 
 

@@ -186,6 +186,20 @@ def test_baseline_bad_input(args: list[str], needle: str, capsys, monkeypatch) -
     assert len(lines) == 1 and needle in lines[0], err[-2000:]
 
 
+def test_baseline_judged_at_its_ik_thresholds() -> None:
+    """A baseline's solvability_at_thr uses the thresholds its IK was given (RoboDuet's means), not its own mean
+    errors: recomputed here from the per-sample errors."""
+    from duetwarp.evaluation import evaluate
+
+    cfg = BaselineConfig(kind="fb_ik", loco="pd_stand", ik_max_distance=0.2, ik_max_angle=0.9)
+    r = evaluate(None, baseline=cfg, samples=4, num_envs=4, device="cpu", modes=("still",), keep_samples=True,
+                 proto=EvalProtocol(reach_s=1.0, measure_s=0.2, push_s=0.1))
+    m, z = r["modes"]["still"], r["per_sample"]["still"]
+    assert (m["thr_D"][0], m["thr_zeta"][0]) == (0.2, 0.9)
+    at = (z["err_D"] <= 0.2) & (z["err_zeta"] <= 0.9) & ~z["self_collision"]
+    assert m["solvability_at_thr"][0] == pytest.approx(100.0 * at.mean())
+
+
 def test_thresholds_from_roboduet_results(tmp_path: Path) -> None:
     """The IK thresholds are read from a RoboDuet eval.json's still-mode mean D and zeta."""
     from duetwarp.baselines import BaselineError, thresholds_from_results
@@ -199,3 +213,18 @@ def test_thresholds_from_roboduet_results(tmp_path: Path) -> None:
         thresholds_from_results(f)
     assert math.isclose(BaselineConfig().ik_max_distance, 0.1108) and math.isclose(BaselineConfig().ik_max_angle,
                                                                                     0.4714)
+
+
+def test_baseline_table_shows_both_readings_and_their_gains() -> None:
+    """report.baseline_table_markdown: strict and mean-error columns per mode, and the RoboDuet - FB+IK gain of
+    each reading beside the paper's 14.83 (hand-computed)."""
+    from duetwarp.report import baseline_table_markdown
+
+    rows = {"RoboDuet": {"still": {"solvability": (1.0, 0.0), "solvability_at_thr": (40.0, 0.0), "workspace": (0.1, 0.0),
+                                   "self_collision": (10.0, 0.0)}},
+            "FB+IK": {"still": {"solvability": (20.0, 0.0), "solvability_at_thr": (30.5, 0.0), "ik_failure": (50.0, 0.0)}}}
+    md = baseline_table_markdown(rows, modes=("still",))
+    head = next(line for line in md.splitlines() if line.startswith("| Method"))
+    assert "Still: Solvability at mean D, ζ (%)" in head and "Still: Workspace at mean D, ζ (m³)" in head
+    assert "RoboDuet − FB+IK solvability = -19.00 points (paper +14.83)" in md
+    assert "RoboDuet − FB+IK solvability at mean D, ζ = +9.50 points (paper +14.83)" in md

@@ -76,6 +76,10 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
     np.testing.assert_array_equal(z["solvable"], want & kept)
     assert 100.0 * z["success"].mean() == pytest.approx(res["modes"]["move"]["success"][0])
     assert 100.0 * z["solvable"].mean() == pytest.approx(res["modes"]["move"]["solvability"][0])
+    mv = res["modes"]["move"]  # at its own mean errors (the paper's FB+IK-comparison threshold)
+    assert mv["thr_D"][0] == pytest.approx(mv["D"][0]) and mv["thr_zeta"][0] == pytest.approx(mv["zeta"][0])
+    at = (z["err_D"] <= mv["D"][0]) & (z["err_zeta"] <= mv["zeta"][0]) & kept
+    assert 100.0 * at.mean() == pytest.approx(mv["solvability_at_thr"][0])
     assert script("evaluate").main(["--scenario", "extreme_poses", "--per-sample", "--checkpoint",
                                     str(tiny_checkpoint), "--out", str(tmp_path / "x")]) == 2
 

@@ -305,6 +305,35 @@ def test_aggregate_seeds() -> None:
         M.aggregate_seeds([])
 
 
+def test_solvability_at_mean_error_thresholds() -> None:
+    """The paper's "same error threshold" reading: by default a run is judged at its own mean D and zeta (the means
+    leave the self-collided sample out, as the tables do); explicit thresholds (a baseline's IK thresholds) replace
+    them; zeta, not theta, is the orientation criterion; the hull uses the same samples."""
+    n = 6
+    errs = {k: np.zeros(n) for k in ("vx", "vy", "wz", "l", "p", "y", "alpha", "beta", "gamma")}
+    errs["D"] = np.array([0.01, 0.05, 0.2, 0.02, 0.1, 0.3])
+    errs["theta"] = np.array([0.01, 0.5, 0.5, 0.02, 0.1, 0.1])
+    errs["zeta"] = np.array([0.2, 0.6, 1.5, 0.1, 0.5, 0.9])
+    coll = np.array([False, False, False, True, False, False])
+    tl = np.array([[0.5, 0.0, 0.0], [0.5, 0.5, 0.0], [0.6, 0.0, 0.7], [0.4, 0.2, 0.2], [0.7, -0.4, 0.3],
+                   [0.3, 0.1, -0.5]])
+    s = M.summarize_errors(errs, tl, coll)
+    # own means over the 5 uncollided samples: D 0.66 / 5 = 0.132 m, zeta 3.7 / 5 = 0.74 rad
+    assert (s["thr_D"], s["thr_zeta"]) == pytest.approx((0.132, 0.74))
+    # within both: samples 0, 1, 4 (sample 3 is within but collided; 2 and 5 exceed) -> 3 / 6
+    assert s["solvability_at_thr"] == pytest.approx(50.0)
+    assert s["solvability"] == pytest.approx(100.0 / 6)  # strict 3 cm / 5 deg: sample 0 only
+    assert s["workspace_at_thr"] == 0.0  # 3 points span no volume
+    t = M.summarize_errors(errs, tl, coll, pose_thresholds=(0.25, 1.6))  # adds sample 2 -> 4 points, a tetrahedron
+    assert (t["thr_D"], t["thr_zeta"]) == (0.25, 1.6) and t["solvability_at_thr"] == pytest.approx(400.0 / 6)
+    xyz = M.lpy_to_xyz(tl[[0, 1, 2, 4]])
+    ref = abs(np.linalg.det(np.stack([xyz[1] - xyz[0], xyz[2] - xyz[0], xyz[3] - xyz[0]]))) / 6.0
+    assert t["workspace_at_thr"] == pytest.approx(ref)
+    # theta would admit sample 5 (theta 0.1) under (0.3, 0.2); zeta 0.9 keeps it out
+    u = M.summarize_errors(errs, tl, coll, pose_thresholds=(0.3, 0.2))
+    assert u["solvability_at_thr"] == pytest.approx(100.0 / 6)  # only sample 0 (zeta 0.2)
+
+
 def test_summarize_metrics() -> None:
     n = 6
     tv = np.zeros((n, 3))
