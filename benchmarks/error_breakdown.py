@@ -6,7 +6,9 @@ Prints (and writes with --out) markdown tables: the overall D [m], zeta and thet
 without self-collision, as the evaluation tables average them), the shares within the success thresholds, and
 the same per bin of each target component: |roll|, |pitch|, |yaw| split at the training ranges' edges
 (docs/CONVENTIONS.md: roll +-0.45 pi, pitch +-0.33 pi, yaw +-0.42 pi), l at the training range 0.3-0.7 m, p and
-|y| in bands, with each bin's sample count and self-collision share.
+|y| in bands, with each bin's sample count and self-collision share. With the targets' quaternions (evaluate.py writes them) it
+also bins by how far each target orientation is from the arm's default EE orientation (the pose it starts from,
+from the robot's forward kinematics, `--robot`): whether the orientation error is the rotation the arm never made.
 """
 
 from __future__ import annotations
@@ -46,12 +48,50 @@ def row(z: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
             "theta": mean("err_theta"), "D_ok": share(d_ok), "theta_ok": share(t_ok), "both_ok": share(d_ok & t_ok)}
 
 
-def breakdown(z: dict[str, np.ndarray]) -> dict[str, list[tuple[str, dict[str, float]]]]:
-    """{"all": [("all", row)], label: [(bin label, row), ...]} for every BINS entry."""
+DEFAULT_ANGLE_LABEL = "rotation from the default EE orientation [rad]"
+"""Label of the breakdown by the target's angle from the default EE orientation."""
+DEFAULT_ANGLE_EDGES: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, 2.0, PI + 1e-9)
+"""Its bin edges [rad]."""
+
+
+def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in (x, y, z, w) order (evaluate.py's target_quat)."""
+    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                     2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                     2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
+
+
+def angle_from(rot: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Rotation angle [rad] (n,) of ref^T rot for rotations rot (n, 3, 3) and one reference ref (3, 3)."""
+    rel = np.einsum("ji,njk->nik", ref, rot)
+    return np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+
+
+def default_ee_rotation(robot: str) -> np.ndarray:
+    """The EE rotation (3, 3) in the yaw-only frame at the arm's default joint angles on a level trunk."""
+    import torch
+
+    from duetwarp.obs_layout import ARM_OBS_LAYOUT
+    from duetwarp.ppo.arm_fk import ArmOrientationFK
+
+    width = sum(b.size for b in ARM_OBS_LAYOUT)
+    r6 = ArmOrientationFK(robot)(torch.zeros(1, width))[0].double().numpy()  # zero offsets = the default pose
+    c1, c2 = r6[:3], r6[3:]
+    return np.stack([c1, c2, np.cross(c1, c2)], axis=1)
+
+
+def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None
+              ) -> dict[str, list[tuple[str, dict[str, float]]]]:
+    """{"all": [("all", row)], label: [(bin label, row), ...]} for every BINS entry, plus the angle from default_rot
+    (3, 3) when it is given and z holds target_quat."""
     n = len(z["err_D"])
     out = {"all": [("all", row(z, np.ones(n, dtype=bool)))]}
-    for label, key, absolute, edges in BINS:
-        x = np.abs(z[key]) if absolute else z[key]
+    binned = [(label, np.abs(z[key]) if absolute else z[key], edges) for label, key, absolute, edges in BINS]
+    if default_rot is not None and "target_quat" in z:
+        binned.append((DEFAULT_ANGLE_LABEL, angle_from(quat_xyzw_to_matrix(z["target_quat"]), default_rot),
+                       DEFAULT_ANGLE_EDGES))
+    for label, x, edges in binned:
         out[label] = [(f"[{lo:.2f}, {hi:.2f})", row(z, (x >= lo) & (x < hi))) for lo, hi in zip(edges[:-1], edges[1:])]
     return out
 
@@ -75,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("samples", help="samples_<robot>_<mode>.npz written by evaluate.py --per-sample")
     ap.add_argument("--out", help="markdown file to write")
+    ap.add_argument("--robot", default="go1_arx5", help="robot whose default EE orientation the targets are "
+                    "compared with (default go1_arx5; 'none' skips that table)")
     a = ap.parse_args(argv)
     try:
         with np.load(a.samples) as f:
@@ -85,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"error: {a.samples}: {exc}", file=sys.stderr)
         return 2
-    text = markdown(breakdown(z))
+    ref = None if a.robot == "none" else default_ee_rotation(a.robot)
+    text = markdown(breakdown(z, ref))
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)

@@ -168,3 +168,35 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
     empty.mkdir()
     rc, errs, _ = run_main(tp.main, [str(empty)], capsys)
     assert rc == 2 and len(errs) == 1 and "no chunk folder" in errs[0]
+
+
+def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -> None:
+    """The default-orientation table: quaternions (x, y, z, w) to matrices agree with scipy; targets rotated by
+    known angles from a reference land in the right bins; the robot's default EE rotation is a rotation; --robot
+    none leaves the table out."""
+    from scipy.spatial.transform import Rotation as Rot
+
+    eb = script("error_breakdown", REPO / "benchmarks")
+    rng = np.random.default_rng(3)
+    q = Rot.random(5, random_state=4).as_quat()
+    np.testing.assert_allclose(eb.quat_xyzw_to_matrix(q), Rot.from_quat(q).as_matrix(), atol=1e-12)
+    ref = Rot.from_euler("y", 0.4).as_matrix()
+    angles = np.array([0.2, 0.7, 1.2, 1.3, 2.5])
+    axes = rng.normal(size=(5, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    targets = Rot.from_matrix(ref) * Rot.from_rotvec(axes * angles[:, None])  # ref then a rotation of each angle
+    np.testing.assert_allclose(eb.angle_from(targets.as_matrix(), ref), angles, atol=1e-9)
+    z = {"err_D": np.full(5, 0.1), "err_theta": np.full(5, 0.3), "err_zeta": angles * 0.5,
+         "self_collision": np.zeros(5, bool), "target_quat": targets.as_quat(),
+         **{k: np.zeros(5) for k in ("target_roll", "target_pitch", "target_yaw", "target_p", "target_y")},
+         "target_l": np.full(5, 0.5)}
+    t = eb.breakdown(z, ref)[eb.DEFAULT_ANGLE_LABEL]
+    assert [r["n"] for _, r in t] == [1, 1, 2, 0, 1]
+    assert t[2][1]["zeta"] == pytest.approx(0.625)
+    assert eb.DEFAULT_ANGLE_LABEL not in eb.breakdown(z)
+    R0 = eb.default_ee_rotation("go1_arx5")
+    np.testing.assert_allclose(R0.T @ R0, np.eye(3), atol=1e-6)
+    assert np.linalg.det(R0) == pytest.approx(1.0, abs=1e-6)
+    np.savez(tmp_path / "s.npz", **z)
+    assert eb.main([str(tmp_path / "s.npz"), "--robot", "none", "--out", str(tmp_path / "b.md")]) == 0
+    assert "default EE orientation" not in (tmp_path / "b.md").read_text()
