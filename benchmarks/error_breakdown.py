@@ -6,9 +6,10 @@ Prints (and writes with --out) markdown tables: the overall D [m], zeta and thet
 without self-collision, as the evaluation tables average them), the shares within the success thresholds, and
 the same per bin of each target component: |roll|, |pitch|, |yaw| split at the training ranges' edges
 (docs/CONVENTIONS.md: roll +-0.45 pi, pitch +-0.33 pi, yaw +-0.42 pi), l at the training range 0.3-0.7 m, p and
-|y| in bands, with each bin's sample count and self-collision share. With the targets' quaternions (evaluate.py writes them) it
-also bins by how far each target orientation is from the arm's default EE orientation (the pose it starts from,
-from the robot's forward kinematics, `--robot`): whether the orientation error is the rotation the arm never made.
+|y| in bands, with each bin's sample count and self-collision share. With the targets' quaternions (evaluate.py
+writes them) it also bins by how far each target orientation is from the arm's default EE orientation (the pose
+it starts from, from the robot's forward kinematics, `--robot`): whether the orientation error is the rotation
+the arm never made.
 """
 
 from __future__ import annotations

@@ -229,7 +229,8 @@ def baseline_table_markdown(rows: Mapping[str, Mapping[str, Any]], modes: Sequen
     Solvability and workspace appear twice: at the protocol's success thresholds (3 cm / 5 deg) and, where the
     metrics carry them, at RoboDuet's mean D and zeta (``*_at_thr``; the paper's "same error threshold")."""
     cols = (("solvability", "Solvability (%)", 2), ("workspace", "Workspace (m³)", 4),
-            ("solvability_at_thr", "Solvability at mean D, ζ (%)", 2), ("workspace_at_thr", "Workspace at mean D, ζ (m³)", 4),
+            ("solvability_at_thr", "Solvability at mean D, ζ (%)", 2),
+            ("workspace_at_thr", "Workspace at mean D, ζ (m³)", 4),
             ("ik_failure", "IK failure (%)", 2), ("self_collision", "Self-collision (%)", 2))
     header = ["Method"] + [f"{m.capitalize()}: {title}" for m in modes for _, title, _ in cols]
     out = []
@@ -241,8 +242,8 @@ def baseline_table_markdown(rows: Mapping[str, Mapping[str, Any]], modes: Sequen
                 cells.append(format_mean_std(*as_mean_std(mm.get(key)), decimals=dec))
         out.append(cells)
     lines = [f"Solvability and workspace under the same protocol (paper: RoboDuet's solvability is "
-             f"{PAPER_SOLVABILITY_GAIN:.2f} points above FB+IK's). \"at mean D, ζ\": a sample counts when D and ζ are "
-             "within RoboDuet's mean errors (a RoboDuet run: its own; a baseline: the thresholds its IK was given) "
+             f"{PAPER_SOLVABILITY_GAIN:.2f} points above FB+IK's). \"at mean D, ζ\": a sample counts when D and ζ "
+             "are within RoboDuet's mean errors (a RoboDuet run: its own; a baseline: the thresholds its IK was given) "
              "instead of 3 cm / 5°.", "", _table(header, out)]
     if "RoboDuet" in rows and "FB+IK" in rows:
         for m in modes:

@@ -220,9 +220,10 @@ def test_baseline_table_shows_both_readings_and_their_gains() -> None:
     each reading beside the paper's 14.83 (hand-computed)."""
     from duetwarp.report import baseline_table_markdown
 
-    rows = {"RoboDuet": {"still": {"solvability": (1.0, 0.0), "solvability_at_thr": (40.0, 0.0), "workspace": (0.1, 0.0),
-                                   "self_collision": (10.0, 0.0)}},
-            "FB+IK": {"still": {"solvability": (20.0, 0.0), "solvability_at_thr": (30.5, 0.0), "ik_failure": (50.0, 0.0)}}}
+    rows = {"RoboDuet": {"still": {"solvability": (1.0, 0.0), "solvability_at_thr": (40.0, 0.0),
+                                   "workspace": (0.1, 0.0), "self_collision": (10.0, 0.0)}},
+            "FB+IK": {"still": {"solvability": (20.0, 0.0), "solvability_at_thr": (30.5, 0.0),
+                                "ik_failure": (50.0, 0.0)}}}
     md = baseline_table_markdown(rows, modes=("still",))
     head = next(line for line in md.splitlines() if line.startswith("| Method"))
     assert "Still: Solvability at mean D, ζ (%)" in head and "Still: Workspace at mean D, ζ (m³)" in head
