@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from duetwarp import metrics as M
+
 PI = float(np.pi)
 D_SUCCESS = 0.03
 """Success threshold on D [m]."""
@@ -55,14 +57,6 @@ DEFAULT_ANGLE_EDGES: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, 2.0, PI + 1e-9)
 """Its bin edges [rad]."""
 
 
-def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in (x, y, z, w) order (evaluate.py's target_quat)."""
-    x, y, z, w = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
-    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-                     2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-                     2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
-
-
 def angle_from(rot: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """Rotation angle [rad] (n,) of ref^T rot for rotations rot (n, 3, 3) and one reference ref (3, 3)."""
     rel = np.einsum("ji,njk->nik", ref, rot)
@@ -90,7 +84,7 @@ def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None
     out = {"all": [("all", row(z, np.ones(n, dtype=bool)))]}
     binned = [(label, np.abs(z[key]) if absolute else z[key], edges) for label, key, absolute, edges in BINS]
     if default_rot is not None and "target_quat" in z:
-        binned.append((DEFAULT_ANGLE_LABEL, angle_from(quat_xyzw_to_matrix(z["target_quat"]), default_rot),
+        binned.append((DEFAULT_ANGLE_LABEL, angle_from(M.quat_to_matrix(z["target_quat"]), default_rot),
                        DEFAULT_ANGLE_EDGES))
     for label, x, edges in binned:
         out[label] = [(f"[{lo:.2f}, {hi:.2f})", row(z, (x >= lo) & (x < hi))) for lo, hi in zip(edges[:-1], edges[1:])]

@@ -171,7 +171,7 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
 
 
 def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -> None:
-    """The default-orientation table: quaternions (x, y, z, w) to matrices agree with scipy; targets rotated by
+    """The default-orientation table: its quaternion (x, y, z, w) to matrix step agrees with scipy; targets rotated by
     known angles from a reference land in the right bins; the robot's default EE rotation is a rotation; --robot
     none leaves the table out."""
     from scipy.spatial.transform import Rotation as Rot
@@ -179,7 +179,7 @@ def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -
     eb = script("error_breakdown", REPO / "benchmarks")
     rng = np.random.default_rng(3)
     q = Rot.random(5, random_state=4).as_quat()
-    np.testing.assert_allclose(eb.quat_xyzw_to_matrix(q), Rot.from_quat(q).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(eb.M.quat_to_matrix(q), Rot.from_quat(q).as_matrix(), atol=1e-12)  # the one it uses
     ref = Rot.from_euler("y", 0.4).as_matrix()
     angles = np.array([0.2, 0.7, 1.2, 1.3, 2.5])
     axes = rng.normal(size=(5, 3))
