@@ -23,9 +23,10 @@ from duetwarp.config import TrainConfig, check_variant, is_cooperative
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig
 from duetwarp.logger import TrainLogger
-from duetwarp.policy_io import (CheckpointError, build_policies, policy_meta, write_cooperative_actions,
-                                write_unified_actions)
+from duetwarp.policy_io import (CheckpointError, build_policies, model_config_from_checkpoint, policy_meta,
+                                write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
+from duetwarp.ppo.arm_fk import widen_learner_state
 from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
@@ -127,6 +128,7 @@ class Runner:
                 raise CheckpointError(f"checkpoint {cfg.init_from} is a shipped policy (weights only, no optimizer "
                                       "state): continue training from its run's lean.pt (checkpoints/training/lean.pt)")
             _check_same_policy(init_ck, cfg, cfg.init_from)
+            _check_fk_input(init_ck, cfg, cfg.init_from)
             seed = continuation_seed(seed, int(init_ck["iteration"]))
         loco_ck = None
         if cfg.init_loco_from:  # read and check before the env is built (fail fast)
@@ -373,7 +375,17 @@ class Runner:
                 torch.cuda.set_rng_state(rng["cuda"][i], i)
 
     def _continue_from(self, ck: dict[str, Any]) -> None:
-        """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset."""
+        """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset; a run
+        with --arm-fk-orientation continues a checkpoint without it through a zero-widened arm actor (same actions
+        at the start; ppo/arm_fk.widen_learner_state)."""
+        if self.cooperative and self.cfg.model.arm_fk_orientation \
+                and not model_config_from_checkpoint(ck).arm_fk_orientation:
+            policies = dict(ck["policies"])
+            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic)
+            ck = {**ck, "policies": policies}
+            if not self.quiet and self.rank == 0:
+                print("init-from: the checkpoint's arm actor has no FK orientation input; it gets one, "
+                      "zero-weighted (same actions at the start)", file=sys.stderr)
         self._restore_learner(ck)
         self._restore_rng(ck["rng"])
         if self.stage == 2 and self.cfg.blend_iterations > 0 and self.cfg.two_stage:
@@ -512,6 +524,14 @@ def _check_same_policy(ck: dict[str, Any], cfg: TrainConfig, path: str | os.Path
         if ck[key] != getattr(cfg, key):
             raise CheckpointError(f"checkpoint {path} is for {key} '{ck[key]}', "
                                   f"but this run uses '{getattr(cfg, key)}'")
+
+
+def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
+    """CheckpointError if the checkpoint's arm actor reads the FK orientation input and this run's does not (the
+    other way round, the run widens the checkpoint's actor)."""
+    if model_config_from_checkpoint(ck).arm_fk_orientation and not cfg.model.arm_fk_orientation:
+        raise CheckpointError(f"checkpoint {path} feeds its arm actor the FK orientation: continue it with "
+                              "--arm-fk-orientation")
 
 
 def _jsonable(x: Any) -> Any:

@@ -80,3 +80,47 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path) -> None:
         torch.testing.assert_close(out[4], manual, atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="cooperative variants"):
         TrainConfig(variant="unified", model=ModelConfig(arm_fk_orientation=True)).validate()
+
+
+def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_path: Path) -> None:
+    """--init-from a lean checkpoint trained without the FK input, into a run with it: the arm actor's first layer
+    gets 6 zero input columns (so its actions equal the checkpoint's at the start, whatever the FK feature says),
+    every other weight and the optimizer moments of the old columns carry over unchanged, the new columns' second
+    moments are their row's mean, training then moves the new columns, the saved run reloads as an FK policy, and
+    continuing an FK checkpoint without the flag is a one-line CheckpointError."""
+    from duetwarp.runner import CheckpointError
+
+    base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False,
+                variant="cooperated")
+    src = Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, **base), quiet=True)
+    lean_path = src.learn().parent / "lean.pt"
+    lean = load_checkpoint(lean_path)
+    fk_cfg = dict(num_envs=8, stage2_iterations=4, init_from=str(lean_path), model=ModelConfig(arm_fk_orientation=True),
+                  **base)
+    cont = Runner(TrainConfig(run_dir=str(tmp_path / "fk"), **fk_cfg), quiet=True)
+    old_arm, new_arm = src.alg.arm.actor_critic, cont.alg.arm.actor_critic
+    W_old, W_new = old_arm.actor[0].weight, new_arm.actor[0].weight
+    A = DuetEnv.ARM_OBS_DIM
+    assert W_new.shape == (W_old.shape[0], A + 6)
+    assert torch.equal(W_new[:, :A], W_old) and torch.count_nonzero(W_new[:, A:]) == 0
+    old_p, new_p = dict(old_arm.named_parameters()), dict(new_arm.named_parameters())
+    assert all(torch.equal(old_p[n], new_p[n]) for n in old_p if n != "actor.0.weight")
+    k = [n for n, _ in new_arm.named_parameters()].index("actor.0.weight")
+    so, sn = src.alg.arm.optimizer.state_dict()["state"][k], cont.alg.arm.optimizer.state_dict()["state"][k]
+    assert torch.equal(sn["exp_avg"][:, :A], so["exp_avg"]) and torch.count_nonzero(sn["exp_avg"][:, A:]) == 0
+    assert torch.equal(sn["exp_avg_sq"][:, :A], so["exp_avg_sq"])
+    row_mean = so["exp_avg_sq"].mean(dim=1, keepdim=True)
+    torch.testing.assert_close(sn["exp_avg_sq"][:, A:], row_mean.expand(-1, 6), rtol=1e-6, atol=0)
+    obs = cont.views.arm_obs.clone()
+    assert ArmOrientationFK("go1_arx5")(obs).abs().max() > 0.1  # the new input is not zero: its weights must be
+    with torch.no_grad():
+        torch.testing.assert_close(new_arm.act_inference(obs), old_arm.act_inference(obs), atol=1e-6, rtol=0)
+    out = cont.learn()
+    assert torch.count_nonzero(new_arm.actor[0].weight[:, A:]) > 0  # training uses the new input
+    ck = load_checkpoint(out)
+    assert ck["iteration"] == lean["iteration"] + 2 and ck["config"]["model"]["arm_fk_orientation"] is True
+    again = load_policies(ck).arm.actor_critic
+    assert again.actor[0].in_features == A + 6
+    with pytest.raises(CheckpointError, match="--arm-fk-orientation"):
+        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+                           init_from=str(out.parent / "lean.pt"), **base), quiet=True)

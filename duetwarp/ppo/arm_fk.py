@@ -105,4 +105,32 @@ class ArmOrientationFK(nn.Module):
         return torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)
 
 
-__all__ = ["ArmOrientationFK", "FEATURE_DIM", "arm_chain"]
+def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "actor.0.weight") -> dict:
+    """A PPO learner state (``{"model", "optimizer", ...}``) of an arm actor without the FK input, made to fit
+    ``target`` (the same ActorCritic built with it): the first actor layer gets FEATURE_DIM zero input columns at
+    the end (where ArmOrientationFK's output is appended), so the widened actor's actions equal the original's
+    until training moves them. Adam's first moment of the new columns is 0 and its second moment the mean of its
+    row's existing columns (per hidden unit), so their first updates are as large as the trained columns' rather
+    than sign-like steps of ~3 learning rates. Everything else is returned unchanged."""
+    names = [n for n, _ in target.named_parameters()]
+    want = dict(target.named_parameters())[first_layer].shape
+    old = state["model"][first_layer]
+    if old.shape[0] != want[0] or old.shape[1] + FEATURE_DIM != want[1]:
+        raise ValueError(f"{first_layer} is {tuple(old.shape)}; widening by {FEATURE_DIM} input columns does not "
+                         f"give the target's {tuple(want)}")
+    model = dict(state["model"])
+    model[first_layer] = torch.cat([old, old.new_zeros(old.shape[0], FEATURE_DIM)], dim=1)
+    opt = dict(state["optimizer"])
+    opt_state = dict(opt["state"])
+    k = names.index(first_layer)
+    if k in opt_state:
+        moments = dict(opt_state[k])
+        m, v = moments["exp_avg"], moments["exp_avg_sq"]
+        moments["exp_avg"] = torch.cat([m, m.new_zeros(m.shape[0], FEATURE_DIM)], dim=1)
+        moments["exp_avg_sq"] = torch.cat([v, v.mean(dim=1, keepdim=True).expand(-1, FEATURE_DIM)], dim=1)
+        opt_state[k] = moments
+    opt["state"] = opt_state
+    return {**state, "model": model, "optimizer": opt}
+
+
+__all__ = ["ArmOrientationFK", "FEATURE_DIM", "arm_chain", "widen_learner_state"]
