@@ -2,7 +2,7 @@
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab).
 # A call carries at most 64 MiB, working tree included (~21 MiB with the committed checkpoints), so re-cut the
-# bundles first: `python benchmarks/rebundle.py` writes .device/c1..cN of <= 36 MiB. Calls 1..N-1:
+# bundles first: `python benchmarks/rebundle.py --lzma --max-mib 38` writes .device/c1..c4 (LZMA members). Calls 1..N-1:
 # `mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/` with carry [".device/cK"], back to back (a machine goes back
 # after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
 #   cp .device/cN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do

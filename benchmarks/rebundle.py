@@ -8,14 +8,19 @@ writes .device/c1, .device/c2, ... of at most --max-mib each. Each wheel is cut 
 ``<wheel>.part.NN`` (NN counts on across the bundles), so the device side reassembles exactly as before:
 ``for w in $(ls *.part.* | sed 's/\\.part\\.[0-9]*$//' | sort -u); do cat "$w".part.* > "$w"; done``.
 Prints the carry list of each call.
+
+``--lzma`` first rewrites every wheel's zip members with LZMA instead of deflate (same files, same RECORD hashes;
+pip's zipfile reads LZMA members): warp's wheel shrinks from 142 to 101 MiB, so the bundles need fewer calls.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import re
 import shutil
 import sys
+import zipfile
 from pathlib import Path
 
 PART = re.compile(r"^(?P<wheel>.+\.whl)\.part\.(?P<n>\d+)$")
@@ -34,13 +39,28 @@ def wheels(src: Path) -> dict[str, bytes]:
     return {w: b"".join(p.read_bytes() for _, p in sorted(ps)) for w, ps in sorted(parts.items())}
 
 
-def rebundle(src: Path, dst_prefix: str, max_bytes: int) -> list[Path]:
-    """Cut the wheels of src/b* into folders dst_prefix1, dst_prefix2, ... of at most max_bytes each."""
+def recompress_lzma(wheel: bytes) -> bytes:
+    """The same wheel (members, order, names, dates, permissions, contents) with every member LZMA-compressed."""
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(wheel)) as zi, zipfile.ZipFile(out, "w", compression=zipfile.ZIP_LZMA) as zo:
+        for info in zi.infolist():
+            member = zipfile.ZipInfo(info.filename, date_time=info.date_time)
+            member.external_attr = info.external_attr
+            member.compress_type = zipfile.ZIP_LZMA
+            zo.writestr(member, zi.read(info))
+    return out.getvalue()
+
+
+def rebundle(src: Path, dst_prefix: str, max_bytes: int, *, lzma: bool = False) -> list[Path]:
+    """Cut the wheels of src/b* (LZMA-recompressed first if lzma) into folders dst_prefix1, dst_prefix2, ... of at
+    most max_bytes each."""
     folders: list[Path] = []
     room = 0
     for old in Path(dst_prefix).parent.glob(Path(dst_prefix).name + "[0-9]*"):
         shutil.rmtree(old)
     for wheel, data in wheels(src).items():
+        if lzma:
+            data = recompress_lzma(data)
         off, n = 0, 0
         while off < len(data):
             if room == 0:
@@ -61,11 +81,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--src", default=".device", help="folder holding prepare-wheels.sh's b1..b4")
     ap.add_argument("--dst", default=".device/c", help="prefix of the new bundle folders")
     ap.add_argument("--max-mib", type=float, default=36.0, help="largest bundle [MiB] (64 minus the tree, with room)")
+    ap.add_argument("--lzma", action="store_true", help="recompress each wheel's members with LZMA (smaller)")
     a = ap.parse_args(argv)
     if a.max_mib <= 0:
         print("error: --max-mib must be > 0", file=sys.stderr)
         return 2
-    for f in rebundle(Path(a.src), a.dst, int(a.max_mib * 2**20)):
+    for f in rebundle(Path(a.src), a.dst, int(a.max_mib * 2**20), lzma=a.lzma):
         size = sum(p.stat().st_size for p in f.iterdir()) / 2**20
         print(f"{f}: {size:.1f} MiB, carry [\"{f}\"]")
     return 0

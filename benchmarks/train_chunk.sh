@@ -8,7 +8,7 @@
 #   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (8 files, each
 #      < 16 MiB); benchmarks/training_progress.py turns the chunks into a table and a plot.
 # Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
-# bundles, so re-cut them first: `python benchmarks/rebundle.py` (.device/c1..c7 of <= 36 MiB). Call K copies its
+# bundles, so re-cut them first: `python benchmarks/rebundle.py --lzma --max-mib 38` (.device/c1..c4). Call K copies its
 # bundle (`mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/`, carry [".device/cK"]); the last call also reassembles,
 # installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),

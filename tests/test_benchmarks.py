@@ -108,6 +108,34 @@ def test_rebundle_cuts_every_wheel_into_small_bundles_that_reassemble_exactly(tm
         assert got == want
 
 
+def test_rebundle_lzma_keeps_every_wheel_member_and_shrinks_it(tmp_path: Path) -> None:
+    """rebundle --lzma: the recompressed wheel has the same members in the same order with the same bytes, dates and
+    permissions, each LZMA-compressed, and is smaller than the deflated original for compressible contents."""
+    import io
+    import zipfile
+
+    rb = script("rebundle", REPO / "benchmarks")
+    rng = np.random.default_rng(1)
+    members = {"pkg/__init__.py": b"x = 1\n" * 400, "pkg/lib.so": bytes(rng.integers(0, 4, 60000, dtype=np.uint8)),
+               "pkg-1.0.dist-info/RECORD": b"pkg/__init__.py,sha256=...,2400\n"}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for i, (name, data) in enumerate(members.items()):
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1 + i, 0, 0, 0))
+            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, data)
+    wheel = buf.getvalue()
+    out = rb.recompress_lzma(wheel)
+    assert len(out) < len(wheel)
+    with zipfile.ZipFile(io.BytesIO(wheel)) as a, zipfile.ZipFile(io.BytesIO(out)) as b:
+        ia, ib = a.infolist(), b.infolist()
+        assert [i.filename for i in ib] == list(members)
+        for x, y in zip(ia, ib):
+            assert y.compress_type == zipfile.ZIP_LZMA and b.read(y) == a.read(x)
+            assert (y.date_time, y.external_attr) == (x.date_time, x.external_attr)
+
+
 def test_error_breakdown_bins_hand_made_samples(tmp_path: Path, capsys) -> None:
     """benchmarks/error_breakdown.py on four hand-made samples: error means leave the self-collided one out,
     threshold shares count all, bins split at the training-range edges; a file without the arrays is one error."""
