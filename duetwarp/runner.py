@@ -44,6 +44,7 @@ def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
         raise CheckpointError(f"checkpoint {path} is lean (no env state): continue it with --init-from, "
                               "or --resume the full latest.pt beside it")
     _check_same_policy(ck, cfg, path)
+    _check_fk_input(ck, cfg, path, resume=True)
     if cfg.num_envs is not None and ck["num_envs"] != cfg.num_envs:
         raise CheckpointError(f"checkpoint {path} was trained with {ck['num_envs']} envs; "
                               f"pass --num-envs {ck['num_envs']} (or leave it out) to resume it exactly")
@@ -526,12 +527,16 @@ def _check_same_policy(ck: dict[str, Any], cfg: TrainConfig, path: str | os.Path
                                   f"but this run uses '{getattr(cfg, key)}'")
 
 
-def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
-    """CheckpointError if the checkpoint's arm actor reads the FK orientation input and this run's does not (the
-    other way round, the run widens the checkpoint's actor)."""
-    if model_config_from_checkpoint(ck).arm_fk_orientation and not cfg.model.arm_fk_orientation:
+def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike, *, resume: bool = False) -> None:
+    """CheckpointError if the checkpoint's arm actor reads the FK orientation input and this run's does not, or (for
+    an exact --resume) the other way round; --init-from widens an actor without it instead."""
+    ck_fk, run_fk = model_config_from_checkpoint(ck).arm_fk_orientation, cfg.model.arm_fk_orientation
+    if ck_fk and not run_fk:
         raise CheckpointError(f"checkpoint {path} feeds its arm actor the FK orientation: continue it with "
                               "--arm-fk-orientation")
+    if resume and run_fk and not ck_fk:
+        raise CheckpointError(f"checkpoint {path} was trained without --arm-fk-orientation: resume it without the "
+                              "flag, or add the input with --init-from")
 
 
 def _jsonable(x: Any) -> Any:

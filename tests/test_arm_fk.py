@@ -124,3 +124,11 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
     with pytest.raises(CheckpointError, match="--arm-fk-orientation"):
         Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            init_from=str(out.parent / "lean.pt"), **base), quiet=True)
+    # an exact --resume needs the same actor: both mismatches are one-line errors before the env is built
+    with pytest.raises(CheckpointError, match="feeds its arm actor the FK orientation"):
+        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8, resume=str(out),
+                           **base), quiet=True)
+    with pytest.raises(CheckpointError, match="trained without --arm-fk-orientation"):
+        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+                           resume=str(lean_path.parent / "latest.pt"), model=ModelConfig(arm_fk_orientation=True),
+                           **base), quiet=True)
