@@ -67,13 +67,13 @@ def default_ee_rotation(robot: str) -> np.ndarray:
     """The EE rotation (3, 3) in the yaw-only frame at the arm's default joint angles on a level trunk."""
     import torch
 
+    from duetwarp.evaluation import rot6d_to_matrix
     from duetwarp.obs_layout import ARM_OBS_LAYOUT
     from duetwarp.ppo.arm_fk import ArmOrientationFK
 
     width = sum(b.size for b in ARM_OBS_LAYOUT)
-    r6 = ArmOrientationFK(robot)(torch.zeros(1, width))[0].double().numpy()  # zero offsets = the default pose
-    c1, c2 = r6[:3], r6[3:]
-    return np.stack([c1, c2, np.cross(c1, c2)], axis=1)
+    r6 = ArmOrientationFK(robot)(torch.zeros(1, width))[0].double()  # zero offsets = the default pose
+    return rot6d_to_matrix(r6).numpy()
 
 
 def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None

@@ -112,8 +112,8 @@ def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "acto
     until training moves them. Adam's first moment of the new columns is 0 and its second moment the mean of its
     row's existing columns (per hidden unit), so their first updates are as large as the trained columns' rather
     than sign-like steps of ~3 learning rates. Everything else is returned unchanged."""
-    names = [n for n, _ in target.named_parameters()]
-    want = dict(target.named_parameters())[first_layer].shape
+    params = dict(target.named_parameters())
+    want = params[first_layer].shape
     old = state["model"][first_layer]
     if old.shape[0] != want[0] or old.shape[1] + FEATURE_DIM != want[1]:
         raise ValueError(f"{first_layer} is {tuple(old.shape)}; widening by {FEATURE_DIM} input columns does not "
@@ -122,7 +122,7 @@ def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "acto
     model[first_layer] = torch.cat([old, old.new_zeros(old.shape[0], FEATURE_DIM)], dim=1)
     opt = dict(state["optimizer"])
     opt_state = dict(opt["state"])
-    k = names.index(first_layer)
+    k = list(params).index(first_layer)  # the optimizer numbers parameters in this order
     if k in opt_state:
         moments = dict(opt_state[k])
         m, v = moments["exp_avg"], moments["exp_avg_sq"]
