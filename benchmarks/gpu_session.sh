@@ -75,7 +75,9 @@ if [[ "$what" == *" baselines "* ]]; then
   parts=" ${BASELINE_PARTS:-roboduet fb_ik afb_id extreme transfer} "
   q() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   " | tail -${1:-4}; }
   [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --samples 200000 --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | q
+  # BASELINE_THR: a RoboDuet eval.json to take the IK thresholds from instead (e.g. the chunk's committed 20k one)
   thr=$([ -f "$OUT/eval_roboduet/eval.json" ] && echo --ik-thresholds "$OUT/eval_roboduet/eval.json")
+  [ -n "${BASELINE_THR:-}" ] && thr="--ik-thresholds $BASELINE_THR"
   for b in fb_ik afb_id; do
     [[ "$parts" == *" $b "* ]] && timeout 400 python3 evaluate.py --samples 200000 --baseline $b --checkpoint "$ck" $thr \
       --output "$OUT/eval_$b" 2>&1 | q 12
