@@ -11,6 +11,8 @@
 # bundles, so re-cut them first: `python benchmarks/rebundle.py --lzma --max-mib 38` (.device/c1..c4). Call K copies its
 # bundle (`mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/`, carry [".device/cK"]); the last call also reassembles,
 # installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
+# A kernel cache prebuilt on the CPU (benchmarks/prebuild_kernel_cache.py -> .device/kcache.tar.xz, carried with the
+# last bundle call) saves the cold compile; the log's last line counts the modules loaded cached / compiled.
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
 # INIT (checkpoints/training/lean.pt; "none" = a new run), RUN (/tmp/duet_run: the run folder on the machine),
 # INIT_LOCO (with INIT=none: a new run starting stage 2 from this checkpoint's loco policy, fresh arm),
@@ -41,8 +43,9 @@ t0=$(date +%s)
 timeout $(( ${CHUNK_MINUTES%.*} * 60 + 280 )) python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4096}" \
   --stage1-iterations "${STAGE1:-600}" --stage2-iterations "${STAGE2:-40000}" --run-dir "$RUN" \
   --max-minutes "${CHUNK_MINUTES:-6}" --save-interval 200 --log-interval 50 --no-tensorboard \
-  ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | quiet | tee -a "$OUT/train.log" | tail -6
-echo "train wall $(( $(date +%s) - t0 )) s" | tee -a "$OUT/train.log"
+  ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | tee /tmp/train_raw.log | quiet | tee -a "$OUT/train.log" | tail -6
+echo "train wall $(( $(date +%s) - t0 )) s; warp modules: $(grep -c '^Module.*(cached)' /tmp/train_raw.log) cached," \
+  "$(grep -c '^Module.*(compiled)' /tmp/train_raw.log) compiled" | tee -a "$OUT/train.log"
 cp "$RUN/checkpoints/lean.pt" "$OUT/lean.pt"
 cp "$RUN/metrics.jsonl" "$OUT/metrics.jsonl"
 python3 - <<'PY'

@@ -228,3 +228,53 @@ def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -
     np.savez(tmp_path / "s.npz", **z)
     assert eb.main([str(tmp_path / "s.npz"), "--robot", "none", "--out", str(tmp_path / "b.md")]) == 0
     assert "default EE orientation" not in (tmp_path / "b.md").read_text()
+
+
+_KCACHE_CHILD = r'''
+import sys, importlib.util
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+spec = importlib.util.spec_from_file_location("prebuild", sys.argv[2]); pb = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(pb)
+stats = pb.install_hook(90)
+import warp as wp
+import kc_probe_module as m
+a = wp.zeros(4, dtype=float, device="cpu")
+wp.launch(m.twice, dim=4, inputs=[a], device="cpu")
+mod = m.twice.module
+cubin = Path(wp.config.kernel_cache_dir) / mod.get_module_identifier() / mod._get_compile_output_name(None, 90, use_ptx=False)
+print(stats["compiled"], stats["failed"], cubin)
+'''
+
+
+def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: Path) -> None:
+    """A module loaded on the CPU under the hook gets an sm_90 cubin (an ELF with its kernel) at the cache path that
+    Warp's CUDA load of the same module uses; pack() keeps only cubins and metas, under warp's version folder."""
+    spec = importlib.util.spec_from_file_location("prebuild", REPO / "benchmarks" / "prebuild_kernel_cache.py")
+    pb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pb)
+    (tmp_path / "kc_probe_module.py").write_text(
+        "import warp as wp\n\n@wp.kernel\ndef twice(a: wp.array(dtype=float)):\n    i = wp.tid()\n"
+        "    a[i] = 2.0 * a[i] + 1.0\n")
+    cache = tmp_path / "cache"
+    r = subprocess.run([sys.executable, "-c", _KCACHE_CHILD, str(tmp_path), str(pb.__file__)], capture_output=True,
+                       text=True, env={**__import__("os").environ, "WARP_CACHE_PATH": str(cache)}, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    compiled, failed, path = r.stdout.split()[-3:]
+    cubin = Path(path)
+    assert (compiled, failed) == ("1", "0")
+    assert cubin.is_file() and cubin.name.endswith(".sm90.cubin") and cubin.is_relative_to(cache)
+    blob = cubin.read_bytes()
+    assert blob[:4] == b"\x7fELF" and b"twice" in blob  # CUDA ELF with the kernel's symbol
+    assert (cubin.parent / (cubin.parent.name + ".meta")).is_file()
+    out = tmp_path / "k.tar.xz"
+    assert pb.pack(cache, out) == 1
+    import tarfile
+
+    names = tarfile.open(out).getnames()
+    assert names and all(n.endswith((".cubin", ".meta")) for n in names)
+    import warp
+
+    assert str(cubin.relative_to(cache)) in names and all(n.startswith(warp.config.version + "/") for n in names)
+    with pytest.raises(SystemExit, match="no .cubin"):
+        pb.pack(tmp_path / "kc_empty", tmp_path / "e.tar.xz")

@@ -1,0 +1,127 @@
+"""Build the CUDA kernel cache of a GPU call on this CPU-only machine, so a fresh GPU machine loads instead of compiles.
+
+A fresh device machine has an empty Warp kernel cache: train.py spent ~130-170 s compiling (Newton, MuJoCo-Warp and
+duetwarp modules) before its first iteration, out of a 600 s call. Warp's NVRTC runs without a GPU, so this script
+runs short CPU versions of the GPU workloads (one stage-2 training iteration from the committed lean checkpoint with
+the FK arm input, a small evaluation, both baselines) with a hook on ``Module.load``: every module Warp loads for the
+CPU is also compiled for ``sm_<arch>`` (cubin; H100 and H200 are sm_90) into the same cache, under the name the CUDA
+load looks for (module hash at the module's default block_dim). The cubins and their .meta files are packed into
+one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to carry; benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run
+builds differently (another block_dim, a CUDA-only kernel) is simply compiled there as before; train_chunk.sh logs
+how many modules were cached / compiled.
+
+Warp picks cubin over PTX when the driver's CUDA version is older than its NVRTC (device driver 580 = CUDA 13.0,
+warp 1.19's NVRTC 13.4: cubin). The cache holds only cubins, so on a newer driver it would be ignored (PTX names).
+
+    python benchmarks/prebuild_kernel_cache.py --out .device/kcache.tar.xz      # ~8 min on 2 cores
+
+Then carry ".device/kcache.tar.xz" with the last bundle call. Same warp / newton / mujoco-warp versions on both
+machines (the cache folder is named by warp's version; module hashes cover the kernel sources).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import runpy
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+"""Repository root."""
+
+WORKLOADS: tuple[tuple[str, ...], ...] = (
+    ("train.py", "--robot", "go1_arx5", "--num-envs", "8", "--device", "cpu", "--init-from",
+     "checkpoints/training/lean.pt", "--arm-fk-orientation", "--max-iterations", "6563", "--no-tensorboard",
+     "--run-dir", "{tmp}/train"),
+    ("evaluate.py", "--device", "cpu", "--samples", "8", "--num-envs", "8", "--checkpoint",
+     "checkpoints/training/lean.pt", "--output", "{tmp}/eval"),
+    ("evaluate.py", "--device", "cpu", "--samples", "8", "--num-envs", "8", "--baseline", "fb_ik", "--output",
+     "{tmp}/fb_ik"),
+    ("evaluate.py", "--device", "cpu", "--samples", "8", "--num-envs", "8", "--baseline", "afb_id", "--output",
+     "{tmp}/afb_id"),
+)
+"""CPU stand-ins of the GPU calls (train_chunk.sh, its evaluation, gpu_session.sh baselines); {tmp}: a scratch dir."""
+
+
+def install_hook(arch: int) -> dict[str, float]:
+    """Make every CPU ``Module.load`` also compile the module for sm_<arch> (cubin) into the kernel cache; returns
+    live counters (compiled, seconds, failed) that an atexit line prints."""
+    from warp._src import context as ctx
+
+    original = ctx.Module.load
+    stats = {"compiled": 0, "seconds": 0.0, "failed": 0}
+
+    def load(self, device, block_dim=None, *args, **kwargs):  # noqa: ANN001, ANN202 - Warp's own signature
+        result = original(self, device, block_dim, *args, **kwargs)
+        if ctx.runtime.get_device(device).is_cpu:
+            t0 = time.perf_counter()
+            try:
+                stats["compiled"] += bool(self._compile(None, None, output_arch=arch, use_ptx=False))
+            except Exception as exc:  # a module NVRTC refuses is compiled on the GPU as before
+                stats["failed"] += 1
+                print(f"prebuild: sm_{arch} compile of {self.name} failed: {exc!r:.200}", file=sys.stderr)
+            stats["seconds"] += time.perf_counter() - t0
+        return result
+
+    ctx.Module.load = load
+    return stats
+
+
+def pack(cache_root: Path, out: Path) -> int:
+    """Write the .cubin and .meta files under cache_root (WARP_CACHE_PATH) to out (.tar.xz, paths relative to
+    cache_root, i.e. starting with warp's version); returns the number of cubins."""
+    files = sorted(p for p in cache_root.rglob("*") if p.suffix in (".cubin", ".meta"))
+    cubins = sum(p.suffix == ".cubin" for p in files)
+    if cubins == 0:
+        raise SystemExit(f"error: no .cubin under {cache_root}: nothing was compiled for the GPU")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    with tarfile.open(tmp, "w:xz") as tar:
+        for p in files:
+            tar.add(p, arcname=str(p.relative_to(cache_root)))
+    tmp.replace(out)
+    return cubins
+
+
+def main(argv: list[str] | None = None) -> None:
+    """CLI: run the workloads under the hook in a fresh kernel cache, then pack its cubins."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=REPO / ".device" / "kcache.tar.xz", help="the .tar.xz to write")
+    ap.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100 / H200)")
+    ap.add_argument("--cache", type=Path, default=None, help="kernel cache root (default: a new temporary one)")
+    ap.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:  # one workload, in this process, under the hook
+        stats = install_hook(args.arch)
+        import atexit
+
+        atexit.register(lambda: print(f"prebuild: {stats['compiled']} modules compiled for sm_{args.arch} in "
+                                      f"{stats['seconds']:.0f} s, {stats['failed']} failed", file=sys.stderr))
+        sys.argv = args.child
+        runpy.run_path(str(REPO / args.child[0]), run_name="__main__")
+        return
+    if not (REPO / "checkpoints/training/lean.pt").is_file():
+        raise SystemExit("error: checkpoints/training/lean.pt is missing (the training workload starts from it)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = args.cache or Path(tmp) / "cache"
+        env = {**os.environ, "WARP_CACHE_PATH": str(cache)}
+        for work in WORKLOADS:
+            cmd = [sys.executable, __file__, "--arch", str(args.arch), "--child", *(w.format(tmp=tmp) for w in work)]
+            t0 = time.perf_counter()
+            r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
+            tail = [ln for ln in r.stderr.splitlines() if ln.startswith("prebuild:")]
+            print(f"{work[0]} {' '.join(work[1:4])}: rc {r.returncode}, {time.perf_counter() - t0:.0f} s; "
+                  + "; ".join(tail))
+            if r.returncode != 0:
+                raise SystemExit(f"error: workload {' '.join(work)} failed:\n{r.stderr[-2000:]}")
+        n = pack(cache, args.out)
+    print(f"{args.out}: {n} cubins, {args.out.stat().st_size / 2**20:.1f} MiB; carry it with the last bundle call")
+
+
+if __name__ == "__main__":
+    main()
