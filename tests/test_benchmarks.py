@@ -250,6 +250,12 @@ print(stats["compiled"], stats["failed"], cubin)
 def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: Path) -> None:
     """A module loaded on the CPU under the hook gets an sm_90 cubin (an ELF with its kernel) at the cache path that
     Warp's CUDA load of the same module uses; pack() keeps only cubins and metas, under warp's version folder."""
+    import warp
+    from warp._src import context
+
+    warp.init()
+    if 90 not in (context.runtime.nvrtc_supported_archs or ()):
+        pytest.skip("this warp build has no NVRTC for sm_90")
     spec = importlib.util.spec_from_file_location("prebuild", REPO / "benchmarks" / "prebuild_kernel_cache.py")
     pb = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(pb)
@@ -273,8 +279,6 @@ def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: P
 
     names = tarfile.open(out).getnames()
     assert names and all(n.endswith((".cubin", ".meta")) for n in names)
-    import warp
-
     assert str(cubin.relative_to(cache)) in names and all(n.startswith(warp.config.version + "/") for n in names)
     with pytest.raises(SystemExit, match="no .cubin"):
         pb.pack(tmp_path / "kc_empty", tmp_path / "e.tar.xz")
