@@ -40,12 +40,13 @@ else
 fi
 echo "chunk: ${how[*]:-new run} for ${CHUNK_MINUTES:-6} min" | tee "$OUT/train.log"
 t0=$(date +%s)
+raw=/tmp/train_raw_$(basename "$RUN").log  # unfiltered log (Warp's module lines); one per run, ab_chunk.sh runs two
 timeout $(( ${CHUNK_MINUTES%.*} * 60 + 280 )) python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4096}" \
   --stage1-iterations "${STAGE1:-600}" --stage2-iterations "${STAGE2:-40000}" --run-dir "$RUN" \
-  --max-minutes "${CHUNK_MINUTES:-6}" --save-interval 200 --log-interval 50 --no-tensorboard \
-  ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | tee /tmp/train_raw.log | quiet | tee -a "$OUT/train.log" | tail -6
-echo "train wall $(( $(date +%s) - t0 )) s; warp modules: $(grep -c '^Module.*(cached)' /tmp/train_raw.log) cached," \
-  "$(grep -c '^Module.*(compiled)' /tmp/train_raw.log) compiled" | tee -a "$OUT/train.log"
+  --max-minutes "${CHUNK_MINUTES:-6}" --save-interval 200 --log-interval 50 --no-tensorboard --verbose \
+  ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | tee "$raw" | quiet | tee -a "$OUT/train.log" | tail -6
+echo "train wall $(( $(date +%s) - t0 )) s; warp modules: $(grep -c '^Module.*(cached)' "$raw") cached," \
+  "$(grep -c '^Module.*(compiled)' "$raw") compiled" | tee -a "$OUT/train.log"
 cp "$RUN/checkpoints/lean.pt" "$OUT/lean.pt"
 cp "$RUN/metrics.jsonl" "$OUT/metrics.jsonl"
 python3 - <<'PY'
