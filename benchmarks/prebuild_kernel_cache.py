@@ -6,9 +6,9 @@ runs short CPU versions of the GPU workloads (one stage-2 training iteration fro
 the FK arm input, a small evaluation, both baselines) with a hook on ``Module.load``: every module Warp loads for the
 CPU is also compiled for ``sm_<arch>`` (cubin; H100 and H200 are sm_90) into the same cache, under the name the CUDA
 load looks for (module hash at the module's default block_dim). The cubins and their .meta files are packed into
-one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to carry; benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run
-builds differently (another block_dim, a CUDA-only kernel) is simply compiled there as before; train_chunk.sh logs
-how many modules were cached / compiled.
+one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to carry; benchmarks/gpu_env.sh unpacks it into
+``$WARP_CACHE_PATH``. A module the GPU run builds differently (another block_dim, a CUDA-only kernel) is simply
+compiled there as before; train_chunk.sh logs how many modules were cached / compiled.
 
 Warp picks cubin over PTX when the driver's CUDA version is older than its NVRTC (device driver 580 = CUDA 13.0,
 warp 1.19's NVRTC 13.4: cubin). The cache holds only cubins, so on a newer driver it would be ignored (PTX names).
@@ -93,7 +93,6 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=REPO / ".device" / "kcache.tar.xz", help="the .tar.xz to write")
     ap.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100 / H200)")
-    ap.add_argument("--cache", type=Path, default=None, help="kernel cache root (default: a new temporary one)")
     ap.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:  # one workload, in this process, under the hook
@@ -108,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     if not (REPO / "checkpoints/training/lean.pt").is_file():
         raise SystemExit("error: checkpoints/training/lean.pt is missing (the training workload starts from it)")
     with tempfile.TemporaryDirectory() as tmp:
-        cache = args.cache or Path(tmp) / "cache"
+        cache = Path(tmp) / "cache"
         env = {**os.environ, "WARP_CACHE_PATH": str(cache)}
         for work in WORKLOADS:
             cmd = [sys.executable, __file__, "--arch", str(args.arch), "--child", *(w.format(tmp=tmp) for w in work)]
