@@ -1,7 +1,7 @@
 """Build the CUDA kernel cache of a GPU call on this CPU-only machine, so a fresh GPU machine loads instead of compiles.
 
-A fresh device machine has an empty Warp kernel cache: train.py spent ~130-170 s compiling (Newton, MuJoCo-Warp and
-duetwarp modules) before its first iteration, out of a 600 s call. Warp's NVRTC runs without a GPU, so this script
+A fresh device machine has an empty Warp kernel cache: a cold train.py call spent ~170 s of a 600 s call outside
+training, a warm one ~41 s, much of the difference compiling Newton, MuJoCo-Warp and duetwarp modules. Warp's NVRTC runs without a GPU, so this script
 runs short CPU versions of the GPU workloads (one stage-2 training iteration from the committed lean checkpoint with
 the FK arm input, a small evaluation, both baselines) with a hook on ``Module.load``: every module Warp loads for the
 CPU is also compiled for ``sm_<arch>`` (cubin; H100 and H200 are sm_90) into the same cache, under the name the CUDA
