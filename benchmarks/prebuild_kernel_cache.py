@@ -5,10 +5,11 @@ training (a warm evaluate.py process starts in ~41 s), much of it compiling Newt
 modules. Warp's NVRTC runs without a GPU, so this script runs short CPU versions of the GPU workloads (one stage-2
 training iteration from the committed lean checkpoint with the FK arm input, a small evaluation, both baselines)
 with a hook on ``Module.load``: every module Warp loads for the CPU is also compiled for ``sm_<arch>`` (cubin; H100
-and H200 are sm_90) into the same cache, under the name the CUDA load looks for (module hash at the module's default block_dim). The cubins and their .meta files are packed into
-one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to carry; benchmarks/gpu_env.sh unpacks it into
-``$WARP_CACHE_PATH``. A module the GPU run builds differently (another block_dim, a CUDA-only kernel) is simply
-compiled there as before; train_chunk.sh logs how many modules were cached / compiled.
+and H200 are sm_90) into the same cache, under the name the CUDA load looks for (module hash at the module's default
+block_dim). The cubins and their .meta files are packed into one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to
+carry; benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (another
+block_dim, a CUDA-only kernel) is simply compiled there as before; train_chunk.sh logs how many modules were cached
+/ compiled.
 
 Warp picks cubin over PTX when the driver's CUDA version is older than its NVRTC (device driver 580 = CUDA 13.0,
 warp 1.19's NVRTC 13.4: cubin). The cache holds only cubins, so on a newer driver it would be ignored (PTX names).
