@@ -2,10 +2,12 @@
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab).
 # A call carries at most 64 MiB, working tree included (~21 MiB with the committed checkpoints), so re-cut the
-# bundles first: `python benchmarks/rebundle.py --lzma --max-mib 38` writes .device/c1..c4 (LZMA members). Calls 1..N-1:
-# `mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/` with carry [".device/cK"], back to back (a machine goes back
+# bundles first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5` writes .device/s1..s3
+# (LZMA members, less usd-core and the unimported examples/tests/studio; `--lzma --max-mib 38` keeps everything in
+# four, .device/c1..c4). Calls 1..N-1:
+# `mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/` with carry [".device/sK"], back to back (a machine goes back
 # after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
-#   cp .device/cN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
+#   cp .device/sN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
 #   cat "$w".part.* > "$w"; done && python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site
 #   /tmp/dw/*.whl; cd - && bash benchmarks/gpu_session.sh ...   (or bash benchmarks/train_chunk.sh)
 # Carry ".device/kcache.tar.xz" too in call N when it exists (benchmarks/prebuild_kernel_cache.py: the sm_90 kernel

@@ -11,6 +11,10 @@ Prints the carry list of each call.
 
 ``--lzma`` first rewrites every wheel's zip members with LZMA instead of deflate (same files, same RECORD hashes;
 pip's zipfile reads LZMA members): warp's wheel shrinks from 142 to 101 MiB, so the bundles need fewer calls.
+
+``--device-slim`` also leaves out what no device call imports (DEVICE_SLIM_WHEELS, DEVICE_SLIM_MEMBERS: usd-core, which
+only `duetwarp/record.py` needs and Newton imports under try/except; MuJoCo's experimental studio; the examples and
+tests of warp and newton), dropping their lines from each wheel's RECORD too: 158 -> ~123 MB, 3 calls instead of 4.
 """
 
 from __future__ import annotations
@@ -27,6 +31,12 @@ PART = re.compile(r"^(?P<wheel>.+\.whl)\.part\.(?P<n>\d+)$")
 """Name of one part of a wheel in a bundle folder."""
 
 
+DEVICE_SLIM_WHEELS = ("usd_core-",)
+"""Name prefixes of the wheels --device-slim leaves out (usd-core: USD export in duetwarp/record.py only)."""
+DEVICE_SLIM_MEMBERS = ("mujoco/experimental/", "warp/examples/", "warp/tests/", "newton/examples/", "newton/tests/")
+"""Member path prefixes --device-slim leaves out of the kept wheels (nothing train.py / evaluate.py imports)."""
+
+
 def wheels(src: Path) -> dict[str, bytes]:
     """Every wheel of the bundle folders src/b*, reassembled from its parts in part order."""
     parts: dict[str, list[tuple[int, Path]]] = {}
@@ -39,28 +49,37 @@ def wheels(src: Path) -> dict[str, bytes]:
     return {w: b"".join(p.read_bytes() for _, p in sorted(ps)) for w, ps in sorted(parts.items())}
 
 
-def recompress_lzma(wheel: bytes) -> bytes:
-    """The same wheel (members, order, names, dates, permissions, contents) with every member LZMA-compressed."""
+def recompress_lzma(wheel: bytes, *, drop: tuple[str, ...] = ()) -> bytes:
+    """The same wheel (members, order, names, dates, permissions, contents) with every member LZMA-compressed, less
+    the members whose path starts with one of drop (and their lines in the RECORD)."""
     out = io.BytesIO()
     with zipfile.ZipFile(io.BytesIO(wheel)) as zi, zipfile.ZipFile(out, "w", compression=zipfile.ZIP_LZMA) as zo:
         for info in zi.infolist():
+            if info.filename.startswith(drop):
+                continue
+            data = zi.read(info)
+            if drop and info.filename.endswith(".dist-info/RECORD"):
+                lines = data.decode().splitlines(keepends=True)
+                data = "".join(ln for ln in lines if not ln.startswith(drop)).encode()
             member = zipfile.ZipInfo(info.filename, date_time=info.date_time)
             member.external_attr = info.external_attr
             member.compress_type = zipfile.ZIP_LZMA
-            zo.writestr(member, zi.read(info))
+            zo.writestr(member, data)
     return out.getvalue()
 
 
-def rebundle(src: Path, dst_prefix: str, max_bytes: int, *, lzma: bool = False) -> list[Path]:
-    """Cut the wheels of src/b* (LZMA-recompressed first if lzma) into folders dst_prefix1, dst_prefix2, ... of at
-    most max_bytes each."""
+def rebundle(src: Path, dst_prefix: str, max_bytes: int, *, lzma: bool = False, slim: bool = False) -> list[Path]:
+    """Cut the wheels of src/b* (LZMA-recompressed first if lzma; less DEVICE_SLIM_* if slim, which implies lzma)
+    into folders dst_prefix1, dst_prefix2, ... of at most max_bytes each."""
     folders: list[Path] = []
     room = 0
     for old in Path(dst_prefix).parent.glob(Path(dst_prefix).name + "[0-9]*"):
         shutil.rmtree(old)
     for wheel, data in wheels(src).items():
-        if lzma:
-            data = recompress_lzma(data)
+        if slim and wheel.startswith(DEVICE_SLIM_WHEELS):
+            continue
+        if lzma or slim:
+            data = recompress_lzma(data, drop=DEVICE_SLIM_MEMBERS if slim else ())
         off, n = 0, 0
         while off < len(data):
             if room == 0:
@@ -82,11 +101,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dst", default=".device/c", help="prefix of the new bundle folders")
     ap.add_argument("--max-mib", type=float, default=36.0, help="largest bundle [MiB] (64 minus the tree, with room)")
     ap.add_argument("--lzma", action="store_true", help="recompress each wheel's members with LZMA (smaller)")
+    ap.add_argument("--device-slim", action="store_true",
+                    help="--lzma, less the wheels and members no device call imports (DEVICE_SLIM_*)")
     a = ap.parse_args(argv)
     if a.max_mib <= 0:
         print("error: --max-mib must be > 0", file=sys.stderr)
         return 2
-    for f in rebundle(Path(a.src), a.dst, int(a.max_mib * 2**20), lzma=a.lzma):
+    for f in rebundle(Path(a.src), a.dst, int(a.max_mib * 2**20), lzma=a.lzma, slim=a.device_slim):
         size = sum(p.stat().st_size for p in f.iterdir()) / 2**20
         print(f"{f}: {size:.1f} MiB, carry [\"{f}\"]")
     return 0

@@ -8,8 +8,9 @@
 #   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (8 files, each
 #      < 16 MiB); benchmarks/training_progress.py turns the chunks into a table and a plot.
 # Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
-# bundles, so re-cut them first: `python benchmarks/rebundle.py --lzma --max-mib 38` (.device/c1..c4). Call K copies its
-# bundle (`mkdir -p /tmp/dw && cp .device/cK/* /tmp/dw/`, carry [".device/cK"]); the last call also reassembles,
+# bundles, so re-cut them first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5`
+# (.device/s1..s3). Call K copies its
+# bundle (`mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/`, carry [".device/sK"]); the last call also reassembles,
 # installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
 # A kernel cache prebuilt on the CPU (benchmarks/prebuild_kernel_cache.py -> .device/kcache.tar.xz, carried with the
 # last bundle call) saves the cold compile; the log's last line counts the modules loaded cached / compiled.

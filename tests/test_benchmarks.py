@@ -136,6 +136,36 @@ def test_rebundle_lzma_keeps_every_wheel_member_and_shrinks_it(tmp_path: Path) -
             assert (y.date_time, y.external_attr) == (x.date_time, x.external_attr)
 
 
+def test_rebundle_device_slim_leaves_out_unimported_wheels_and_members_and_their_record_lines(tmp_path: Path) -> None:
+    """rebundle --device-slim: the usd-core wheel is left out, a kept wheel loses exactly the members under
+    DEVICE_SLIM_MEMBERS and their RECORD lines, and every other member and RECORD line comes back byte for byte."""
+    import io
+    import zipfile
+
+    rb = script("rebundle", REPO / "benchmarks")
+    keep = {"mujoco/__init__.py": b"from mujoco import _specs\n", "mujoco/libmujoco.so": bytes(range(256)) * 40}
+    gone = {"mujoco/experimental/studio/web.wasm": b"w" * 5000, "mujoco/experimental/__init__.py": b"\n"}
+    record = "".join(f"{n},sha256=x,{len(d)}\n" for n, d in {**keep, **gone}.items()) + "mujoco-3.dist-info/RECORD,,\n"
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name, data in {**keep, **gone, "mujoco-3.dist-info/RECORD": record.encode()}.items():
+            z.writestr(name, data)
+    (tmp_path / "b1").mkdir()
+    (tmp_path / "b1" / "mujoco-3-cp312-none-any.whl.part.00").write_bytes(buf.getvalue())
+    (tmp_path / "b1" / "usd_core-26.8-cp312-none-any.whl.part.00").write_bytes(b"usd" * 100)
+    folders = rb.rebundle(tmp_path, str(tmp_path / "s"), 10**6, slim=True)
+    names = [p.name for f in folders for p in f.iterdir()]
+    assert names == ["mujoco-3-cp312-none-any.whl.part.00"]
+    with zipfile.ZipFile(folders[0] / names[0]) as z:
+        assert z.namelist() == [*keep, "mujoco-3.dist-info/RECORD"]
+        assert all(z.read(n) == d for n, d in keep.items())
+        lines = z.read("mujoco-3.dist-info/RECORD").decode().splitlines()
+    assert lines == [f"{n},sha256=x,{len(d)}" for n, d in keep.items()] + ["mujoco-3.dist-info/RECORD,,"]
+    plain = rb.rebundle(tmp_path, str(tmp_path / "p"), 10**6)  # without --device-slim nothing is left out
+    assert sorted(p.name for f in plain for p in f.iterdir()) == [
+        "mujoco-3-cp312-none-any.whl.part.00", "usd_core-26.8-cp312-none-any.whl.part.00"]
+
+
 def test_error_breakdown_bins_hand_made_samples(tmp_path: Path, capsys) -> None:
     """benchmarks/error_breakdown.py on four hand-made samples: error means leave the self-collided one out,
     threshold shares count all, bins split at the training-range edges; a file without the arrays is one error."""
