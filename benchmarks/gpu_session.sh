@@ -9,7 +9,8 @@
 # after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
 #   cp .device/sN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
 #   cat "$w".part.* > "$w"; done && python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site
-#   /tmp/dw/*.whl; cd - && bash benchmarks/gpu_session.sh ...   (or bash benchmarks/train_chunk.sh)
+#   /tmp/dw/*.whl; cd - && bash benchmarks/gpu_session.sh ...   (or bash benchmarks/train_chunk.sh; start that call
+#   with `export CALL_T0=$(date +%s);` so the chunk stops training in time to land its checkpoint and evaluation)
 # Carry ".device/kcache.tar.xz" too in call N when it exists (benchmarks/prebuild_kernel_cache.py: the sm_90 kernel
 # cache built on the CPU; gpu_env.sh unpacks it, so a fresh machine loads the modules instead of compiling them).
 # Results land in $OUT. The suite writes its JSON after every part, so a call cut short by the time limit still

@@ -17,6 +17,10 @@
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
 # INIT (checkpoints/training/lean.pt; "none" = a new run), RUN (/tmp/duet_run: the run folder on the machine),
 # INIT_LOCO (with INIT=none: a new run starting stage 2 from this checkpoint's loco policy, fresh arm),
+# CALL_T0 (epoch seconds when the device call began, before the install: `export CALL_T0=$(date +%s)` first; default
+# this script's start) and CALL_S (the call's limit, 600): training is stopped (SIGTERM: exact checkpoint and lean.pt)
+# early enough to leave EVAL_RESERVE_S (150) for the copies and the evaluation, so a slow start cannot lose the
+# chunk to the call's own kill, and the evaluation gets what is left (at most 240 s).
 # EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
 # The FK arm input on the committed run, without losing its training: INIT=checkpoints/training/lean.pt
@@ -39,12 +43,21 @@ elif [ -n "${INIT_LOCO:-}" ]; then
 else
   how=()
 fi
-echo "chunk: ${how[*]:-new run} for ${CHUNK_MINUTES:-6} min" | tee "$OUT/train.log"
 t0=$(date +%s)
+call_end=$(( ${CALL_T0:-$t0} + ${CALL_S:-600} ))
+chunk_min=${CHUNK_MINUTES:-6}
+train_timeout=$(( ${chunk_min%.*} * 60 + 280 ))
+left=$(( call_end - t0 - ${EVAL_RESERVE_S:-150} ))
+[ "$left" -lt "$train_timeout" ] && train_timeout=$left
+if [ "$train_timeout" -lt 60 ]; then
+  echo "error: only ${train_timeout} s of the call are left for training (CALL_T0/CALL_S/EVAL_RESERVE_S)" >&2
+  exit 2
+fi
+echo "chunk: ${how[*]:-new run} for $chunk_min min (train timeout ${train_timeout} s)" | tee "$OUT/train.log"
 raw=/tmp/train_raw_$(basename "$RUN").log  # unfiltered log (Warp's module lines); one per run, ab_chunk.sh runs two
-timeout $(( ${CHUNK_MINUTES%.*} * 60 + 280 )) python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4096}" \
+timeout "$train_timeout" python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4096}" \
   --stage1-iterations "${STAGE1:-600}" --stage2-iterations "${STAGE2:-40000}" --run-dir "$RUN" \
-  --max-minutes "${CHUNK_MINUTES:-6}" --save-interval 200 --log-interval 50 --no-tensorboard --verbose \
+  --max-minutes "$chunk_min" --save-interval 200 --log-interval 50 --no-tensorboard --verbose \
   ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | tee "$raw" | quiet | tee -a "$OUT/train.log" | tail -6
 echo "train wall $(( $(date +%s) - t0 )) s; warp modules: $(grep -c '^Module.*(cached)' "$raw") cached," \
   "$(grep -c '^Module.*(compiled)' "$raw") compiled" | tee -a "$OUT/train.log"
@@ -57,6 +70,9 @@ dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
 p = {k: ck[k] for k in ("iteration", "stage", "env_steps", "train_seconds", "num_envs")}
 json.dump({**p, "device": dev}, open(os.environ["OUT"] + "/progress.json", "w"), indent=1); print("progress", p)
 PY
-timeout 240 python3 evaluate.py --samples "${EVAL_SAMPLES:-20000}" --checkpoint "$OUT/lean.pt" \
+eval_timeout=$(( call_end - $(date +%s) - 10 ))
+[ "$eval_timeout" -gt 240 ] && eval_timeout=240
+echo "evaluation timeout ${eval_timeout} s" >> "$OUT/train.log"
+[ "$eval_timeout" -ge 20 ] && timeout "$eval_timeout" python3 evaluate.py --samples "${EVAL_SAMPLES:-20000}" --checkpoint "$OUT/lean.pt" \
   --output "$OUT/eval" 2>&1 | quiet | tail -30 > "$OUT/eval.log"
 tail -22 "$OUT/eval.log"
