@@ -9,9 +9,8 @@
 #      < 16 MiB); benchmarks/training_progress.py turns the chunks into a table and a plot.
 # Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
 # bundles, so re-cut them first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5`
-# (.device/s1..s3). Call K copies its
-# bundle (`mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/`, carry [".device/sK"]); the last call also reassembles,
-# installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
+# (.device/s1..s3). Call K copies its bundle (`mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/`, carry [".device/sK"]);
+# the last call also reassembles, installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
 # A kernel cache prebuilt on the CPU (benchmarks/prebuild_kernel_cache.py -> .device/kcache.tar.xz, carried with the
 # last bundle call) saves the cold compile; the log's last line counts the modules loaded cached / compiled.
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
@@ -73,6 +72,10 @@ PY
 eval_timeout=$(( call_end - $(date +%s) - 10 ))
 [ "$eval_timeout" -gt 240 ] && eval_timeout=240
 echo "evaluation timeout ${eval_timeout} s" >> "$OUT/train.log"
-[ "$eval_timeout" -ge 20 ] && timeout "$eval_timeout" python3 evaluate.py --samples "${EVAL_SAMPLES:-20000}" --checkpoint "$OUT/lean.pt" \
+if [ "$eval_timeout" -lt 20 ]; then
+  echo "evaluation skipped: ${eval_timeout} s of the call left" | tee "$OUT/eval.log"
+  exit 0
+fi
+timeout "$eval_timeout" python3 evaluate.py --samples "${EVAL_SAMPLES:-20000}" --checkpoint "$OUT/lean.pt" \
   --output "$OUT/eval" 2>&1 | quiet | tail -30 > "$OUT/eval.log"
 tail -22 "$OUT/eval.log"
