@@ -19,7 +19,9 @@
 # CALL_T0 (epoch seconds when the device call began, before the install: `export CALL_T0=$(date +%s)` first; default
 # this script's start) and CALL_S (the call's limit, 600): training is stopped (SIGTERM: exact checkpoint and lean.pt)
 # early enough to leave EVAL_RESERVE_S (150) for the copies and the evaluation, so a slow start cannot lose the
-# chunk to the call's own kill, and the evaluation gets what is left (at most 240 s).
+# chunk to the call's own kill, and the evaluation gets what is left (at most 240 s). When the session has less
+# device time left than a full call, the device tool cuts the call at that budget: set CALL_S to the budget left
+# at the call (less ~40 s for the transfers) so the chunk still lands.
 # EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
 # The FK arm input on the committed run, without losing its training: INIT=checkpoints/training/lean.pt
