@@ -444,6 +444,42 @@ def test_two_rank_gloo_update_keeps_parameters_identical() -> None:
     assert torch.equal(r0["norm_mean"], r1["norm_mean"])  # normalizer merged over ranks
 
 
+def _shutdown_order_worker(rank: int, world: int, port: int, out_dir: str) -> None:
+    """One rank: times its destroy_process_group (slowed on ranks > 0) inside shutdown() and saves the times."""
+    import time
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    real_destroy = dist.destroy_process_group
+    times = {}
+
+    def timed_destroy(*args, **kwargs) -> None:
+        """Record entry and exit [s, CLOCK_MONOTONIC, shared by the host's processes]; ranks > 0 are slow."""
+        times["enter"] = time.monotonic()
+        if rank > 0:
+            time.sleep(0.5)
+        real_destroy(*args, **kwargs)
+        times["exit"] = time.monotonic()
+
+    dist.destroy_process_group = timed_destroy
+    try:
+        shutdown()
+    finally:
+        dist.destroy_process_group = real_destroy
+    assert not dist.is_initialized()
+    torch.save(times, os.path.join(out_dir, f"rank{rank}.pt"))
+
+
+def test_shutdown_destroys_rank_zero_last() -> None:
+    """shutdown(): rank 0 (the store's host) starts tearing down only after every other rank has finished."""
+    world = 3
+    with tempfile.TemporaryDirectory() as d:
+        mp.spawn(_shutdown_order_worker, args=(world, free_port(), d), nprocs=world, join=True)
+        t = [torch.load(os.path.join(d, f"rank{r}.pt")) for r in range(world)]
+    for r in range(1, world):
+        assert t[r]["exit"] - t[r]["enter"] >= 0.5          # the slowed teardown ran
+        assert t[0]["enter"] >= t[r]["exit"]                 # rank 0 waited for it
+
+
 # --------------------------------------------------------------------------- graph-path logic (runs eagerly on CPU)
 def _copy_storage(src: PPO, dst: PPO) -> None:
     """Make dst's (full) rollout storage an exact copy of src's."""

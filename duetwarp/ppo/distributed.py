@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import socket
+import time
 from dataclasses import dataclass
 from typing import Iterable
 
@@ -79,16 +80,39 @@ def barrier() -> None:
         dist.barrier()
 
 
-def shutdown() -> None:
-    """Destroy the process group after all ranks reach this point (no-op without one).
+_SHUTDOWN_COUNTER = "duetwarp/ranks_shut_down"
+"""Store key the ranks other than 0 increment once their process group is destroyed (see shutdown)."""
 
-    Without the barrier a rank that tears down its gloo connections while a peer is still finishing its last
-    collective can abort the peer's process (std::terminate in the transport thread).
+
+def shutdown(*, timeout_s: float = 60.0) -> None:
+    """Leave the process group in a fixed order: all ranks pass a barrier, the others tear down, rank 0 last.
+
+    No-op without a process group. Without the barrier a rank that tears down its gloo connections while a
+    peer is still finishing its last collective can abort the peer's process (std::terminate in the transport
+    thread). Rank 0 also hosts the rendezvous store under a tcp:// or env:// init without torchrun's agent,
+    so it waits (up to timeout_s [s]) until every other rank has destroyed its group and said so through the
+    store before it destroys its own and takes the store down with it: no rank is mid-teardown when rank 0's
+    sockets close.
     """
-    if dist.is_available() and dist.is_initialized():
-        if dist.get_world_size() > 1:
-            dist.barrier()
+    if not (dist.is_available() and dist.is_initialized()):
+        return
+    world = dist.get_world_size()
+    if world == 1:
         dist.destroy_process_group()
+        return
+    dist.barrier()
+    store = dist.distributed_c10d._get_default_store()  # outlives the group: the Python object keeps it
+    if dist.get_rank() != 0:
+        dist.destroy_process_group()
+        try:
+            store.add(_SHUTDOWN_COUNTER, 1)
+        except Exception:  # noqa: BLE001  rank 0 already gone (it timed out): nothing is left to coordinate
+            pass
+        return
+    deadline = time.monotonic() + timeout_s
+    while store.add(_SHUTDOWN_COUNTER, 0) < world - 1 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    dist.destroy_process_group()
 
 
 def all_reduce_mean_(t: torch.Tensor) -> torch.Tensor:
