@@ -37,7 +37,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 WORKLOADS: tuple[tuple[str, ...], ...] = (
     ("train.py", "--robot", "go1_arx5", "--num-envs", "8", "--device", "cpu", "--init-from",
-     "checkpoints/training/lean.pt", "--arm-fk-orientation", "--max-iterations", "6563", "--no-tensorboard",
+     "checkpoints/training/lean.pt", "--arm-fk-orientation", "--max-iterations", "{next_iteration}", "--no-tensorboard",
      "--run-dir", "{tmp}/train"),
     ("evaluate.py", "--device", "cpu", "--samples", "8", "--num-envs", "8", "--checkpoint",
      "checkpoints/training/lean.pt", "--output", "{tmp}/eval"),
@@ -46,7 +46,19 @@ WORKLOADS: tuple[tuple[str, ...], ...] = (
     ("evaluate.py", "--device", "cpu", "--samples", "8", "--num-envs", "8", "--baseline", "afb_id", "--output",
      "{tmp}/afb_id"),
 )
-"""CPU stand-ins of the GPU calls (train_chunk.sh, its evaluation, gpu_session.sh baselines); {tmp}: a scratch dir."""
+"""CPU stand-ins of the GPU calls (train_chunk.sh, its evaluation, gpu_session.sh baselines); {tmp}: a scratch dir,
+{next_iteration}: one past the lean checkpoint's iteration (one training iteration, whatever chunk it is at)."""
+
+LEAN = REPO / "checkpoints" / "training" / "lean.pt"
+"""The committed training checkpoint the training workload continues."""
+
+
+def workload_commands(tmp: str, lean: Path = LEAN) -> list[list[str]]:
+    """WORKLOADS with {tmp} and {next_iteration} filled in from the lean checkpoint."""
+    import torch
+
+    iteration = int(torch.load(lean, map_location="cpu", weights_only=False)["iteration"])
+    return [[w.format(tmp=tmp, next_iteration=iteration + 1) for w in work] for work in WORKLOADS]
 
 
 def install_hook(arch: int) -> dict[str, float]:
@@ -105,13 +117,13 @@ def main(argv: list[str] | None = None) -> None:
         sys.argv = args.child
         runpy.run_path(str(REPO / args.child[0]), run_name="__main__")
         return
-    if not (REPO / "checkpoints/training/lean.pt").is_file():
+    if not LEAN.is_file():
         raise SystemExit("error: checkpoints/training/lean.pt is missing (the training workload starts from it)")
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(tmp) / "cache"
         env = {**os.environ, "WARP_CACHE_PATH": str(cache)}
-        for work in WORKLOADS:
-            cmd = [sys.executable, __file__, "--arch", str(args.arch), "--child", *(w.format(tmp=tmp) for w in work)]
+        for work in workload_commands(tmp):
+            cmd = [sys.executable, __file__, "--arch", str(args.arch), "--child", *work]
             t0 = time.perf_counter()
             r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
             tail = [ln for ln in r.stderr.splitlines() if ln.startswith("prebuild:")]

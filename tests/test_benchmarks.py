@@ -312,3 +312,19 @@ def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: P
     assert str(cubin.relative_to(cache)) in names and all(n.startswith(warp.config.version + "/") for n in names)
     with pytest.raises(SystemExit, match="no .cubin"):
         pb.pack(tmp_path / "kc_empty", tmp_path / "e.tar.xz")
+
+
+def test_prebuild_training_workload_runs_one_iteration_past_the_committed_lean_checkpoint(tmp_path: Path) -> None:
+    """The kernel-cache training workload must train (a --max-iterations at or below the checkpoint's iteration
+    trains nothing and leaves the training modules out of the cache): it stops one past the lean iteration."""
+    import torch
+
+    spec = importlib.util.spec_from_file_location("prebuild", REPO / "benchmarks" / "prebuild_kernel_cache.py")
+    pb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pb)
+    lean = REPO / "checkpoints" / "training" / "lean.pt"
+    expected = int(torch.load(lean, map_location="cpu", weights_only=False)["iteration"]) + 1
+    train = next(c for c in pb.workload_commands(str(tmp_path)) if c[0] == "train.py")
+    assert train[train.index("--max-iterations") + 1] == str(expected)
+    assert train[train.index("--init-from") + 1] == "checkpoints/training/lean.pt"
+    assert all("{" not in w for c in pb.workload_commands(str(tmp_path)) for w in c)

@@ -20,7 +20,7 @@ from duetwarp.runner import CheckpointError, Runner
 
 LEAN = REPO / "checkpoints" / "training" / "lean.pt"
 RESULTS = REPO / "benchmarks" / "results" / "training_go1_arx5_2026-12-16"
-LAST_EVAL = RESULTS / "chunk05" / "eval" / "eval.json"
+LAST_EVAL = sorted(RESULTS.glob("chunk[0-9][0-9]/eval/eval.json"))[-1]  # the newest chunk: the lean checkpoint's
 SHIPPED = REPO / "checkpoints" / "go1_arx5_roboduet.pt"
 
 
