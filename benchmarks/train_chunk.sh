@@ -62,6 +62,9 @@ timeout "$train_timeout" python3 train.py --robot go1_arx5 --num-envs "${ENVS:-4
   ${TRAIN_FLAGS:-} "${how[@]}" 2>&1 | tee "$raw" | quiet | tee -a "$OUT/train.log" | tail -6
 echo "train wall $(( $(date +%s) - t0 )) s; warp modules: $(grep -c '^Module.*(cached)' "$raw") cached," \
   "$(grep -c '^Module.*(compiled)' "$raw") compiled" | tee -a "$OUT/train.log"
+# which modules missed the kernel cache (name, hash, load ms), and their load seconds together
+grep '^Module.*(compiled)' "$raw" | awk '{n = n " " $2 ":" $3 ":" $(NF-2); s += $(NF-2)}
+  END {if (NR) printf "compiled modules (%.0f s):%s\n", s / 1000, n}' | tee -a "$OUT/train.log"
 cp "$RUN/checkpoints/lean.pt" "$OUT/lean.pt"
 cp "$RUN/metrics.jsonl" "$OUT/metrics.jsonl"
 python3 - <<'PY'
