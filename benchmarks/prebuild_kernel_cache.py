@@ -34,6 +34,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 """Repository root."""
+sys.path.insert(0, str(REPO))  # source checkout without install
 
 WORKLOADS: tuple[tuple[str, ...], ...] = (
     ("train.py", "--robot", "go1_arx5", "--num-envs", "8", "--device", "cpu", "--init-from",
@@ -54,10 +55,10 @@ LEAN = REPO / "checkpoints" / "training" / "lean.pt"
 
 
 def workload_commands(tmp: str, lean: Path = LEAN) -> list[list[str]]:
-    """WORKLOADS with {tmp} and {next_iteration} filled in from the lean checkpoint."""
-    import torch
+    """WORKLOADS with {tmp} and {next_iteration} filled in from the lean checkpoint (CheckpointError if unreadable)."""
+    from duetwarp.runner import load_checkpoint
 
-    iteration = int(torch.load(lean, map_location="cpu", weights_only=False)["iteration"])
+    iteration = int(load_checkpoint(lean)["iteration"])
     return [[w.format(tmp=tmp, next_iteration=iteration + 1) for w in work] for work in WORKLOADS]
 
 
@@ -119,10 +120,16 @@ def main(argv: list[str] | None = None) -> None:
         return
     if not LEAN.is_file():
         raise SystemExit("error: checkpoints/training/lean.pt is missing (the training workload starts from it)")
+    from duetwarp.policy_io import CheckpointError
+
     with tempfile.TemporaryDirectory() as tmp:
+        try:
+            works = workload_commands(tmp)
+        except CheckpointError as exc:
+            raise SystemExit(f"error: {exc}") from None
         cache = Path(tmp) / "cache"
         env = {**os.environ, "WARP_CACHE_PATH": str(cache)}
-        for work in workload_commands(tmp):
+        for work in works:
             cmd = [sys.executable, __file__, "--arch", str(args.arch), "--child", *work]
             t0 = time.perf_counter()
             r = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True)
