@@ -6,9 +6,9 @@ modules. Warp's NVRTC runs without a GPU, so this script runs short CPU versions
 training iteration from the committed lean checkpoint with the FK arm input, a small evaluation, both baselines)
 with a hook on ``Module.load``: every module Warp loads for the CPU is also compiled for ``sm_<arch>`` (cubin; H100
 and H200 are sm_90) into the same cache, under the name the CUDA load looks for (module hash at the module's default
-block_dim). The cubins and their .meta files are packed into one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to
-carry; benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (another
-block_dim, a CUDA-only kernel) is simply compiled there as before; train_chunk.sh logs how many modules were cached
+block_dim and at the block_dim the launch asks for, e.g. MuJoCo-Warp's tiled solver kernels). The cubins and their .meta files are packed into one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to
+carry; benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (a CUDA-only
+kernel or code path) is simply compiled there as before; train_chunk.sh logs how many modules were cached
 / compiled.
 
 Warp picks cubin over PTX when the driver's CUDA version is older than its NVRTC (device driver 580 = CUDA 13.0,
@@ -62,27 +62,58 @@ def workload_commands(tmp: str, lean: Path = LEAN) -> list[list[str]]:
     return [[w.format(tmp=tmp, next_iteration=iteration + 1) for w in work] for work in WORKLOADS]
 
 
+CUDA_DEFAULT_BLOCK_DIM = 256
+"""Block size a CUDA launch without ``block_dim`` resolves to (warp's ``_resolve_launch_block_dim``)."""
+
+
 def install_hook(arch: int) -> dict[str, float]:
-    """Make every CPU ``Module.load`` also compile the module for sm_<arch> (cubin) into the kernel cache; returns
-    live counters (compiled, seconds, failed) that an atexit line prints."""
+    """Make every CPU ``Module.load`` also compile the module for sm_<arch> (cubin) into the kernel cache, at the
+    module's default block_dim and at the block_dim the same launch asks for on CUDA; returns live counters
+    (compiled, seconds, failed) that an atexit line prints.
+
+    A CPU launch resolves its block_dim to 1 before it loads the module, and a module's hash (so its cache name)
+    depends on the block_dim, so launches like MuJoCo-Warp's ``block_dim=m.block_dim.<kernel>`` would miss a cache
+    built at the default only. The hook notes the requested block_dim as warp resolves it and compiles that variant.
+    """
     from warp._src import context as ctx
 
     original = ctx.Module.load
+    original_resolve = ctx._resolve_launch_block_dim
     stats = {"compiled": 0, "seconds": 0.0, "failed": 0}
+    requested: list[int | None] = [None]  # block_dim of the CPU launch being resolved, for the load that follows
+    tried: set[tuple[str, int, bytes]] = set()  # (module, block_dim, hash) variants already compiled or refused
+
+    def resolve(device, block_dim):  # noqa: ANN001, ANN202 - warp's own signature
+        if device.is_cpu:
+            requested[0] = int(block_dim) if block_dim is not None and int(block_dim) > 0 else None
+        return original_resolve(device, block_dim)
 
     def load(self, device, block_dim=None, *args, **kwargs):  # noqa: ANN001, ANN202 - Warp's own signature
         result = original(self, device, block_dim, *args, **kwargs)
         if ctx.runtime.get_device(device).is_cpu:
+            launch_dim, requested[0] = requested[0], None
+            # block_dim 1 is the CPU's own (a CUDA launch without one resolves to 256), and a launch that asks
+            # for 1 on the CPU asks for something else on CUDA: neither is a variant a GPU run loads
+            dims = [d for d in dict.fromkeys((self.options["block_dim"], launch_dim or CUDA_DEFAULT_BLOCK_DIM))
+                    if d > 1]
             t0 = time.perf_counter()
-            try:
-                stats["compiled"] += bool(self._compile(None, None, output_arch=arch, use_ptx=False))
-            except Exception as exc:  # a module NVRTC refuses is compiled on the GPU as before
-                stats["failed"] += 1
-                print(f"prebuild: sm_{arch} compile of {self.name} failed: {exc!r:.200}", file=sys.stderr)
+            for dim in dims:
+                try:
+                    key = (self.name, dim, self.get_module_hash(dim))  # also resolves the variant's options
+                    if key in tried:
+                        continue
+                    tried.add(key)
+                    stats["compiled"] += bool(self._compile(None, None, output_arch=arch, use_ptx=False,
+                                                            options=self.resolved_options[dim]))
+                except Exception as exc:  # a module NVRTC refuses is compiled on the GPU as before
+                    stats["failed"] += 1
+                    print(f"prebuild: sm_{arch} compile of {self.name} (block_dim {dim}) failed: {exc!r:.200}",
+                          file=sys.stderr)
             stats["seconds"] += time.perf_counter() - t0
         return result
 
     ctx.Module.load = load
+    ctx._resolve_launch_block_dim = resolve
     return stats
 
 

@@ -269,11 +269,17 @@ spec.loader.exec_module(pb)
 stats = pb.install_hook(90)
 import warp as wp
 import kc_probe_module as m
+import kc_probe_module3 as m3
 a = wp.zeros(4, dtype=float, device="cpu")
 wp.launch(m.twice, dim=4, inputs=[a], device="cpu")
 mod = m.twice.module
 cubin = Path(wp.config.kernel_cache_dir) / mod.get_module_identifier() / mod._get_compile_output_name(None, 90, use_ptx=False)
-print(stats["compiled"], stats["failed"], cubin)
+# a launch that asks for another block size: on the CPU it runs at block_dim 1, on CUDA it loads the 64 variant
+wp.launch(m3.thrice, dim=4, inputs=[a], device="cpu", block_dim=64)
+mod3 = m3.thrice.module
+cubin64 = (Path(wp.config.kernel_cache_dir) / mod3.get_module_identifier(block_dim=64)
+           / mod3._get_compile_output_name(None, 90, use_ptx=False, block_dim=64))
+print(stats["compiled"], stats["failed"], cubin, cubin64)
 '''
 
 
@@ -292,19 +298,24 @@ def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: P
     (tmp_path / "kc_probe_module.py").write_text(
         "import warp as wp\n\n@wp.kernel\ndef twice(a: wp.array(dtype=float)):\n    i = wp.tid()\n"
         "    a[i] = 2.0 * a[i] + 1.0\n")
+    (tmp_path / "kc_probe_module3.py").write_text(
+        "import warp as wp\n\n@wp.kernel\ndef thrice(a: wp.array(dtype=float)):\n    i = wp.tid()\n"
+        "    a[i] = 3.0 * a[i]\n")
     cache = tmp_path / "cache"
     r = subprocess.run([sys.executable, "-c", _KCACHE_CHILD, str(tmp_path), str(pb.__file__)], capture_output=True,
                        text=True, env={**__import__("os").environ, "WARP_CACHE_PATH": str(cache)}, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    compiled, failed, path = r.stdout.split()[-3:]
-    cubin = Path(path)
-    assert (compiled, failed) == ("1", "0")
+    compiled, failed, path, path64 = r.stdout.split()[-4:]
+    cubin, cubin64 = Path(path), Path(path64)
+    assert (compiled, failed) == ("3", "0")  # twice at 256; thrice at its default 256 and at the launch's 64
+    assert cubin64.is_file() and cubin64.parent != cubin.parent and b"thrice" in cubin64.read_bytes()
+    assert len(list(cache.rglob("*.cubin"))) == 3
     assert cubin.is_file() and cubin.name.endswith(".sm90.cubin") and cubin.is_relative_to(cache)
     blob = cubin.read_bytes()
     assert blob[:4] == b"\x7fELF" and b"twice" in blob  # CUDA ELF with the kernel's symbol
     assert (cubin.parent / (cubin.parent.name + ".meta")).is_file()
     out = tmp_path / "k.tar.xz"
-    assert pb.pack(cache, out) == 1
+    assert pb.pack(cache, out) == 3
     import tarfile
 
     names = tarfile.open(out).getnames()
