@@ -6,15 +6,16 @@ modules. Warp's NVRTC runs without a GPU, so this script runs short CPU versions
 training iteration from the committed lean checkpoint with the FK arm input, a small evaluation, both baselines)
 with a hook on ``Module.load``: every module Warp loads for the CPU is also compiled for ``sm_<arch>`` (cubin; H100
 and H200 are sm_90) into the same cache, under the name the CUDA load looks for (module hash at the module's default
-block_dim and at the block_dim the launch asks for, e.g. MuJoCo-Warp's tiled solver kernels). The cubins and their .meta files are packed into one .tar.xz (2.3 MiB, 64 modules on 2026-12-16) to
-carry; benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (a CUDA-only
-kernel or code path) is simply compiled there as before; train_chunk.sh logs how many modules were cached
-/ compiled.
+block_dim and at the block_dim the launch asks for, e.g. the env kernels' 64 or MuJoCo-Warp's tiled solver kernels).
+The cubins and their .meta files are packed into one .tar.xz (2.3 MiB, 67 modules on 2026-12-20) to carry;
+benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (a CUDA-only
+kernel or code path) is simply compiled there as before; train_chunk.sh logs how many modules were cached /
+compiled, and which.
 
 Warp picks cubin over PTX when the driver's CUDA version is older than its NVRTC (device driver 580 = CUDA 13.0,
 warp 1.19's NVRTC 13.4: cubin). The cache holds only cubins, so on a newer driver it would be ignored (PTX names).
 
-    python benchmarks/prebuild_kernel_cache.py --out .device/kcache.tar.xz      # ~8 min on 2 cores
+    python benchmarks/prebuild_kernel_cache.py --out .device/kcache.tar.xz      # ~11 min on 2 cores
 
 Then carry ".device/kcache.tar.xz" with the last bundle call. Same warp / newton / mujoco-warp versions on both
 machines (the cache folder is named by warp's version; module hashes cover the kernel sources).
