@@ -292,9 +292,7 @@ def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: P
     warp.init()
     if 90 not in (context.runtime.nvrtc_supported_archs or ()):
         pytest.skip("this warp build has no NVRTC for sm_90")
-    spec = importlib.util.spec_from_file_location("prebuild", REPO / "benchmarks" / "prebuild_kernel_cache.py")
-    pb = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pb)
+    pb = script("prebuild_kernel_cache", REPO / "benchmarks")
     (tmp_path / "kc_probe_module.py").write_text(
         "import warp as wp\n\n@wp.kernel\ndef twice(a: wp.array(dtype=float)):\n    i = wp.tid()\n"
         "    a[i] = 2.0 * a[i] + 1.0\n")
@@ -330,9 +328,7 @@ def test_prebuild_training_workload_runs_one_iteration_past_the_committed_lean_c
     trains nothing and leaves the training modules out of the cache): it stops one past the lean iteration."""
     import torch
 
-    spec = importlib.util.spec_from_file_location("prebuild", REPO / "benchmarks" / "prebuild_kernel_cache.py")
-    pb = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pb)
+    pb = script("prebuild_kernel_cache", REPO / "benchmarks")
     lean = REPO / "checkpoints" / "training" / "lean.pt"
     expected = int(torch.load(lean, map_location="cpu", weights_only=False)["iteration"]) + 1
     train = next(c for c in pb.workload_commands(str(tmp_path)) if c[0] == "train.py")
