@@ -17,7 +17,14 @@ warp 1.19's NVRTC 13.4: cubin). The cache holds only cubins, so on a newer drive
 
     python benchmarks/prebuild_kernel_cache.py --out .device/kcache.tar.xz      # ~11 min on 2 cores
 
-Then carry ".device/kcache.tar.xz" with the last bundle call. Same warp / newton / mujoco-warp versions on both
+Then carry ".device/kcache.tar.xz" with the last bundle call. The modules the CPU cannot build under their CUDA
+hash (MuJoCo-Warp picks other kernel variants on a CPU device: tile sizes, threads per group; 10 modules, 28 s of
+compile in chunk 7 on an H200) are compiled on the first GPU call; train_chunk.sh then packs the GPU machine's
+whole cache with ``--pack`` into $OUT/kcache.tar.xz, which replaces .device/kcache.tar.xz for the next machine:
+
+    python benchmarks/prebuild_kernel_cache.py --pack "$WARP_CACHE_PATH" --out "$OUT/kcache.tar.xz"
+
+Same warp / newton / mujoco-warp versions on both
 machines (the cache folder is named by warp's version; module hashes cover the kernel sources).
 """
 
@@ -139,8 +146,17 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=REPO / ".device" / "kcache.tar.xz", help="the .tar.xz to write")
     ap.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100 / H200)")
+    ap.add_argument("--pack", type=Path, metavar="CACHE_DIR",
+                    help="only pack the cubins of an existing kernel cache (a GPU machine's $WARP_CACHE_PATH after a "
+                         "run: the prebuilt modules plus those it compiled) into --out; no workloads, no warp import")
     ap.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.pack is not None:
+        if not args.pack.is_dir():
+            raise SystemExit(f"error: --pack {args.pack}: no such folder")
+        n = pack(args.pack, args.out)
+        print(f"{args.out}: {n} cubins from {args.pack}, {args.out.stat().st_size / 2**20:.1f} MiB")
+        return
     if args.child:  # one workload, in this process, under the hook
         stats = install_hook(args.arch)
         import atexit

@@ -5,8 +5,9 @@
 #      else --init-from the carried lean checkpoint $INIT (fresh env, not bit-exact), else starts a new run;
 #   2. trains for $CHUNK_MINUTES of wall time (stops at an iteration boundary and saves);
 #   3. evaluates the lean checkpoint with the paper's protocol on $EVAL_SAMPLES samples per mode;
-#   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (8 files, each
-#      < 16 MiB); benchmarks/training_progress.py turns the chunks into a table and a plot.
+#   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (7 files, each
+#      < 16 MiB), and kcache.tar.xz when this machine compiled modules (the 8th); benchmarks/training_progress.py
+#      turns the chunks into a table and a plot, benchmarks/land_chunk.sh lands them all.
 # Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
 # bundles, so re-cut them first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5`
 # (.device/s1..s3). Call K copies its bundle (`mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/`, carry [".device/sK"]);
@@ -65,6 +66,12 @@ echo "train wall $(( $(date +%s) - t0 )) s; warp modules: $(grep -c '^Module.*(c
 # which modules missed the kernel cache (name, hash, load ms), and their load seconds together
 grep '^Module.*(compiled)' "$raw" | awk '{n = n " " $2 ":" $3 ":" $(NF-2); s += $(NF-2)}
   END {if (NR) printf "compiled modules (%.0f s):%s\n", s / 1000, n}' | tee -a "$OUT/train.log"
+# modules compiled here (those the CPU prebuild cannot make): pack this machine's whole kernel cache as the 8th file,
+# to replace .device/kcache.tar.xz, so the next fresh machine loads them too
+if grep -q '^Module.*(compiled)' "$raw"; then
+  python3 benchmarks/prebuild_kernel_cache.py --pack "$WARP_CACHE_PATH" --out "$OUT/kcache.tar.xz" 2>&1 |
+    tee -a "$OUT/train.log"
+fi
 cp "$RUN/checkpoints/lean.pt" "$OUT/lean.pt"
 cp "$RUN/metrics.jsonl" "$OUT/metrics.jsonl"
 python3 - <<'PY'

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -335,3 +336,76 @@ def test_prebuild_training_workload_runs_one_iteration_past_the_committed_lean_c
     assert train[train.index("--max-iterations") + 1] == str(expected)
     assert train[train.index("--init-from") + 1] == "checkpoints/training/lean.pt"
     assert all("{" not in w for c in pb.workload_commands(str(tmp_path)) for w in c)
+
+
+def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
+    """benchmarks/land_chunk.sh on a fake train_chunk.sh output: the lean checkpoint, logs, eval files and kernel
+    cache go to their places (writable), only metrics rows past the last landed iteration are appended, the progress
+    table gains the chunk; landing the same chunk name again, or a folder without lean.pt, is one error line, rc 2."""
+    import gzip
+    import shutil
+
+    repo = tmp_path / "repo"
+    res = repo / "benchmarks" / "results" / "training_go1_arx5_2026-12-16"
+    res.mkdir(parents=True)
+    shutil.copy(REPO / "benchmarks" / "training_progress.py", repo / "benchmarks")
+    with gzip.open(res / "metrics.jsonl.gz", "wt") as f:
+        f.writelines(json.dumps({"iteration": i, "loss": i}) + "\n" for i in (1, 2, 3))
+    src = tmp_path / "files_at"
+    (src / "eval").mkdir(parents=True)
+    (src / "lean.pt").write_bytes(b"lean-bytes")
+    (src / "kcache.tar.xz").write_bytes(b"cache-bytes")
+    (src / "train.log").write_text("log\n")
+    (src / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": 10 * i}) + "\n" for i in (2, 3, 4, 5)))
+    (src / "progress.json").write_text(json.dumps({"iteration": 5, "stage": 2, "env_steps": 5e5, "train_seconds": 60.0,
+                                                   "device": "cpu"}))
+    modes = {m: {k: [0.5, 0.0] for k in ("D", "zeta", "survival", "workspace")} for m in ("still", "move")}
+    (src / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+    for p in src.rglob("*"):
+        p.chmod(0o555 if p.is_dir() else 0o444)  # the device tool's files are read-only
+    script_path = REPO / "benchmarks" / "land_chunk.sh"
+    env = {**os.environ, "LAND_REPO": str(repo), "LAND_PYTHON": sys.executable}
+
+    def land(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", str(script_path), *args], capture_output=True, text=True, env=env, timeout=120)
+
+    r = land(str(src), "chunk01")
+    assert r.returncode == 0, r.stderr
+    assert (repo / "checkpoints" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
+    assert (repo / ".device" / "kcache.tar.xz").read_bytes() == b"cache-bytes"
+    assert (res / "chunk01" / "train.log").read_text() == "log\n"
+    assert os.access(res / "chunk01" / "eval" / "eval.json", os.W_OK)
+    rows = [json.loads(ln) for ln in gzip.open(res / "metrics.jsonl.gz", "rt")]
+    assert [(x["iteration"], x["loss"]) for x in rows] == [(1, 1), (2, 2), (3, 3), (4, 40), (5, 50)]
+    assert "| chunk01 |" in (res / "progress.md").read_text()
+    again = land(str(src), "chunk01")
+    assert again.returncode == 2 and again.stderr.count("\n") == 1 and "exists already" in again.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    bad = land(str(empty), "chunk02")
+    assert bad.returncode == 2 and "lean.pt is missing" in bad.stderr and not (res / "chunk02").exists()
+
+
+def test_prebuild_pack_only_packs_an_existing_cache_without_workloads(tmp_path: Path, capsys) -> None:
+    """--pack CACHE_DIR (a GPU machine's cache after a run) packs its cubins and metas, not its CUDA sources, under
+    their relative paths; a missing folder, or one without cubins, is an error, not an empty archive."""
+    import tarfile
+
+    pb = script("prebuild_kernel_cache", REPO / "benchmarks")
+    mod = tmp_path / "cache" / "1.19.0" / "wp_mod_abc123"
+    mod.mkdir(parents=True)
+    for name, data in (("wp_mod_abc123.sm90.cubin", b"\x7fELF-a"), ("wp_mod_abc123.meta", b"{}"),
+                       ("wp_mod_abc123.cu", b"// source")):
+        (mod / name).write_bytes(data)
+    out = tmp_path / "out" / "kcache.tar.xz"
+    pb.main(["--pack", str(tmp_path / "cache"), "--out", str(out)])
+    assert "1 cubins" in capsys.readouterr().out
+    with tarfile.open(out) as tar:
+        assert sorted(tar.getnames()) == ["1.19.0/wp_mod_abc123/wp_mod_abc123.meta",
+                                          "1.19.0/wp_mod_abc123/wp_mod_abc123.sm90.cubin"]
+        assert tar.extractfile("1.19.0/wp_mod_abc123/wp_mod_abc123.sm90.cubin").read() == b"\x7fELF-a"
+    with pytest.raises(SystemExit, match="no such folder"):
+        pb.main(["--pack", str(tmp_path / "nope"), "--out", str(out)])
+    (mod / "wp_mod_abc123.sm90.cubin").unlink()
+    with pytest.raises(SystemExit, match="no .cubin"):
+        pb.main(["--pack", str(tmp_path / "cache"), "--out", str(tmp_path / "e.tar.xz")])
