@@ -87,14 +87,17 @@ if [[ "$what" == *" baselines "* ]]; then
     [[ "$parts" == *" $b "* ]] && timeout 400 python3 evaluate.py --samples 200000 --baseline $b --checkpoint "$ck" $thr \
       --output "$OUT/eval_$b" 2>&1 | q 12
   done
+  # the scenarios' five output folders (10 files) go into one $OUT/scenarios.tar.gz: a call brings back 8 files
+  sc=/tmp/scenarios_out
   if [[ "$parts" == *" extreme "* ]]; then
-    timeout 120 python3 evaluate.py --scenario extreme_poses --checkpoint "$ck" --output "$OUT/extreme_roboduet" 2>&1 | q 20
-    timeout 120 python3 evaluate.py --scenario extreme_poses --baseline fb_ik --checkpoint "$ck" $thr --output "$OUT/extreme_fb_ik" 2>&1 | q 20
+    timeout 120 python3 evaluate.py --scenario extreme_poses --checkpoint "$ck" --output "$sc/extreme_roboduet" 2>&1 | q 20
+    timeout 120 python3 evaluate.py --scenario extreme_poses --baseline fb_ik --checkpoint "$ck" $thr --output "$sc/extreme_fb_ik" 2>&1 | q 20
   fi
   if [[ "$parts" == *" transfer "* ]]; then
-    timeout 120 python3 evaluate.py --scenario height_transfer --checkpoint "$ck" --output "$OUT/transfer_roboduet" 2>&1 | q 6
+    timeout 120 python3 evaluate.py --scenario height_transfer --checkpoint "$ck" --output "$sc/transfer_roboduet" 2>&1 | q 6
     for b in fb_ik afb_id; do
-      timeout 120 python3 evaluate.py --scenario height_transfer --baseline $b --checkpoint "$ck" $thr --output "$OUT/transfer_$b" 2>&1 | q 6
+      timeout 120 python3 evaluate.py --scenario height_transfer --baseline $b --checkpoint "$ck" $thr --output "$sc/transfer_$b" 2>&1 | q 6
     done
   fi
+  [ -d "$sc" ] && tar -czf "$OUT/scenarios.tar.gz" -C "$sc" . && echo "scenarios: $OUT/scenarios.tar.gz"
 fi

@@ -65,8 +65,10 @@ class EnvConfig:
     """Actions are clipped to +-clip_actions before scaling."""
     guidance_scale: float = 0.4
     """Guidance command = clip(scale * a_G) [rad per unit action]."""
-    guidance_pitch_clip: tuple[float, float] = (-0.4, 0.3)
-    """Clip of the guidance pitch command [rad] (the original's plan())."""
+    guidance_pitch_clip: tuple[float, float] = (-0.3, 0.4)
+    """Clip of the guidance pitch command [rad], in the measured Z-Y-X pitch sign (positive = nose down): the
+    original's plan() clips its command to (-0.4, 0.3), but its orientation_control target is quat(y, -command),
+    so its base may pitch 0.4 rad nose down and 0.3 nose up (docs/CONVENTIONS.md)."""
     guidance_roll_clip: tuple[float, float] = (-0.4, 0.4)
     """Clip of the guidance roll command [rad]."""
     ranges: CommandRanges = field(default_factory=CommandRanges)

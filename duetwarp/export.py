@@ -177,7 +177,7 @@ class DeployPolicy(nn.Module):
     does). Outputs, as ``apply_actions_kernel`` in stage 2 with zero motor offset:
     ``leg_q_target = clip(default_leg + leg_scale * clip(a_leg, +-c), q_lower, q_upper)`` (hip scale 0.125,
     thigh/calf 0.25), ``arm_q_target = clip(default_arm + 0.25 * clip(a_arm[:6], +-c), arm limits)``,
-    ``guidance = (clip(0.4 a_arm[6], -0.4, 0.3), clip(0.4 a_arm[7], -0.4, 0.4))`` (pitch, roll command for the
+    ``guidance = (clip(0.4 a_arm[6], -0.3, 0.4), clip(0.4 a_arm[7], -0.4, 0.4))`` (pitch, roll command for the
     NEXT loco observation), then the raw ``leg_actions [B, 12]`` and ``arm_actions [B, 8]``.
     """
 

@@ -107,7 +107,9 @@ def test_stage2_guidance_sets_pitch_roll_commands() -> None:
     v.arm_actions.copy_(a)
     env.step()
     cmd = env.commands.numpy()
-    np.testing.assert_allclose(cmd[:, 3], [0.2, -0.2, 0.3, -0.4], atol=1e-6)  # pitch clip (-0.4, 0.3)
+    # pitch clip (-0.3, 0.4) in the measured sign: nose down to 0.4 rad, up to 0.3 (the original's (-0.4, 0.3) on a
+    # command of the opposite sign)
+    np.testing.assert_allclose(cmd[:, 3], [0.2, -0.2, 0.4, -0.3], atol=1e-6)
     np.testing.assert_allclose(cmd[:, 4], [0.1, -0.1, 0.4, -0.4], atol=1e-6)  # roll clip (-0.4, 0.4)
     np.testing.assert_allclose(v.loco_obs[:, 29:31].numpy(), cmd[:, 3:5], atol=1e-6)
 

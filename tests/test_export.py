@@ -64,8 +64,8 @@ def _reference(alg, variant: str, lo: torch.Tensor, ao: torch.Tensor) -> list[np
                     SPEC.leg_q_upper)
     arm_t = np.clip(np.asarray(SPEC.default_arm_q) + 0.25 * np.clip(arm_a[:, :6], -10, 10), SPEC.arm_q_lower,
                     SPEC.arm_q_upper)
-    guid = np.stack([np.clip(0.4 * arm_a[:, 6], -0.4, 0.3), np.clip(0.4 * arm_a[:, 7], -0.4, 0.4)], 1)
-    assert cfg.guidance_pitch_clip == (-0.4, 0.3) and cfg.leg_action_scale == 0.25  # the constants used above
+    guid = np.stack([np.clip(0.4 * arm_a[:, 6], -0.3, 0.4), np.clip(0.4 * arm_a[:, 7], -0.4, 0.4)], 1)
+    assert cfg.guidance_pitch_clip == (-0.3, 0.4) and cfg.leg_action_scale == 0.25  # the constants used above
     return [leg_t, arm_t, guid, leg_a, arm_a]
 
 
@@ -112,7 +112,7 @@ def test_exported_files_match_pytorch_policy(exported) -> None:
     assert np.abs(leg_a).max() > 10.0
     assert np.isclose(leg_t, SPEC.leg_q_lower).any() or np.isclose(leg_t, SPEC.leg_q_upper).any()
     if variant in E.COOPERATIVE_VARIANTS:
-        assert np.isclose(guid[:, 0], 0.3).any() and np.abs(arm_a[:, 6:]).max() <= 1.0  # tanh guidance head
+        assert np.isclose(guid[:, 0], -0.3).any() and np.abs(arm_a[:, 6:]).max() <= 1.0  # tanh guidance head
     else:
         assert np.all(guid == 0.0) and np.all(arm_a[:, 6:] == 0.0)
 
@@ -133,7 +133,7 @@ def test_sidecar_contents(exported) -> None:
     assert j["effort_limit"][2] == 35.55 and j["default_q"][:3] == [-0.1, 0.8, -1.5]
     a = meta["actions"]
     assert a["leg_scale"] == [0.125, 0.25, 0.25] * 4 and a["arm_scale"] == 0.25 and a["clip_actions"] == 10.0
-    assert a["guidance_pitch_clip"] == [-0.4, 0.3] and a["guidance_roll_clip"] == [-0.4, 0.4]
+    assert a["guidance_pitch_clip"] == [-0.3, 0.4] and a["guidance_roll_clip"] == [-0.4, 0.4]
     assert meta["policy_dt_s"] == pytest.approx(0.02)
     assert sum(b["size"] for b in meta["inputs"]["loco_obs"]["layout"]) == 47
     assert sum(b["size"] for b in meta["inputs"]["arm_obs"]["layout"]) == 31
