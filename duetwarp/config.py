@@ -147,6 +147,10 @@ class TrainConfig:
     """Write TensorBoard scalars to the run dir."""
     randomize: bool = True
     """Domain randomization (friction, added mass, motor strength, motor offset)."""
+    orientation_heuristic: bool = False
+    """Stage 2: add the original's orientation_heuristic reward (weight -2.0, both policies: base pitch 0.4 rad nose
+    down for EE targets more than 0.1 m below the base, 0.3 nose up for targets more than 0.4 m above it); off
+    follows the paper's reward table (docs/CONVENTIONS.md)."""
     cuda_graphs: bool = True
     """CUDA only (ignored on the CPU and, for the update, under torchrun): replay policy sampling and the whole
     PPO update (all minibatch steps, with a capturable fused Adam) as CUDA graphs instead of eager launches;

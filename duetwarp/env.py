@@ -175,6 +175,8 @@ class DuetEnv:
         rp.k_lpy = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.l, r.p, r.y)))
         rp.k_abg = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.alpha, r.beta, r.gamma)))
         rp.frame_height = self.cfg.ee_frame_height
+        rp.heuristic_dz = wp.vec2(*cfg.orientation_heuristic_dz)
+        rp.heuristic_pitch = wp.vec2(*cfg.orientation_heuristic_pitch)
         self.reward_params = rp
 
         cp = K.CommandParams()
@@ -339,10 +341,16 @@ class DuetEnv:
             raise ValueError(f"stage must be 1 or 2, got {stage}")
         self.stage = stage
         self.stage_arr.assign(np.array([stage], np.int32))
-        self.set_reward_weights(stage_weights(stage))
+        self.set_reward_weights(stage_weights(stage, stage2_overrides=self.stage2_weight_overrides))
         # force command resampling at the next step so targets match the stage
         self.vel_timer.zero_()
         self.ee_timer.zero_()
+
+    @property
+    def stage2_weight_overrides(self) -> dict[str, float]:
+        """Stage-2 reward weights that EnvConfig sets instead of the table's (rewards.stage_weights)."""
+        w = float(self.cfg.orientation_heuristic_weight)
+        return {"orientation_heuristic": w} if w != 0.0 else {}
 
     def set_reward_weights(self, weights: np.ndarray) -> None:
         """Overwrite the (2, TERM_COUNT) raw reward weights in place (no recapture)."""
@@ -572,7 +580,7 @@ class DuetEnv:
             v = np.asarray(state[k])
             if tuple(v.shape) != tuple(arr.numpy().shape):
                 raise ValueError(f"env state '{k}' has shape {v.shape}, expected {arr.shape} "
-                                 f"(checkpoint from another robot or env count?)")
+                                 f"(checkpoint from another robot, env count or reward-term table?)")
             arr.assign(v)
         flags = newton.ModelFlags
         self.sim.solver.notify_model_changed(

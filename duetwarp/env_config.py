@@ -83,6 +83,14 @@ class EnvConfig:
     """Height of the EE target frame origin above the ground [m]."""
     ee_tracking_w: float = 3.0
     """Weight w of the position part of r_chi (the original: 3)."""
+    orientation_heuristic_weight: float = 0.0
+    """Stage-2 raw weight of the original-only orientation_heuristic term, for both policies (0: the paper's
+    reward table; the original: -2.0, ``train.py --orientation-heuristic``)."""
+    orientation_heuristic_dz: tuple[float, float] = (-0.1, 0.4)
+    """orientation_heuristic: the EE target counts as below / above the base when its height minus the base's
+    is under the first / over the second value [m] (the original's headupdown_thres 0.1, and 0.1 + 0.3)."""
+    orientation_heuristic_pitch: tuple[float, float] = (0.4, -0.3)
+    """orientation_heuristic: base pitch it asks for below / above those bounds [rad] (positive = nose down)."""
     gait_frequency: float = 3.0
     """Trot stepping frequency [Hz] (the paper's f; the timing offsets [0.5, 0, 0], stance share 0.5 and
     smoothing kappa 0.07 are the constants of duetwarp.kernels.gait)."""
@@ -162,6 +170,11 @@ class EnvConfig:
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
+        if not math.isfinite(self.orientation_heuristic_weight):
+            raise ValueError("orientation_heuristic_weight must be finite")
+        lo, hi = self.orientation_heuristic_dz
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise ValueError(f"invalid orientation_heuristic_dz=({lo}, {hi}): need finite low <= high")
         if self.kernel_block_dim < 1 or self.kernel_block_dim > 1024:
             raise ValueError("kernel_block_dim must be in [1, 1024]")
         if self.episode_length_s <= 0:

@@ -12,7 +12,8 @@ the paper's energy term). Stage 2 applies the paper's reward table: the Raibert 
 the hip constraint, velocity tracking is halved (paper: 1.0 -> 0.5 and 0.5 -> 0.25; the original code
 uses 0.7 for v_xy — we follow the paper), and the EE tracking, arm smoothness and guidance terms
 switch on. Terms the paper does not list keep the original's stage-2 values. Original-only stage-2
-terms left out (the paper does not list them): orientation_heuristic, arm_control_limits (the guidance
+terms left out (the paper does not list them): orientation_heuristic (in the table at weight 0: opt-in with
+train.py --orientation-heuristic, the original's -2.0), arm_control_limits (the guidance
 is clipped instead) and the 5-10x arm copies of action_rate / action_smoothness_1/2 (the paper's
 r_smooth = |a_{t-1} - a_t|^2 over the 8 arm actions replaces them). Both policies receive every term
 except velocity tracking, which only the loco policy gets (as the original); r_chi is in both.
@@ -20,6 +21,7 @@ except velocity tracking, which only the loco policy gets (as the original); r_c
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +82,10 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("arm_smoothness", 0.0, -0.1, doc="|a_arm_{t-1} - a_arm_t|^2 over the 8 arm actions [-]"),
     RewardTerm("arm_guidance", 0.0, -10.0,
                doc="|phi_t - a_G_t|_1: base (pitch, roll) vs the guidance commands [rad]"),
+    RewardTerm("orientation_heuristic", 0.0, 0.0,
+               doc="(pitch - 0.4)^2 if the EE target is > 0.1 m below the base, (pitch + 0.3)^2 if > 0.4 m above, else 0;"
+                   " base Z-Y-X pitch [rad^2]; the original's stage-2 shaping, off (weight 0) unless"
+                   " EnvConfig.orientation_heuristic_weight is set (train.py --orientation-heuristic: -2.0)"),
     RewardTerm("arm_dof_vel", 0.0, -1e-3, doc="sum_arm qd^2 [rad^2/s^2]"),
     RewardTerm("arm_dof_acc", 0.0, -2.5e-6, doc="sum_arm ((qd - qd_prev)/dt)^2 [rad^2/s^4]"),
     RewardTerm("arm_energy", 0.0, -4e-5, doc="sum_arm |tau * qd|^2 [W^2]"),
@@ -90,19 +96,28 @@ TERM_INDEX: dict[str, int] = {n: i for i, n in enumerate(TERM_NAMES)}
 TERM_COUNT: int = len(REWARD_TERMS)
 
 
-def stage_weights(stage: int) -> np.ndarray:
-    """Raw weight matrix (2, TERM_COUNT) for stage 1 or 2: row 0 loco policy, row 1 arm policy."""
+ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT: float = -2.0
+"""The original's stage-2 raw weight of orientation_heuristic (``Cfg.hybrid.reward_scales``)."""
+
+
+def stage_weights(stage: int, *, stage2_overrides: Mapping[str, float] | None = None) -> np.ndarray:
+    """Raw weight matrix (2, TERM_COUNT) for stage 1 or 2: row 0 loco policy, row 1 arm policy. stage2_overrides
+    replaces the stage-2 weight of the named terms (e.g. {"orientation_heuristic": -2.0}); unknown names raise."""
     if stage not in (1, 2):
         raise ValueError(f"stage must be 1 or 2, got {stage}")
+    overrides = dict(stage2_overrides or {})
+    unknown = sorted(set(overrides) - set(TERM_INDEX))
+    if unknown:
+        raise ValueError(f"unknown reward term(s) {unknown}")
     w = np.zeros((2, TERM_COUNT), dtype=np.float32)
     for i, t in enumerate(REWARD_TERMS):
-        v = t.stage1 if stage == 1 else t.stage2
+        v = t.stage1 if stage == 1 else overrides.get(t.name, t.stage2)
         w[0, i] = v if t.loco else 0.0
         w[1, i] = v if t.arm else 0.0
     return w
 
 
-def blended_weights(progress: float) -> np.ndarray:
+def blended_weights(progress: float, *, stage2_overrides: Mapping[str, float] | None = None) -> np.ndarray:
     """Weights linearly blended from stage 1 (progress 0) to stage 2 (progress 1)."""
     p = float(np.clip(progress, 0.0, 1.0))
-    return (1.0 - p) * stage_weights(1) + p * stage_weights(2)
+    return (1.0 - p) * stage_weights(1) + p * stage_weights(2, stage2_overrides=stage2_overrides)

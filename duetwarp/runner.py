@@ -27,7 +27,7 @@ from duetwarp.policy_io import (CheckpointError, build_policies, model_config_fr
                                 write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
 from duetwarp.ppo.arm_fk import widen_learner_state
-from duetwarp.rewards import TERM_NAMES, blended_weights
+from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
 
@@ -142,6 +142,8 @@ class Runner:
         torch.manual_seed(seed)
         ecfg = env_cfg or EnvConfig()
         ecfg = dataclasses.replace(ecfg, seed=seed, randomize=cfg.randomize)
+        if cfg.orientation_heuristic:
+            ecfg = dataclasses.replace(ecfg, orientation_heuristic_weight=ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT)
         self.env_cfg = ecfg
         self.iteration = 0
         self.env_steps = 0
@@ -211,7 +213,7 @@ class Runner:
         self.stage = 2
         self.env.set_stage(2)
         if self.cfg.blend_iterations > 0 and not blend_done:
-            self.env.set_reward_weights(blended_weights(0.0))
+            self.env.set_reward_weights(blended_weights(0.0, stage2_overrides=self.env.stage2_weight_overrides))
         if self.cooperative:
             self.alg.set_active(loco=True, arm=True)
         else:
@@ -225,7 +227,8 @@ class Runner:
         if self.stage == 2 and cfg.blend_iterations > 0 and cfg.two_stage:
             k = it - cfg.switch_iteration
             if 0 <= k <= cfg.blend_iterations:
-                self.env.set_reward_weights(blended_weights(k / cfg.blend_iterations))
+                self.env.set_reward_weights(blended_weights(k / cfg.blend_iterations,
+                                                            stage2_overrides=self.env.stage2_weight_overrides))
 
     # ------------------------------------------------------------------ rollout + update
     def collect(self) -> None:

@@ -210,6 +210,8 @@ class RewardParams:
     k_lpy: wp.vec3  # 1 / sampling range of l [1/m], p, y [1/rad]
     k_abg: wp.vec3  # 1 / sampling range of alpha, beta, gamma [1/rad]
     frame_height: float  # EE target frame height above the ground [m]
+    heuristic_dz: wp.vec2  # orientation_heuristic: (low, high) target-minus-base height bounds [m]
+    heuristic_pitch: wp.vec2  # orientation_heuristic: base pitch asked for below / above them [rad]
 
 
 @wp.struct
@@ -530,6 +532,9 @@ def post_physics_kernel(
                                                                             hist.last_arm_actions[e], 0,
                                                                             ARM_ACTION_DIM)
     term_values[e, wp.static(TERM["arm_guidance"])] = kr.r_arm_guidance(rpy[0], rpy[1], cmd_pitch, cmd_roll)
+    target_dz = lpy_t[0] * wp.sin(lpy_t[1]) + rp.frame_height - p_base[2]
+    term_values[e, wp.static(TERM["orientation_heuristic"])] = kr.r_orientation_heuristic(
+        rpy[1], target_dz, rp.heuristic_dz[0], rp.heuristic_dz[1], rp.heuristic_pitch[0], rp.heuristic_pitch[1])
     term_values[e, wp.static(TERM["arm_dof_vel"])] = kr.r_dof_vel(jqd, LEG_JOINT_COUNT, ARM_JOINT_COUNT)
     term_values[e, wp.static(TERM["arm_dof_acc"])] = kr.r_dof_acc(jqd, last_jqd, LEG_JOINT_COUNT, ARM_JOINT_COUNT, rp.dt)
     term_values[e, wp.static(TERM["arm_energy"])] = kr.r_energy(tau, jqd, LEG_JOINT_COUNT, ARM_JOINT_COUNT)

@@ -165,6 +165,20 @@ def r_orientation_control(proj_grav: wp.vec3, pitch_cmd: float, roll_cmd: float,
 
 
 @wp.func
+def r_orientation_heuristic(pitch: float, target_dz: float, low_dz: float, high_dz: float, low_pitch: float,
+                            high_pitch: float) -> float:
+    """Original-only stage-2 shaping (``_reward_orientation_heuristic``): (pitch - low_pitch)^2 when the EE target
+    is more than -low_dz below the base (target_dz < low_dz), (pitch - high_pitch)^2 when it is more than high_dz
+    above it, else 0. pitch: base Z-Y-X pitch (positive = nose down) [rad]; target_dz: target height minus base
+    height [m] (the original: l sin p + 0.38 - base_z)."""
+    if target_dz < low_dz:
+        return (pitch - low_pitch) * (pitch - low_pitch)
+    if target_dz > high_dz:
+        return (pitch - high_pitch) * (pitch - high_pitch)
+    return 0.0
+
+
+@wp.func
 def r_arm_guidance(roll: float, pitch: float, guide_pitch: float, guide_roll: float) -> float:
     """Paper r_guide = |phi_t - a^G_t| (L1): |pitch - a_p| + |roll - a_r|; base Z-Y-X roll/pitch and guidance commands in rad."""
     return wp.abs(pitch - guide_pitch) + wp.abs(roll - guide_roll)

@@ -291,6 +291,15 @@ def _k_arm_guidance(rp: wp.array(dtype=wp.vec2), guide_pr: wp.array(dtype=wp.vec
 
 
 @wp.kernel
+def _k_orientation_heuristic(pitch_dz: wp.array(dtype=wp.vec2), dz_bounds: wp.vec2, pitch_targets: wp.vec2,
+                             out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_orientation_heuristic; pitch_dz rows (base pitch [rad], target-minus-base height [m])."""
+    i = wp.tid()
+    out[i] = kr.r_orientation_heuristic(pitch_dz[i][0], pitch_dz[i][1], dz_bounds[0], dz_bounds[1], pitch_targets[0],
+                                        pitch_targets[1])
+
+
+@wp.kernel
 def _k_sum_sq(a: wp.array2d(dtype=float), out: wp.array(dtype=float)):
     """Batched r_torques / r_dof_vel over full rows."""
     i = wp.tid()
@@ -449,6 +458,13 @@ def arm_guidance_batch(roll_pitch: Any, guide_pitch_roll: Any, device: str = "cp
     """r_arm_guidance of (N, 2) base (roll, pitch) and (N, 2) guidance (a_pitch, a_roll) [rad]."""
     a = as_warp(roll_pitch, wp.vec2, device)
     return _run(_k_arm_guidance, a, [a, as_warp(guide_pitch_roll, wp.vec2, device)], device)
+
+
+def orientation_heuristic_batch(pitch_dz: Any, dz_bounds: tuple = (-0.1, 0.4), pitch_targets: tuple = (0.4, -0.3),
+                                device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_orientation_heuristic of (N, 2) rows (base pitch [rad], target-minus-base height [m])."""
+    a = as_warp(pitch_dz, wp.vec2, device)
+    return _run(_k_orientation_heuristic, a, [a, wp.vec2(*dz_bounds), wp.vec2(*pitch_targets)], device)
 
 
 def torques_batch(tau: Any, device: str = "cpu") -> wp.array:

@@ -261,3 +261,33 @@ def test_transfer_robots_run_in_the_env(robot: str) -> None:
     v = env.torch()
     assert v.loco_obs.shape == (4, 47) and v.arm_obs.shape == (4, 31)
     assert all(np.all(np.isfinite(o)) for o in obs) and int(env.nan_count.numpy()[0]) == 0
+
+
+def test_orientation_heuristic_term_and_weight_follow_the_env_state() -> None:
+    """Stage 2: the orientation_heuristic column is (pitch - 0.4)^2 / (pitch + 0.3)^2 / 0 of the env's own base pitch
+    and target-minus-base height (l sin p + 0.38 m - z_base), recomputed here in numpy; its weight is 0 by default
+    (the paper's table) and EnvConfig.orientation_heuristic_weight in both policies' rows when set."""
+    from duetwarp.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
+
+    col = TERM_INDEX["orientation_heuristic"]
+    off = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig(seed=0, randomize=False))
+    assert off.weights.numpy()[:, col].tolist() == [0.0, 0.0]
+    env = DuetEnv("go1_arx5", 16, device="cpu", stage=2,
+                  cfg=EnvConfig(seed=3, randomize=False, orientation_heuristic_weight=-2.0))
+    np.testing.assert_array_equal(env.weights.numpy()[:, col], [-2.0, -2.0])
+    np.testing.assert_array_equal(np.delete(env.weights.numpy(), col, 1), np.delete(stage_weights(2), col, 1))
+    v = env.torch()
+    rng = np.random.default_rng(5)
+    seen = set()
+    for _ in range(40):
+        v.arm_actions.copy_(torch.as_tensor(rng.normal(0.0, 0.5, (16, 8)), dtype=torch.float32))
+        env.step()
+        base, tgt = env.base_state.numpy(), env.ee_target.numpy()
+        pitch, z = base[:, BASE_STATE_COLUMNS.index("pitch")], base[:, BASE_STATE_COLUMNS.index("z")]
+        l, p = tgt[:, EE_TARGET_COLUMNS.index("l")], tgt[:, EE_TARGET_COLUMNS.index("p")]
+        dz = l * np.sin(p) + 0.38 - z
+        ref = np.where(dz < -0.1, (pitch - 0.4) ** 2, np.where(dz > 0.4, (pitch + 0.3) ** 2, 0.0))
+        live = env.dones.numpy() == 0  # a reset env's state and target are already the next episode's
+        np.testing.assert_allclose(env.term_values.numpy()[live, col], ref[live], atol=1e-5)
+        seen |= {int(np.sign(d)) for d in np.where(dz < -0.1, -1, np.where(dz > 0.4, 1, 0))[live]}
+    assert seen == {-1, 0, 1}  # targets below, beside and above the base were all checked

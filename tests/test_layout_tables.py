@@ -41,7 +41,8 @@ def step() -> dict:
     # non-default reward constants: the kernels must read them from the config (their one home)
     cfg = EnvConfig(seed=21, lin_vel_sigma=0.3, ang_vel_sigma=0.2, contact_force_sigma=90.0, contact_vel_sigma=8.0,
                     soft_dof_pos_limit=0.85, foot_contact_force=1.5, collision_force=0.2, foot_clearance=0.07,
-                    stance_length=0.42, stance_width=0.32, gait_frequency=2.5, ee_tracking_w=2.5)
+                    stance_length=0.42, stance_width=0.32, gait_frequency=2.5, ee_tracking_w=2.5,
+                    orientation_heuristic_dz=(0.09, 0.11), orientation_heuristic_pitch=(0.35, -0.25))
     env = DuetEnv("go1_arx5", N, device=DEV, stage=2, cfg=cfg, capture=False)
     v = env.torch()
     lin = np.linspace(0.3, 1.0, N, dtype=np.float32)
@@ -122,6 +123,9 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
                                               k_lpy, k_abg, DEV)),
         "arm_smoothness": f(kh.arm_smoothness_batch(a["arm_actions"], b["last_arm_actions"], DEV)),
         "arm_guidance": f(kh.arm_guidance_batch(bs[:, [BASE["roll"], BASE["pitch"]]], cmd[:, 3:5], DEV)),
+        "orientation_heuristic": f(kh.orientation_heuristic_batch(
+            np.stack([bs[:, BASE["pitch"]], tgt[:, 0] * np.sin(tgt[:, 1]) + cfg.ee_frame_height - bs[:, BASE["z"]]], 1),
+            cfg.orientation_heuristic_dz, cfg.orientation_heuristic_pitch, DEV)),
         "arm_dof_vel": f(kh.dof_vel_batch(a["jqd"][:, L:], DEV)),
         "arm_dof_acc": f(kh.dof_acc_batch(a["jqd"][:, L:], b["last_dof_vel"][:, L:], cfg.policy_dt, DEV)),
         "arm_energy": f(kh.energy_batch(a["tau"][:, L:], a["jqd"][:, L:], DEV)),

@@ -119,6 +119,22 @@ def test_arm_guidance() -> None:
     np.testing.assert_allclose(kh.arm_guidance_batch(rp, g, DEV).numpy(), [0.0, 0.4, 0.3], atol=1e-6)
 
 
+def test_orientation_heuristic() -> None:
+    """(pitch - 0.4)^2 below dz -0.1 m, (pitch + 0.3)^2 above 0.4 m, 0 in between (the bounds themselves are in
+    between), against a numpy reference on random rows and on hand-made ones."""
+    r = _rng(21)
+    pitch, dz = r.uniform(-0.6, 0.6, N), r.uniform(-0.6, 0.9, N)
+    ref = np.where(dz < -0.1, (pitch - 0.4) ** 2, np.where(dz > 0.4, (pitch + 0.3) ** 2, 0.0))
+    out = kh.orientation_heuristic_batch(_f32(np.stack([pitch, dz], 1)), device=DEV).numpy()
+    np.testing.assert_allclose(out, ref, atol=1e-6)
+    assert (ref > 0).sum() > N // 4 and (ref == 0).sum() > N // 10  # both branches and the dead band are sampled
+    hand = _f32([[0.4, -0.3], [0.0, -0.3], [0.0, 0.5], [-0.3, 0.5], [0.2, 0.0], [0.2, -0.1], [0.2, 0.4]])
+    np.testing.assert_allclose(kh.orientation_heuristic_batch(hand, device=DEV).numpy(),
+                               [0.0, 0.16, 0.09, 0.0, 0.0, 0.0, 0.0], atol=1e-6)
+    other = kh.orientation_heuristic_batch(hand, (-0.5, 0.6), (0.1, 0.0), DEV).numpy()  # parameters are used
+    np.testing.assert_allclose(other, 0.0, atol=1e-6)
+
+
 # ----------------------------------------------------------------------------------------------
 # joint-space terms
 # ----------------------------------------------------------------------------------------------

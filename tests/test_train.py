@@ -318,3 +318,27 @@ def test_init_loco_from_starts_stage_two_with_that_loco_policy_and_a_fresh_arm(t
         _cfg(tmp_path, init_loco_from=str(lean), variant="cooperated").validate()
     with pytest.raises(CheckpointError, match="for go1_arx5"):
         Runner(_cfg(tmp_path / "c", robot="a1_arx5", init_loco_from=str(lean)), quiet=True)
+
+
+def test_orientation_heuristic_flag_sets_the_stage2_weight_through_the_blend(tmp_path: Path) -> None:
+    """--orientation-heuristic: stage 1 unchanged, the blend reaches -1.0 halfway and the original's -2.0 in stage
+    2 (both policies), every other weight as without the flag; without it the term's weight stays 0."""
+    from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX, blended_weights
+
+    col = TERM_INDEX["orientation_heuristic"]
+    r = Runner(_cfg(tmp_path, num_envs=8, stage1_iterations=1, stage2_iterations=3, blend_iterations=2,
+                    orientation_heuristic=True), quiet=True)
+    assert r.env_cfg.orientation_heuristic_weight == ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT == -2.0
+    r.iterate()
+    np.testing.assert_allclose(r.env.weights.numpy(), stage_weights(1))
+    seen = []
+    for _ in range(3):
+        r.iterate()
+        seen.append(r.env.weights.numpy().copy())
+    np.testing.assert_allclose(seen[1][:, col], [-1.0, -1.0], rtol=1e-6)
+    np.testing.assert_allclose(seen[2][:, col], [-2.0, -2.0], rtol=1e-6)
+    np.testing.assert_allclose(np.delete(seen[1], col, 1), np.delete(blended_weights(0.5), col, 1), rtol=1e-6)
+    np.testing.assert_allclose(np.delete(seen[2], col, 1), np.delete(stage_weights(2), col, 1), rtol=1e-6)
+    assert stage_weights(2)[:, col].tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError, match="unknown reward term"):
+        stage_weights(2, stage2_overrides={"no_such_term": 1.0})
