@@ -9,7 +9,8 @@ the same per bin of each target component: |roll|, |pitch|, |yaw| split at the t
 |y| in bands, with each bin's sample count and self-collision share. With the targets' quaternions (evaluate.py
 writes them) it also bins by how far each target orientation is from the arm's default EE orientation (the pose
 it starts from, from the robot's forward kinematics, `--robot`): whether the orientation error is the rotation
-the arm never made.
+the arm never made. Last, by the target's height above the ground, beside the ground's lower bound on D (targets
+below the ground cannot be reached) and each height band's share of the summed D.
 """
 
 from __future__ import annotations
@@ -91,6 +92,41 @@ def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None
     return out
 
 
+HEIGHT_EDGES: tuple[float, ...] = (-10.0, 0.0, 0.1, 0.2, 0.3, 10.0)
+"""Bin edges of the target's height above the ground [m]."""
+
+
+def height_breakdown(z: dict[str, np.ndarray], frame_height: float) -> list[tuple[str, dict[str, float]]]:
+    """Rows by the target's height above the ground h = frame_height + l sin p [m] (a flat ground at z = 0; the
+    target frame's origin is frame_height above it), each with the mean ground bound max(0, -h) of D (an EE point
+    cannot go below the ground) and D minus that bound, over the bin's samples without self-collision."""
+    h = frame_height + z["target_l"] * np.sin(z["target_p"])
+    bound = np.maximum(0.0, -h)
+    kept_all = ~z["self_collision"].astype(bool)
+    rows = []
+    for lo, hi in zip(HEIGHT_EDGES[:-1], HEIGHT_EDGES[1:]):
+        mask = (h >= lo) & (h < hi)
+        r = row(z, mask)
+        kept = mask & kept_all
+        r["bound"] = float(bound[kept].mean()) if kept.any() else float("nan")
+        r["excess"] = r["D"] - r["bound"]
+        r["D_share"] = float(z["err_D"][kept].sum() / max(z["err_D"][kept_all].sum(), 1e-12) * 100.0)
+        name = f"< {hi:.1f}" if lo <= HEIGHT_EDGES[0] else (f">= {lo:.1f}" if hi >= HEIGHT_EDGES[-1]
+                                                             else f"[{lo:.1f}, {hi:.1f})")
+        rows.append((name, r))
+    return rows
+
+
+def markdown_height(rows: list[tuple[str, dict[str, float]]]) -> str:
+    """The height breakdown as one markdown table."""
+    lines = ["| target height above ground [m] | n | self-collided [%] | D [m] | ground bound of D [m] | D − bound [m] | "
+             "share of the summed D [%] | D ≤ 3 cm [%] |", "|---|---|---|---|---|---|---|---|"]
+    for name, r in rows:
+        lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['bound']:.3f} | {r['excess']:.3f} | "
+                     f"{r['D_share']:.1f} | {r['D_ok']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(tables: dict[str, list[tuple[str, dict[str, float]]]]) -> str:
     """The breakdown as one markdown table per target component."""
     head = ("| {} | n | self-collided [%] | D [m] | ζ [rad] | θ [rad] | D ≤ 3 cm [%] | θ ≤ 5° [%] | both [%] |\n"
@@ -112,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="markdown file to write")
     ap.add_argument("--robot", default="go1_arx5", help="robot whose default EE orientation the targets are "
                     "compared with (default go1_arx5; 'none' skips that table)")
+    ap.add_argument("--frame-height", type=float, default=0.38,
+                    help="height of the EE target frame's origin above the ground [m] (EnvConfig.ee_frame_height)")
     a = ap.parse_args(argv)
     try:
         with np.load(a.samples) as f:
@@ -123,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {a.samples}: {exc}", file=sys.stderr)
         return 2
     ref = None if a.robot == "none" else default_ee_rotation(a.robot)
-    text = markdown(breakdown(z, ref))
+    text = markdown(breakdown(z, ref)) + "\n" + markdown_height(height_breakdown(z, a.frame_height))
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)

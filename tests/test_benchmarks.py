@@ -409,3 +409,25 @@ def test_prebuild_pack_only_packs_an_existing_cache_without_workloads(tmp_path: 
     (mod / "wp_mod_abc123.sm90.cubin").unlink()
     with pytest.raises(SystemExit, match="no .cubin"):
         pb.main(["--pack", str(tmp_path / "cache"), "--out", str(tmp_path / "e.tar.xz")])
+
+
+def test_error_breakdown_by_target_height_with_the_ground_bound() -> None:
+    """Target heights 0.38 + l sin p: a target 0.12 m below the ground has a ground bound of 0.12 m on D, targets
+    above the ground none; the bound and the D share leave the self-collided sample out; shares sum to 100."""
+    eb = script("error_breakdown", REPO / "benchmarks")
+    p = np.array([-np.pi / 2, -np.pi / 2, 0.0, np.arcsin(-0.23 / 0.5), np.pi / 2])
+    z = {"err_D": np.array([0.3, 0.9, 0.05, 0.15, 0.1]), "err_theta": np.full(5, 0.5), "err_zeta": np.full(5, 0.5),
+         "self_collision": np.array([False, True, False, False, False]), "target_l": np.array([0.5, 0.6, 0.5, 0.5, 0.4]),
+         "target_p": p}
+    rows = dict(eb.height_breakdown(z, 0.38))  # heights -0.12, -0.22 (collided), 0.38, 0.15, 0.78
+    assert [r["n"] for r in rows.values()] == [2, 0, 1, 0, 2]
+    below = rows["< 0.0"]
+    assert below["bound"] == pytest.approx(0.12) and below["D"] == pytest.approx(0.3) and below["collided"] == 50.0
+    assert below["excess"] == pytest.approx(0.18)
+    assert rows["[0.1, 0.2)"]["D"] == pytest.approx(0.15) and rows["[0.1, 0.2)"]["bound"] == 0.0
+    assert rows[">= 0.3"]["D"] == pytest.approx(0.075)
+    total = 0.3 + 0.05 + 0.15 + 0.1
+    assert below["D_share"] == pytest.approx(100 * 0.3 / total)
+    assert sum(r["D_share"] for r in rows.values() if r["n"]) == pytest.approx(100.0)
+    md = eb.markdown_height(list(rows.items()))
+    assert "| < 0.0 | 2 | 50.0 | 0.300 | 0.120 | 0.180 |" in md
