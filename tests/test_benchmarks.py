@@ -431,3 +431,44 @@ def test_error_breakdown_by_target_height_with_the_ground_bound() -> None:
     assert sum(r["D_share"] for r in rows.values() if r["n"]) == pytest.approx(100.0)
     md = eb.markdown_height(list(rows.items()))
     assert "| < 0.0 | 2 | 50.0 | 0.300 | 0.120 | 0.180 |" in md
+
+
+def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:
+    """A roboduet checkpoint whose loco actor outputs 0 (the PD holds the stance) and whose arm actor outputs the
+    default arm pose and a constant guidance pitch action tanh(atanh(guide_pitch_raw)) = guide_pitch_raw."""
+    import dataclasses
+    import math
+
+    from duetwarp.config import TrainConfig
+    from duetwarp.runner import CHECKPOINT_FORMAT, build_policies, policy_meta, save_checkpoint_atomic
+
+    cfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")
+    alg = build_policies("roboduet", torch.device("cpu"), cfg)
+    with torch.no_grad():
+        for m in (alg.loco.actor_critic, alg.arm.actor_critic):
+            m.actor[-1].weight.zero_()
+            m.actor[-1].bias.zero_()
+        alg.arm.actor_critic.actor[-1].bias[6] = math.atanh(guide_pitch_raw)
+    payload = {"format": CHECKPOINT_FORMAT, "robot": "go1_arx5", "variant": "roboduet", "num_envs": 1, "world_size": 1,
+               "iteration": 1, "stage": 2, "config": dataclasses.asdict(cfg), "meta": policy_meta("go1_arx5", "roboduet"),
+               "policies": alg.state_dict(), "rng": {}}
+    return save_checkpoint_atomic(tmp_path / f"guide_{guide_pitch_raw}.pt", payload)
+
+
+def test_guidance_probe_reports_the_clipped_command_and_the_target_heights(tmp_path: Path, capsys) -> None:
+    """benchmarks/guidance_probe.py on policies with a constant guidance action: the command it reports is
+    0.4 a, clipped to the measured-sign (-0.3, 0.4) (0.625 -> +0.25 nose down; -0.9 -> -0.36 -> -0.3), the same at
+    every latitude; heights are 0.38 + 0.55 sin p;
+    a missing checkpoint is one error line."""
+    gp = script("guidance_probe", REPO / "benchmarks")
+    rows = gp.probe(str(_guidance_checkpoint(tmp_path, 0.625)), envs_per_latitude=2, steps=60)
+    assert [r["p"] for r in rows] == list(gp.LATITUDES)
+    np.testing.assert_allclose([r["h"] for r in rows], 0.38 + 0.55 * np.sin(gp.LATITUDES), atol=1e-9)
+    np.testing.assert_allclose([r["cmd"] for r in rows], 0.25, atol=1e-5)
+    np.testing.assert_allclose([r["cmd_max"] for r in rows], 0.25, atol=1e-5)
+    up = gp.probe(str(_guidance_checkpoint(tmp_path, -0.9)), envs_per_latitude=1, steps=4)
+    np.testing.assert_allclose([r["cmd"] for r in up], -0.3, atol=1e-5)
+    md = gp.markdown(rows, (-0.3, 0.4))
+    assert md.count("\n") == 2 + len(gp.LATITUDES) and "| -1.2 | -0.13 | +0.250 |" in md
+    rc, errs, _ = run_main(gp.main, ["--checkpoint", str(tmp_path / "none.pt")], capsys)
+    assert rc == 2 and len(errs) == 1 and "no such file" in errs[0]

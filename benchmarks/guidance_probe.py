@@ -1,0 +1,121 @@
+"""How much a policy uses the body for low and high EE targets: its guidance pitch command and the base pitch.
+
+RoboDuet's whole-body reach comes from the arm policy's guidance actions, which command the loco policy's base
+pitch and roll: a target below the base needs the body pitched nose down. This probe holds one EE target per env
+(l fixed, latitude p in bands from below the ground to well above the base, longitudes spread), zero velocity
+commands, runs the policy's deterministic actions on a standing robot and reports, per latitude, the target's
+height above the ground, the mean guidance pitch command [rad] and its maximum over the envs, the base's Z-Y-X
+pitch [rad] (positive = nose down) and height [m], averaged over the second half of the run:
+
+    python benchmarks/guidance_probe.py --checkpoint checkpoints/go1_arx5_roboduet.pt [--device cpu]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+"""Repository root."""
+sys.path.insert(0, str(REPO))  # source checkout without install
+
+LATITUDES: tuple[float, ...] = (-1.2, -0.8, -0.4, 0.0, 0.4, 0.8)
+"""Target latitudes p [rad] probed (yaw-frame spherical coordinates)."""
+
+
+def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, radius: float = 0.55,
+          steps: int = 200, seed: int = 1) -> list[dict[str, float]]:
+    """One row per latitude: p [rad], target height above the ground h [m], mean / max guidance pitch command
+    [rad], mean base pitch [rad] and base height [m] over the second half of `steps` policy steps."""
+    import torch
+
+    from duetwarp.env import DuetEnv
+    from duetwarp.env_config import EnvConfig
+    from duetwarp.obs_layout import BASE_STATE_COLUMNS, COMMAND_COLUMNS
+    from duetwarp.config import is_cooperative
+    from duetwarp.policy_io import act_deterministic, load_policies
+    from duetwarp.runner import load_checkpoint
+
+    ck = load_checkpoint(checkpoint)
+    if not is_cooperative(str(ck.get("variant"))):
+        raise ValueError(f"{checkpoint} is a {ck.get('variant')} policy: only cooperative policies have guidance")
+    alg = load_policies(ck, device)
+    n = envs_per_latitude * len(LATITUDES)
+    cfg = EnvConfig(seed=seed, randomize=False, push_interval_s=0.0)
+    env = DuetEnv(str(ck.get("robot", "go1_arx5")), n, device=device, stage=2, cfg=cfg)
+    views = env.torch()
+    p = np.repeat(LATITUDES, envs_per_latitude)
+    y = np.tile(np.linspace(-0.8, 0.8, envs_per_latitude), len(LATITUDES))
+    zeros = np.zeros(n)
+    env.set_commands(np.zeros((n, 3)), np.stack([np.full(n, radius), p, y, zeros, zeros, zeros], 1))
+    pitch_col, z_col = BASE_STATE_COLUMNS.index("pitch"), BASE_STATE_COLUMNS.index("z")
+    cmd_col = COMMAND_COLUMNS.index("pitch")
+    cmd, pitch, height = [], [], []
+    with torch.no_grad():
+        for t in range(steps):
+            act_deterministic(alg, True, views)
+            env.step()
+            if t >= steps // 2:
+                base = env.base_state.numpy()
+                cmd.append(env.commands.numpy()[:, cmd_col].copy())
+                pitch.append(base[:, pitch_col].copy())
+                height.append(base[:, z_col].copy())
+    c, ph, z = np.mean(cmd, 0), np.mean(pitch, 0), np.mean(height, 0)
+    rows = []
+    for lat in LATITUDES:
+        m = p == lat
+        rows.append({"p": lat, "h": cfg.ee_frame_height + radius * float(np.sin(lat)), "cmd": float(c[m].mean()),
+                     "cmd_max": float(c[m].max()), "pitch": float(ph[m].mean()), "z": float(z[m].mean())})
+    return rows
+
+
+def markdown(rows: list[dict[str, float]], clip: tuple[float, float]) -> str:
+    """The probe's rows as a markdown table, with the guidance clip named."""
+    lines = [f"| target p [rad] | target height above ground [m] | guidance pitch command [rad] (clip {clip[0]:+.1f} / "
+             f"{clip[1]:+.1f}) | its max over the envs [rad] | base pitch [rad] | base height [m] |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['p']:+.1f} | {r['h']:+.2f} | {r['cmd']:+.3f} | {r['cmd_max']:+.3f} | {r['pitch']:+.3f} | "
+                     f"{r['z']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: run the probe and print (and with --out write) the table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default=str(REPO / "checkpoints" / "go1_arx5_roboduet.pt"),
+                    help="a cooperative (RoboDuet / cooperated) checkpoint (default: the shipped policy)")
+    ap.add_argument("--device", default="cpu", help="warp/torch device (cpu, cuda)")
+    ap.add_argument("--envs-per-latitude", type=int, default=8, help="envs (longitudes) per latitude")
+    ap.add_argument("--steps", type=int, default=200, help="policy steps (0.02 s each); the second half is averaged")
+    ap.add_argument("--out", help="markdown file to write")
+    ap.add_argument("--verbose", action="store_true", help="show Warp's banner and module-load lines")
+    a = ap.parse_args(argv)
+    if a.envs_per_latitude < 1 or a.steps < 2:
+        print("error: --envs-per-latitude must be >= 1 and --steps >= 2", file=sys.stderr)
+        return 2
+    if not Path(a.checkpoint).is_file():
+        print(f"error: {a.checkpoint}: no such file", file=sys.stderr)
+        return 2
+    from duetwarp.cli import configure_output
+    from duetwarp.env_config import EnvConfig
+    from duetwarp.policy_io import CheckpointError
+
+    configure_output(a.verbose)
+    try:
+        rows = probe(a.checkpoint, device=a.device, envs_per_latitude=a.envs_per_latitude, steps=a.steps)
+    except (CheckpointError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    text = markdown(rows, EnvConfig().guidance_pitch_clip)
+    print(text, end="")
+    if a.out:
+        Path(a.out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
