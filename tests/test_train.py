@@ -190,17 +190,25 @@ def test_ctrl_c_writes_a_checkpoint(tmp_path: Path) -> None:
     assert ck["iteration"] >= 1 and not list((run / "checkpoints").glob(".*tmp*"))
 
 
-def test_reward_blend_over_k_iterations(tmp_path: Path) -> None:
-    """--blend-iterations 2: weights go stage-1 -> halfway -> stage-2 over the first stage-2 iterations."""
-    from duetwarp.rewards import blended_weights
-
-    r = Runner(_cfg(tmp_path, num_envs=8, stage1_iterations=1, stage2_iterations=3, blend_iterations=2), quiet=True)
+def _blend_weights_seen(tmp_path: Path, **kw) -> list[np.ndarray]:
+    """A 1 + 3 iteration run with --blend-iterations 2 (and kw): checks stage 1's weights, returns the env's
+    weights after each stage-2 iteration."""
+    r = Runner(_cfg(tmp_path, num_envs=8, stage1_iterations=1, stage2_iterations=3, blend_iterations=2, **kw),
+               quiet=True)
     r.iterate()
     np.testing.assert_allclose(r.env.weights.numpy(), stage_weights(1))
     seen = []
     for _ in range(3):
         r.iterate()
         seen.append(r.env.weights.numpy().copy())
+    return seen
+
+
+def test_reward_blend_over_k_iterations(tmp_path: Path) -> None:
+    """--blend-iterations 2: weights go stage-1 -> halfway -> stage-2 over the first stage-2 iterations."""
+    from duetwarp.rewards import blended_weights
+
+    seen = _blend_weights_seen(tmp_path)
     np.testing.assert_allclose(seen[0], blended_weights(0.0), rtol=1e-6)
     np.testing.assert_allclose(seen[1], blended_weights(0.5), rtol=1e-6)
     np.testing.assert_allclose(seen[2], stage_weights(2), rtol=1e-6)
@@ -326,15 +334,8 @@ def test_orientation_heuristic_flag_sets_the_stage2_weight_through_the_blend(tmp
     from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX, blended_weights
 
     col = TERM_INDEX["orientation_heuristic"]
-    r = Runner(_cfg(tmp_path, num_envs=8, stage1_iterations=1, stage2_iterations=3, blend_iterations=2,
-                    orientation_heuristic=True), quiet=True)
-    assert r.env_cfg.orientation_heuristic_weight == ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT == -2.0
-    r.iterate()
-    np.testing.assert_allclose(r.env.weights.numpy(), stage_weights(1))
-    seen = []
-    for _ in range(3):
-        r.iterate()
-        seen.append(r.env.weights.numpy().copy())
+    seen = _blend_weights_seen(tmp_path, orientation_heuristic=True)
+    assert ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT == -2.0
     np.testing.assert_allclose(seen[1][:, col], [-1.0, -1.0], rtol=1e-6)
     np.testing.assert_allclose(seen[2][:, col], [-2.0, -2.0], rtol=1e-6)
     np.testing.assert_allclose(np.delete(seen[1], col, 1), np.delete(blended_weights(0.5), col, 1), rtol=1e-6)
