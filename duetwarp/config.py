@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -151,6 +152,10 @@ class TrainConfig:
     """Stage 2: add the original's orientation_heuristic reward (weight -2.0, both policies: base pitch 0.4 rad nose
     down for EE targets more than 0.1 m below the base, 0.3 nose up for targets more than 0.4 m above it); off
     follows the paper's reward table (docs/CONVENTIONS.md)."""
+    stage2_reward_weights: list[str] = field(default_factory=list)
+    """Stage-2 raw reward weights replacing the table's, as NAME=WEIGHT (e.g. arm_guidance=0; names: the reward
+    table, duetwarp.rewards.TERM_NAMES), for both policies that receive the term; an entry for
+    orientation_heuristic wins over --orientation-heuristic. For A/B tests of reward terms (docs/CONVENTIONS.md)."""
     cuda_graphs: bool = True
     """CUDA only (ignored on the CPU and, for the update, under torchrun): replay policy sampling and the whole
     PPO update (all minibatch steps, with a capturable fused Adam) as CUDA graphs instead of eager launches;
@@ -181,9 +186,30 @@ class TrainConfig:
         total = self.switch_iteration + self.stage2_iterations
         return total if self.max_iterations is None else min(total, self.max_iterations)
 
+    def stage2_weight_overrides(self) -> dict[str, float]:
+        """{term: stage-2 raw weight} from --orientation-heuristic and --stage2-reward-weights (ValueError with one
+        line for an entry that is not NAME=WEIGHT, names no table term or gives a non-finite weight)."""
+        from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX
+
+        out = {"orientation_heuristic": ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT} if self.orientation_heuristic else {}
+        for entry in self.stage2_reward_weights:
+            name, sep, value = str(entry).partition("=")
+            try:
+                weight = float(value) if sep else float("nan")
+            except ValueError:
+                weight = float("nan")
+            if not sep or not math.isfinite(weight):
+                raise ValueError(f"--stage2-reward-weights {entry!r}: expected NAME=WEIGHT with a finite weight")
+            if name not in TERM_INDEX:
+                raise ValueError(f"--stage2-reward-weights {entry!r}: no reward term {name!r} (terms: "
+                                 f"{', '.join(TERM_INDEX)})")
+            out[name] = weight
+        return out
+
     def validate(self) -> None:
         """Raise ValueError with one clear line for an invalid setting."""
         check_variant(self.variant)
+        self.stage2_weight_overrides()
         for name in ("stage1_iterations", "stage2_iterations", "blend_iterations"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0")

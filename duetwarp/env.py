@@ -349,8 +349,7 @@ class DuetEnv:
     @property
     def stage2_weight_overrides(self) -> dict[str, float]:
         """Stage-2 reward weights that EnvConfig sets instead of the table's (rewards.stage_weights)."""
-        w = float(self.cfg.orientation_heuristic_weight)
-        return {"orientation_heuristic": w} if w != 0.0 else {}
+        return {str(name): float(weight) for name, weight in self.cfg.stage2_reward_weights}
 
     def set_reward_weights(self, weights: np.ndarray) -> None:
         """Overwrite the (2, TERM_COUNT) raw reward weights in place (no recapture)."""

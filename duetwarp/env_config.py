@@ -83,9 +83,9 @@ class EnvConfig:
     """Height of the EE target frame origin above the ground [m]."""
     ee_tracking_w: float = 3.0
     """Weight w of the position part of r_chi (the original: 3)."""
-    orientation_heuristic_weight: float = 0.0
-    """Stage-2 raw weight of the original-only orientation_heuristic term, for both policies (0: the paper's
-    reward table; the original: -2.0, ``train.py --orientation-heuristic``)."""
+    stage2_reward_weights: tuple[tuple[str, float], ...] = ()
+    """Stage-2 raw weights replacing the reward table's, ((term, weight), ...), for both policies that receive the
+    term (``train.py --stage2-reward-weights``; ``--orientation-heuristic`` is ("orientation_heuristic", -2.0))."""
     orientation_heuristic_dz: tuple[float, float] = (-0.1, 0.4)
     """orientation_heuristic: the EE target counts as below / above the base when its height minus the base's
     is under the first / over the second value [m] (the original's headupdown_thres 0.1, and 0.1 + 0.3)."""
@@ -170,8 +170,11 @@ class EnvConfig:
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
-        if not math.isfinite(self.orientation_heuristic_weight):
-            raise ValueError("orientation_heuristic_weight must be finite")
+        from duetwarp.rewards import TERM_INDEX
+
+        for name, weight in self.stage2_reward_weights:
+            if name not in TERM_INDEX or not math.isfinite(float(weight)):
+                raise ValueError(f"stage2_reward_weights: ({name!r}, {weight}) needs a reward term and a finite weight")
         lo, hi = self.orientation_heuristic_dz
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise ValueError(f"invalid orientation_heuristic_dz=({lo}, {hi}): need finite low <= high")

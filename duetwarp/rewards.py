@@ -85,7 +85,7 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("orientation_heuristic", 0.0, 0.0,
                doc="(pitch - 0.4)^2 if the EE target is > 0.1 m below the base, (pitch + 0.3)^2 if > 0.4 m above, else 0;"
                    " base Z-Y-X pitch [rad^2]; the original's stage-2 shaping, off (weight 0) unless"
-                   " EnvConfig.orientation_heuristic_weight is set (train.py --orientation-heuristic: -2.0)"),
+                   " given a stage-2 weight (train.py --orientation-heuristic: -2.0)"),
     RewardTerm("arm_dof_vel", 0.0, -1e-3, doc="sum_arm qd^2 [rad^2/s^2]"),
     RewardTerm("arm_dof_acc", 0.0, -2.5e-6, doc="sum_arm ((qd - qd_prev)/dt)^2 [rad^2/s^4]"),
     RewardTerm("arm_energy", 0.0, -4e-5, doc="sum_arm |tau * qd|^2 [W^2]"),

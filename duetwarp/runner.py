@@ -27,7 +27,7 @@ from duetwarp.policy_io import (CheckpointError, build_policies, model_config_fr
                                 write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
 from duetwarp.ppo.arm_fk import widen_learner_state
-from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_NAMES, blended_weights
+from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
 
@@ -142,8 +142,9 @@ class Runner:
         torch.manual_seed(seed)
         ecfg = env_cfg or EnvConfig()
         ecfg = dataclasses.replace(ecfg, seed=seed, randomize=cfg.randomize)
-        if cfg.orientation_heuristic:
-            ecfg = dataclasses.replace(ecfg, orientation_heuristic_weight=ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT)
+        overrides = cfg.stage2_weight_overrides()  # --orientation-heuristic, --stage2-reward-weights
+        if overrides:
+            ecfg = dataclasses.replace(ecfg, stage2_reward_weights=tuple(sorted(overrides.items())))
         self.env_cfg = ecfg
         self.iteration = 0
         self.env_steps = 0

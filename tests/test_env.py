@@ -266,14 +266,14 @@ def test_transfer_robots_run_in_the_env(robot: str) -> None:
 def test_orientation_heuristic_term_and_weight_follow_the_env_state() -> None:
     """Stage 2: the orientation_heuristic column is (pitch - 0.4)^2 / (pitch + 0.3)^2 / 0 of the env's own base pitch
     and target-minus-base height (l sin p + 0.38 m - z_base), recomputed here in numpy; its weight is 0 by default
-    (the paper's table) and EnvConfig.orientation_heuristic_weight in both policies' rows when set."""
+    (the paper's table) and the EnvConfig.stage2_reward_weights entry in both policies' rows when set."""
     from duetwarp.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
 
     col = TERM_INDEX["orientation_heuristic"]
     off = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig(seed=0, randomize=False))
     assert off.weights.numpy()[:, col].tolist() == [0.0, 0.0]
     env = DuetEnv("go1_arx5", 16, device="cpu", stage=2,
-                  cfg=EnvConfig(seed=3, randomize=False, orientation_heuristic_weight=-2.0))
+                  cfg=EnvConfig(seed=3, randomize=False, stage2_reward_weights=(("orientation_heuristic", -2.0),)))
     np.testing.assert_array_equal(env.weights.numpy()[:, col], [-2.0, -2.0])
     np.testing.assert_array_equal(np.delete(env.weights.numpy(), col, 1), np.delete(stage_weights(2), col, 1))
     v = env.torch()

@@ -343,3 +343,28 @@ def test_orientation_heuristic_flag_sets_the_stage2_weight_through_the_blend(tmp
     assert stage_weights(2)[:, col].tolist() == [0.0, 0.0]
     with pytest.raises(ValueError, match="unknown reward term"):
         stage_weights(2, stage2_overrides={"no_such_term": 1.0})
+
+
+def test_stage2_reward_weights_replace_table_weights_and_bad_entries_fail_in_one_line(tmp_path: Path) -> None:
+    """--stage2-reward-weights arm_guidance=0 orientation_heuristic=-1: those two stage-2 columns change (for both
+    policies), every other weight is the table's, stage 1 is untouched; an explicit orientation_heuristic entry
+    wins over --orientation-heuristic; malformed, unknown or non-finite entries are one ValueError line each."""
+    from duetwarp.rewards import TERM_INDEX
+
+    cfg = _cfg(tmp_path, num_envs=4, stage1_iterations=1, stage2_iterations=1, orientation_heuristic=True,
+               stage2_reward_weights=["arm_guidance=0", "orientation_heuristic=-1"])
+    assert cfg.stage2_weight_overrides() == {"arm_guidance": 0.0, "orientation_heuristic": -1.0}
+    r = Runner(cfg, quiet=True)
+    np.testing.assert_allclose(r.env.weights.numpy(), stage_weights(1))
+    r.iterate()
+    r.iterate()
+    w, ref = r.env.weights.numpy(), stage_weights(2)
+    cols = [TERM_INDEX["arm_guidance"], TERM_INDEX["orientation_heuristic"]]
+    np.testing.assert_allclose(w[:, cols], [[0.0, -1.0], [0.0, -1.0]])
+    assert ref[:, TERM_INDEX["arm_guidance"]].tolist() == [-10.0, -10.0]
+    np.testing.assert_allclose(np.delete(w, cols, 1), np.delete(ref, cols, 1))
+    for bad, msg in (("arm_guidance", "NAME=WEIGHT"), ("arm_guidance=x", "NAME=WEIGHT"),
+                     ("arm_guidance=nan", "NAME=WEIGHT"), ("no_term=1", "no reward term")):
+        with pytest.raises(ValueError, match=msg) as exc:
+            _cfg(tmp_path, stage2_reward_weights=[bad]).validate()
+        assert "\n" not in str(exc.value)
