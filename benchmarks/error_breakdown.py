@@ -111,8 +111,12 @@ def height_breakdown(z: dict[str, np.ndarray], frame_height: float) -> list[tupl
         r["bound"] = float(bound[kept].mean()) if kept.any() else float("nan")
         r["excess"] = r["D"] - r["bound"]
         r["D_share"] = float(z["err_D"][kept].sum() / max(z["err_D"][kept_all].sum(), 1e-12) * 100.0)
-        name = f"< {hi:.1f}" if lo <= HEIGHT_EDGES[0] else (f">= {lo:.1f}" if hi >= HEIGHT_EDGES[-1]
-                                                             else f"[{lo:.1f}, {hi:.1f})")
+        if lo == HEIGHT_EDGES[0]:
+            name = f"< {hi:.1f}"
+        elif hi == HEIGHT_EDGES[-1]:
+            name = f">= {lo:.1f}"
+        else:
+            name = f"[{lo:.1f}, {hi:.1f})"
         rows.append((name, r))
     return rows
 

@@ -89,6 +89,7 @@ if [[ "$what" == *" baselines "* ]]; then
   done
   # the scenarios' five output folders (10 files) go into one $OUT/scenarios.tar.gz: a call brings back 8 files
   sc=/tmp/scenarios_out
+  rm -rf "$sc"  # a later call on the same machine must not pack an earlier call's folders
   if [[ "$parts" == *" extreme "* ]]; then
     timeout 120 python3 evaluate.py --scenario extreme_poses --checkpoint "$ck" --output "$sc/extreme_roboduet" 2>&1 | q 20
     timeout 120 python3 evaluate.py --scenario extreme_poses --baseline fb_ik --checkpoint "$ck" $thr --output "$sc/extreme_fb_ik" 2>&1 | q 20
