@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab).
-# A call carries at most 64 MiB, working tree included (~21 MiB with the committed checkpoints), so re-cut the
+# A call carries at most 64 MiB, working tree included (~25 MiB by 2026-12-20, ~14 after `bash
+# benchmarks/device_tree.sh slim`, which takes the committed result archives out until `... restore`), so re-cut the
 # bundles first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5` writes .device/s1..s3
 # (LZMA members, less usd-core and the unimported examples/tests/studio; `--lzma --max-mib 38` keeps everything in
 # four, .device/c1..c4). Calls 1..N-1:

@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Keep a device call within its 64 MiB (working tree + carried paths): the committed result archives under
+# benchmarks/results (*.gz, *.npz, metrics.jsonl; ~11 MB by 2026-12-20, growing with every landed chunk) are not
+# needed on the GPU machine, so take them out of the working tree for the calls and bring them back from git after.
+#   bash benchmarks/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
+#   bash benchmarks/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
+#   bash benchmarks/device_tree.sh restore          bring them back from HEAD (git checkout)
+# Restore before landing a chunk (benchmarks/land_chunk.sh appends to metrics.jsonl.gz); slim again only after
+# committing what was landed, so nothing uncommitted is deleted.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+archives() { git ls-files benchmarks/results | grep -E '\.(gz|npz)$|/metrics\.jsonl$' || true; }
+case "${1:-}" in
+  size)
+    shift
+    bytes=$( { git ls-files -z; git ls-files -z --others --exclude-standard; } |
+      { xargs -0 -r du -cb 2>/dev/null || true; } | awk '$2 == "total" {s += $1} END {print s + 0}')
+    carried=0
+    [ $# -gt 0 ] && carried=$(du -cb "$@" | tail -1 | cut -f1)
+    total=$(( bytes + carried ))
+    printf 'working tree %.1f MiB + carry %.1f MiB = %.1f MiB of 64\n' \
+      "$(echo "$bytes / 1048576" | bc -l)" "$(echo "$carried / 1048576" | bc -l)" "$(echo "$total / 1048576" | bc -l)"
+    [ "$total" -le $(( 64 * 1048576 )) ] || { echo "error: over 64 MiB: run 'bash $0 slim' first" >&2; exit 1; }
+    ;;
+  slim)
+    mapfile -t files < <(archives)
+    [ ${#files[@]} -gt 0 ] || { echo "nothing to slim"; exit 0; }
+    present=()
+    for f in "${files[@]}"; do [ -e "$f" ] && present+=("$f"); done
+    [ ${#present[@]} -gt 0 ] || { echo "already slim"; exit 0; }
+    if ! git diff --quiet HEAD -- "${present[@]}"; then
+      echo "error: uncommitted changes in result archives; commit them before slimming:" >&2
+      git diff --stat HEAD -- "${present[@]}" >&2
+      exit 1
+    fi
+    rm -- "${present[@]}"
+    echo "slimmed: ${#present[@]} result archives out of the working tree (bash $0 restore brings them back)"
+    ;;
+  restore)
+    mapfile -t files < <(archives)
+    [ ${#files[@]} -gt 0 ] && git checkout HEAD -- "${files[@]}"
+    echo "restored: ${#files[@]} result archives"
+    ;;
+  *)
+    echo "usage: bash benchmarks/device_tree.sh size [CARRY...] | slim | restore" >&2
+    exit 2
+    ;;
+esac
