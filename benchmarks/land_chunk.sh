@@ -5,6 +5,12 @@
 # eval/* -> benchmarks/results/training_go1_arx5_2026-12-16/chunkNN/; the metrics rows past the last landed
 # iteration are appended to that folder's metrics.jsonl.gz; kcache.tar.xz (when the machine compiled modules) ->
 # .device/kcache.tar.xz; then benchmarks/training_progress.py rewrites the progress table and plot.
+# The metrics must continue the landed run: rows at iterations already landed must equal the landed ones (a resumed
+# run's file repeats them), and the first new row must follow the last landed one; otherwise (another run, e.g. the
+# other arm of an A/B) it refuses before changing anything.
+# LAND_SIDE=1 lands a run beside the main one (the A/B arm not continued): its files and its own metrics.jsonl.gz
+# go to .../side_runs/NAME/ (not read by the progress table), its lean.pt to .device/side_runs/NAME.lean.pt
+# (uncommitted: 9 MB), and the main metrics, checkpoint and table are left alone.
 # LAND_REPO: the repository root (default: this script's); LAND_PYTHON: the python with numpy/matplotlib
 # (default: .venv/bin/python of the repository, else python3). Refuses an existing chunk folder.
 set -euo pipefail
@@ -15,28 +21,49 @@ repo=${LAND_REPO:-$(cd "$(dirname "$0")/.." && pwd)}
 cd "$repo"
 py=${LAND_PYTHON:-$([ -x .venv/bin/python ] && echo .venv/bin/python || echo python3)}
 R=benchmarks/results/training_go1_arx5_2026-12-16
+side=${LAND_SIDE:-0}
+dst=$R/$name
+[ "$side" = 1 ] && dst=$R/side_runs/$name
 for f in lean.pt metrics.jsonl progress.json; do
   [ -f "$src/$f" ] || { echo "error: $src/$f is missing (not a train_chunk.sh output?)" >&2; exit 2; }
 done
-[ -e "$R/$name" ] && { echo "error: $R/$name exists already" >&2; exit 2; }
+[ -e "$dst" ] && { echo "error: $dst exists already" >&2; exit 2; }
 [ -f "$R/metrics.jsonl.gz" ] || { echo "error: $R/metrics.jsonl.gz is missing" >&2; exit 2; }
-mkdir -p "$R/$name" checkpoints/training
-cp "$src/lean.pt" checkpoints/training/lean.pt
-for f in progress.json train.log eval.log; do [ -f "$src/$f" ] && cp "$src/$f" "$R/$name/"; done
-if [ -d "$src/eval" ]; then mkdir -p "$R/$name/eval" && cp "$src"/eval/* "$R/$name/eval/"; fi
-chmod -R u+w "$R/$name" checkpoints/training/lean.pt  # the device tool's files are read-only
-if [ -f "$src/kcache.tar.xz" ]; then
-  mkdir -p .device && cp "$src/kcache.tar.xz" .device/kcache.tar.xz && chmod u+w .device/kcache.tar.xz
-  echo "kernel cache: .device/kcache.tar.xz replaced by the GPU machine's ($(du -h .device/kcache.tar.xz | cut -f1))"
-fi
-"$py" - "$src/metrics.jsonl" "$R/metrics.jsonl.gz" <<'PY'
+if [ "$side" = 1 ]; then
+  mkdir -p "$dst" .device/side_runs
+  cp "$src/lean.pt" ".device/side_runs/$name.lean.pt" && chmod u+w ".device/side_runs/$name.lean.pt"
+  gzip -c "$src/metrics.jsonl" > "$dst/metrics.jsonl.gz"
+else
+  # check the continuity and append (the first change; nothing is touched when it refuses)
+  "$py" - "$src/metrics.jsonl" "$R/metrics.jsonl.gz" <<'PY'
 import gzip, json, sys
 new, gz = sys.argv[1], sys.argv[2]
 rows = [json.loads(l) for l in gzip.open(gz, "rt") if l.strip()]
-last = max((r.get("iteration", -1) for r in rows), default=-1)
-add = [l if l.endswith("\n") else l + "\n" for l in open(new) if l.strip() and json.loads(l).get("iteration", -1) > last]
+landed = {r.get("iteration", -1): r for r in rows}
+last = max(landed, default=-1)
+lines = [l if l.endswith("\n") else l + "\n" for l in open(new) if l.strip()]
+parsed = [json.loads(l) for l in lines]
+differ = [r.get("iteration", -1) for r in parsed if r.get("iteration", -1) in landed and r != landed[r.get("iteration", -1)]]
+if differ:
+    sys.exit(f"error: {new} has other values than the landed metrics at iteration {differ[0]} ({len(differ)} rows):"
+             " another run (an A/B arm?); land it with LAND_SIDE=1")
+add = [l for l, r in zip(lines, parsed) if r.get("iteration", -1) > last]
+if add and last >= 0 and min(json.loads(l)["iteration"] for l in add) != last + 1:
+    sys.exit(f"error: {new} starts at iteration {min(json.loads(l)['iteration'] for l in add)}, the landed metrics"
+             f" end at {last}: a gap")
 with gzip.open(gz, "at") as f:
     f.writelines(add)
 print(f"metrics: {len(rows)} rows up to iteration {last}, {len(add)} added")
 PY
+  mkdir -p "$dst" checkpoints/training
+  cp "$src/lean.pt" checkpoints/training/lean.pt && chmod u+w checkpoints/training/lean.pt
+fi
+for f in progress.json train.log eval.log; do [ -f "$src/$f" ] && cp "$src/$f" "$dst/"; done
+if [ -d "$src/eval" ]; then mkdir -p "$dst/eval" && cp "$src"/eval/* "$dst/eval/"; fi
+chmod -R u+w "$dst"  # the device tool's files are read-only
+if [ -f "$src/kcache.tar.xz" ]; then
+  mkdir -p .device && cp "$src/kcache.tar.xz" .device/kcache.tar.xz && chmod u+w .device/kcache.tar.xz
+  echo "kernel cache: .device/kcache.tar.xz replaced by the GPU machine's ($(du -h .device/kcache.tar.xz | cut -f1))"
+fi
+[ "$side" = 1 ] && { echo "side run landed in $dst"; exit 0; }
 "$py" benchmarks/training_progress.py "$R"

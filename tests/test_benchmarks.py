@@ -341,7 +341,9 @@ def test_prebuild_training_workload_runs_one_iteration_past_the_committed_lean_c
 def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     """benchmarks/land_chunk.sh on a fake train_chunk.sh output: the lean checkpoint, logs, eval files and kernel
     cache go to their places (writable), only metrics rows past the last landed iteration are appended, the progress
-    table gains the chunk; landing the same chunk name again, or a folder without lean.pt, is one error line, rc 2."""
+    table gains the chunk; landing the same chunk name again, or a folder without lean.pt, is one error line, rc 2.
+    Another run's metrics (rows differing at landed iterations: the other A/B arm) or a gap are refused with nothing
+    changed; LAND_SIDE=1 lands such a run beside the main one without touching its metrics or checkpoint."""
     import gzip
     import shutil
 
@@ -356,7 +358,9 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     (src / "lean.pt").write_bytes(b"lean-bytes")
     (src / "kcache.tar.xz").write_bytes(b"cache-bytes")
     (src / "train.log").write_text("log\n")
-    (src / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": 10 * i}) + "\n" for i in (2, 3, 4, 5)))
+    # a resumed run's file repeats the landed rows (2, 3) exactly, then continues
+    (src / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": i if i <= 3 else 10 * i}) + "\n"
+                                               for i in (2, 3, 4, 5)))
     (src / "progress.json").write_text(json.dumps({"iteration": 5, "stage": 2, "env_steps": 5e5, "train_seconds": 60.0,
                                                    "device": "cpu"}))
     modes = {m: {k: [0.5, 0.0] for k in ("D", "zeta", "survival", "workspace")} for m in ("still", "move")}
@@ -384,6 +388,32 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     empty.mkdir()
     bad = land(str(empty), "chunk02")
     assert bad.returncode == 2 and "lean.pt is missing" in bad.stderr and not (res / "chunk02").exists()
+
+    def other_run(folder: str, iterations: tuple[int, ...], lean: bytes) -> Path:
+        o = tmp_path / folder
+        o.mkdir()
+        (o / "lean.pt").write_bytes(lean)
+        (o / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": -i}) + "\n" for i in iterations))
+        (o / "progress.json").write_text((src / "progress.json").read_text())
+        return o
+
+    before = (res / "metrics.jsonl.gz").read_bytes()
+    arm_b = other_run("arm_b", (4, 5, 6), b"arm-b")  # the other arm: continues iteration 3 too, other values
+    refused = land(str(arm_b), "chunk02")
+    assert refused.returncode != 0 and "another run" in refused.stderr and "LAND_SIDE=1" in refused.stderr
+    assert (res / "metrics.jsonl.gz").read_bytes() == before and not (res / "chunk02").exists()
+    assert (repo / "checkpoints" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
+    gap = land(str(other_run("gap", (8, 9), b"gap")), "chunk03")
+    assert gap.returncode != 0 and "a gap" in gap.stderr and (res / "metrics.jsonl.gz").read_bytes() == before
+    env["LAND_SIDE"] = "1"
+    side = land(str(arm_b), "ab_b")
+    assert side.returncode == 0, side.stderr
+    assert (res / "metrics.jsonl.gz").read_bytes() == before
+    assert (repo / "checkpoints" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
+    assert (repo / ".device" / "side_runs" / "ab_b.lean.pt").read_bytes() == b"arm-b"
+    side_rows = [json.loads(ln) for ln in gzip.open(res / "side_runs" / "ab_b" / "metrics.jsonl.gz", "rt")]
+    assert [x["iteration"] for x in side_rows] == [4, 5, 6]
+    assert "ab_b" not in (res / "progress.md").read_text()
 
 
 def test_prebuild_pack_only_packs_an_existing_cache_without_workloads(tmp_path: Path, capsys) -> None:
