@@ -42,15 +42,16 @@ rows = [json.loads(l) for l in gzip.open(gz, "rt") if l.strip()]
 landed = {r.get("iteration", -1): r for r in rows}
 last = max(landed, default=-1)
 lines = [l if l.endswith("\n") else l + "\n" for l in open(new) if l.strip()]
-parsed = [json.loads(l) for l in lines]
-differ = [r.get("iteration", -1) for r in parsed if r.get("iteration", -1) in landed and r != landed[r.get("iteration", -1)]]
+its = [(l, r, r.get("iteration", -1)) for l, r in ((l, json.loads(l)) for l in lines)]
+differ = [i for _, r, i in its if i in landed and r != landed[i]]
 if differ:
     sys.exit(f"error: {new} has other values than the landed metrics at iteration {differ[0]} ({len(differ)} rows):"
              " another run (an A/B arm?); land it with LAND_SIDE=1")
-add = [l for l, r in zip(lines, parsed) if r.get("iteration", -1) > last]
-if add and last >= 0 and min(json.loads(l)["iteration"] for l in add) != last + 1:
-    sys.exit(f"error: {new} starts at iteration {min(json.loads(l)['iteration'] for l in add)}, the landed metrics"
-             f" end at {last}: a gap")
+add = [(l, i) for l, _, i in its if i > last]
+first = min((i for _, i in add), default=None)
+if first is not None and last >= 0 and first != last + 1:
+    sys.exit(f"error: {new} starts at iteration {first}, the landed metrics end at {last}: a gap")
+add = [l for l, _ in add]
 with gzip.open(gz, "at") as f:
     f.writelines(add)
 print(f"metrics: {len(rows)} rows up to iteration {last}, {len(add)} added")
