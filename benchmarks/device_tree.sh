@@ -4,9 +4,10 @@
 # needed on the GPU machine, so take them out of the working tree for the calls and bring them back from git after.
 #   bash benchmarks/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
 #   bash benchmarks/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
-#   bash benchmarks/device_tree.sh restore          bring them back from HEAD (git checkout)
+#   bash benchmarks/device_tree.sh restore          bring the missing ones back from HEAD (git checkout)
 # Restore before landing a chunk (benchmarks/land_chunk.sh appends to metrics.jsonl.gz); slim again only after
-# committing what was landed, so nothing uncommitted is deleted.
+# committing what was landed, so nothing uncommitted is deleted. Slimmed files are marked skip-worktree in the
+# index, so a `git commit -a` made while slim does not record them as deleted (restore clears the mark).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 archives() { git ls-files benchmarks/results | grep -E '\.(gz|npz)$|/metrics\.jsonl$' || true; }
@@ -33,13 +34,18 @@ case "${1:-}" in
       git diff --stat HEAD -- "${present[@]}" >&2
       exit 1
     fi
+    git update-index --skip-worktree -- "${present[@]}"
     rm -- "${present[@]}"
     echo "slimmed: ${#present[@]} result archives out of the working tree (bash $0 restore brings them back)"
     ;;
   restore)
     mapfile -t files < <(archives)
-    [ ${#files[@]} -gt 0 ] && git checkout HEAD -- "${files[@]}"
-    echo "restored: ${#files[@]} result archives"
+    missing=()
+    for f in "${files[@]}"; do [ -e "$f" ] || missing+=("$f"); done
+    [ ${#files[@]} -gt 0 ] && git update-index --no-skip-worktree -- "${files[@]}"
+    # only the missing ones: a present archive may hold landed, uncommitted rows
+    [ ${#missing[@]} -gt 0 ] && git checkout HEAD -- "${missing[@]}"
+    echo "restored: ${#missing[@]} result archives"
     ;;
   *)
     echo "usage: bash benchmarks/device_tree.sh size [CARRY...] | slim | restore" >&2

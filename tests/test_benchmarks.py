@@ -502,3 +502,50 @@ def test_guidance_probe_reports_the_clipped_command_and_the_target_heights(tmp_p
     assert md.count("\n") == 2 + len(gp.LATITUDES) and "| -1.2 | -0.13 | +0.250 |" in md
     rc, errs, _ = run_main(gp.main, ["--checkpoint", str(tmp_path / "none.pt")], capsys)
     assert rc == 2 and len(errs) == 1 and "no such file" in errs[0]
+
+
+def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missing(tmp_path: Path) -> None:
+    """benchmarks/device_tree.sh in a scratch git repository: slim removes the committed result archives (not other
+    files), a `git commit -a` made while slim does not record them as deleted, restore brings back the missing ones
+    from HEAD and leaves a present one's uncommitted content alone; slim refuses while an archive has uncommitted
+    changes; size counts the tree plus the carried paths against 64 MiB."""
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "benchmarks" / "results" / "run").mkdir(parents=True)
+    shutil.copy(REPO / "benchmarks" / "device_tree.sh", repo / "benchmarks")
+    arch = {"benchmarks/results/run/metrics.jsonl.gz": b"m" * 1000, "benchmarks/results/run/s.npz": b"n" * 500,
+            "benchmarks/results/run/metrics.jsonl": b"{}\n"}
+    keep = {"benchmarks/results/run/table.md": b"| a |\n", "README.md": b"readme\n"}
+    for rel, data in {**arch, **keep}.items():
+        (repo / rel).write_bytes(data)
+
+    def sh(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+        r = subprocess.run(list(args), cwd=repo, capture_output=True, text=True, timeout=60)
+        assert not check or r.returncode == 0, r.stderr
+        return r
+
+    git = ("git", "-c", "user.name=t", "-c", "user.email=t@t")
+    sh("git", "init", "-q")
+    sh("git", "add", "-A")
+    sh(*git, "commit", "-qm", "init")
+    tool = ("bash", "benchmarks/device_tree.sh")
+    assert "slimmed: 3" in sh(*tool, "slim").stdout
+    assert not any((repo / rel).exists() for rel in arch) and all((repo / rel).exists() for rel in keep)
+    (repo / "README.md").write_bytes(b"changed\n")
+    sh(*git, "commit", "-qam", "doc only")
+    assert sh("git", "show", "--name-status", "--format=", "HEAD").stdout.split() == ["M", "README.md"]
+    assert sh("git", "ls-files").stdout.split().count("benchmarks/results/run/s.npz") == 1
+    (repo / "benchmarks/results/run/s.npz").write_bytes(b"new rows")  # e.g. landed after a partial restore
+    assert "restored: 2" in sh(*tool, "restore").stdout
+    assert (repo / "benchmarks/results/run/metrics.jsonl.gz").read_bytes() == arch["benchmarks/results/run/metrics.jsonl.gz"]
+    assert (repo / "benchmarks/results/run/s.npz").read_bytes() == b"new rows"
+    assert sh("git", "status", "--short").stdout.split() == ["M", "benchmarks/results/run/s.npz"]
+    refused = sh(*tool, "slim", check=False)
+    assert refused.returncode == 1 and "uncommitted changes" in refused.stderr
+    assert (repo / "benchmarks/results/run/s.npz").exists()
+    big = tmp_path / "carry.bin"
+    big.write_bytes(b"\0" * (65 * 2**20))
+    over = sh(*tool, "size", str(big), check=False)
+    assert over.returncode == 1 and "over 64 MiB" in over.stderr
+    assert "of 64" in sh(*tool, "size").stdout
