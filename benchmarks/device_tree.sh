@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Keep a device call within its 64 MiB (working tree + carried paths): the committed result archives under
-# benchmarks/results (*.gz, *.npz, metrics.jsonl; ~11 MB by 2026-12-20, growing with every landed chunk) are not
+# benchmarks/results (*.gz, *.npz, metrics.jsonl, side runs' policy *.pt; ~11 MB by 2026-12-20, growing with every landed chunk) are not
 # needed on the GPU machine, so take them out of the working tree for the calls and bring them back from git after.
 #   bash benchmarks/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
 #   bash benchmarks/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
@@ -10,7 +10,7 @@
 # index, so a `git commit -a` made while slim does not record them as deleted (restore clears the mark).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-archives() { git ls-files benchmarks/results | grep -E '\.(gz|npz)$|/metrics\.jsonl$' || true; }
+archives() { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt)$|/metrics\.jsonl$' || true; }
 case "${1:-}" in
   size)
     shift

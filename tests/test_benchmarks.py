@@ -515,7 +515,7 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     (repo / "benchmarks" / "results" / "run").mkdir(parents=True)
     shutil.copy(REPO / "benchmarks" / "device_tree.sh", repo / "benchmarks")
     arch = {"benchmarks/results/run/metrics.jsonl.gz": b"m" * 1000, "benchmarks/results/run/s.npz": b"n" * 500,
-            "benchmarks/results/run/metrics.jsonl": b"{}\n"}
+            "benchmarks/results/run/metrics.jsonl": b"{}\n", "benchmarks/results/run/policy.pt": b"p" * 300}
     keep = {"benchmarks/results/run/table.md": b"| a |\n", "README.md": b"readme\n"}
     for rel, data in {**arch, **keep}.items():
         (repo / rel).write_bytes(data)
@@ -530,14 +530,14 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     sh("git", "add", "-A")
     sh(*git, "commit", "-qm", "init")
     tool = ("bash", "benchmarks/device_tree.sh")
-    assert "slimmed: 3" in sh(*tool, "slim").stdout
+    assert "slimmed: 4" in sh(*tool, "slim").stdout
     assert not any((repo / rel).exists() for rel in arch) and all((repo / rel).exists() for rel in keep)
     (repo / "README.md").write_bytes(b"changed\n")
     sh(*git, "commit", "-qam", "doc only")
     assert sh("git", "show", "--name-status", "--format=", "HEAD").stdout.split() == ["M", "README.md"]
     assert sh("git", "ls-files").stdout.split().count("benchmarks/results/run/s.npz") == 1
     (repo / "benchmarks/results/run/s.npz").write_bytes(b"new rows")  # e.g. landed after a partial restore
-    assert "restored: 2" in sh(*tool, "restore").stdout
+    assert "restored: 3" in sh(*tool, "restore").stdout
     assert (repo / "benchmarks/results/run/metrics.jsonl.gz").read_bytes() == arch["benchmarks/results/run/metrics.jsonl.gz"]
     assert (repo / "benchmarks/results/run/s.npz").read_bytes() == b"new rows"
     assert sh("git", "status", "--short").stdout.split() == ["M", "benchmarks/results/run/s.npz"]
