@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Keep a device call within its 64 MiB (working tree + carried paths): the committed result archives under
-# benchmarks/results (*.gz, *.npz, metrics.jsonl, side runs' policy *.pt; ~11 MB by 2026-12-20, growing with every landed chunk) are not
-# needed on the GPU machine, so take them out of the working tree for the calls and bring them back from git after.
+# benchmarks/results (*.gz, *.npz, metrics.jsonl, side runs' policy *.pt; ~20 MB by 2026-12-21, growing with every
+# landed chunk) are not needed on the GPU machine, so take them out of the working tree for the calls and bring them
+# back from git after.
 #   bash benchmarks/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
 #   bash benchmarks/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
 #   bash benchmarks/device_tree.sh restore          bring the missing ones back from HEAD (git checkout)
