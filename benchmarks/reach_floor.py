@@ -18,6 +18,9 @@ learn:
         --out benchmarks/results/.../reach_floor_1024 [--device cpu] [--weights 0.05,0.1,0.3,1]
 
 Writes reach_floor.md (tables) and reach_floor.npz (per-sample D [m] and zeta [rad] per body and weight).
+The floor depends on the targets only (evaluate.py draws the same ones for every policy and both modes at a given
+--samples and seed), so a later policy's per-sample file can be set beside a saved floor without solving again:
+``--samples NEW.npz --floor OLD/reach_floor.npz`` (the targets must match).
 """
 
 from __future__ import annotations
@@ -182,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=32, help="IK seeds per target")
     ap.add_argument("--iterations", type=int, default=96, help="LM iterations per solve")
     ap.add_argument("--no-body", action="store_true", help="only the level standing trunk")
+    ap.add_argument("--floor", help="a saved reach_floor.npz of the same targets: tabulate it, do not solve")
     ap.add_argument("--out", required=True, help="output folder (must not hold a reach_floor.md)")
     a = ap.parse_args(argv)
     try:
@@ -192,24 +196,34 @@ def main(argv: list[str] | None = None) -> int:
     if not weights or min(weights) <= 0:
         print("error: --weights must be positive", file=sys.stderr)
         return 2
-    if a.samples and not Path(a.samples).is_file():
-        print(f"error: --samples {a.samples}: no such file", file=sys.stderr)
-        return 2
+    for flag, path in (("--samples", a.samples), ("--floor", a.floor)):
+        if path and not Path(path).is_file():
+            print(f"error: {flag} {path}: no such file", file=sys.stderr)
+            return 2
     out = Path(a.out)
     if (out / "reach_floor.md").exists():
         print(f"error: {out}/reach_floor.md exists already", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     targets = load_targets(a.samples, a.count, a.seed)
-    floor = solve_floor(targets, weights, robot=a.robot, device=a.device, seeds=a.seeds,
-                        iterations=a.iterations, body=not a.no_body)
+    if a.floor:
+        saved = np.load(a.floor)
+        floor = {k: saved[k] for k in saved.files if k != "height"}
+        weights = sorted(float(k[len("fixed_D_w"):]) for k in floor if k.startswith("fixed_D_w"))
+        if saved["height"].shape != targets["height"].shape or not np.allclose(saved["height"], targets["height"]):
+            print(f"error: --floor {a.floor} was solved for other targets than {a.samples or 'the drawn ones'}",
+                  file=sys.stderr)
+            return 2
+    else:
+        floor = solve_floor(targets, weights, robot=a.robot, device=a.device, seeds=a.seeds,
+                            iterations=a.iterations, body=not a.no_body)
     md = summarize(targets, floor, weights)
     print(md)
+    out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out / "reach_floor.npz", height=targets["height"], **floor)
     (out / "reach_floor.md").write_text(md)
     (out / "reach_floor.json").write_text(json.dumps({
-        "samples": a.samples, "count": len(targets["xyz"]), "robot": a.robot, "weights": weights,
-        "seeds": a.seeds, "iterations": a.iterations, "body": not a.no_body,
+        "samples": a.samples, "floor": a.floor, "count": len(targets["xyz"]), "robot": a.robot, "weights": weights,
+        "seeds": a.seeds, "iterations": a.iterations, "body": any(k.startswith("body_D_") for k in floor),
         "trunk_grid": floor["trunk_grid"].tolist()}, indent=1))
     return 0
 

@@ -116,3 +116,12 @@ def test_cli_writes_tables_with_the_policy_beside_the_floor(tmp_path, capsys) ->
     assert "| policy | – | – | – | – | 0.300 | 0.500 |" in md  # mean of the five collision-free samples
     z = np.load(tmp_path / "o" / "reach_floor.npz")
     assert z["fixed_D_w0.3"].shape == (6,) and "body_D_w0.3" not in z.files
+    # the saved floor set beside the same targets again (no solve) gives the same tables; other targets refuse
+    rc, err, _ = run_main(RF.main, ["--samples", str(tmp_path / "s.npz"), "--floor",
+                                    str(tmp_path / "o" / "reach_floor.npz"), "--out", str(tmp_path / "o2")], capsys)
+    assert rc == 0, err
+    assert (tmp_path / "o2" / "reach_floor.md").read_text() == md
+    np.savez(tmp_path / "s2.npz", target_xyz=t["xyz"] + [0.0, 0.0, 0.1], target_quat=t["quat"])
+    rc, err, _ = run_main(RF.main, ["--samples", str(tmp_path / "s2.npz"), "--floor",
+                                    str(tmp_path / "o" / "reach_floor.npz"), "--out", str(tmp_path / "o3")], capsys)
+    assert rc == 2 and len(err) == 1 and "other targets" in err[0] and not (tmp_path / "o3").exists()
