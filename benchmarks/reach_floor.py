@@ -1,4 +1,4 @@
-"""What the arm's kinematics allow on the evaluation's targets: a lower bound on D and zeta for any controller.
+"""What the arm's kinematics allow on the evaluation's targets: the best D and zeta an arm pose can reach, per target.
 
 For each 6D target (the evaluation's own, read from an `evaluate.py --per-sample` file, or drawn from the
 evaluation ranges), a multi-seed Levenberg-Marquardt IK of the ARX5 chain (`duetwarp.ik.ArmIK`: the robot file's
@@ -9,10 +9,11 @@ joint limits, no collisions, no ground, no dynamics) finds the arm pose that min
 - ``body``: the best over a grid of trunk pitch / roll / height within what the arm's guidance can command
   (EnvConfig.guidance_pitch_clip, guidance_roll_clip; a few centimetres of height), per target.
 
-Each weight gives one (mean D, mean zeta) point: together the curve no policy on this arm can get below on these
-targets (it ignores collisions and the ground, so it is optimistic: a lower bound). Compared with the policy's own
-per-sample errors on the same targets, it says how much of the policy's error is the arm's and how much is left to
-learn:
+Each weight gives one (mean D, mean zeta) point of the arm's kinematic floor on these targets. The IK poses are
+kinematically reachable, so the kinematics allow at least these errors (a missed IK optimum only means the true
+floor is lower); collisions and the ground, which the floor ignores, can only raise what a real controller gets.
+Compared with the policy's own per-sample errors on the same targets, it says how much of the policy's error is
+the arm's and how much is left to learn:
 
     python benchmarks/reach_floor.py --samples .../cpu_per_sample_1024_it16288/samples_go1_arx5_still.npz \\
         --out benchmarks/results/.../reach_floor_1024 [--device cpu] [--weights 0.05,0.1,0.3,1]
