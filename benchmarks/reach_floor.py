@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -41,10 +40,6 @@ sys.path.insert(0, str(REPO))  # source checkout without install
 
 HEIGHT_BANDS: tuple[float, ...] = (-1.0, 0.0, 0.1, 0.2, 0.3, 10.0)
 """Edges of the target-height bands [m above the ground], as in benchmarks/error_breakdown.py."""
-D_SUCCESS = 0.03
-"""Success threshold on D [m] (the paper's)."""
-ZETA_SUCCESS = math.pi / 36
-"""Threshold on the geodesic angle zeta [rad] used here for the share within 3 cm / 5 deg (theta <= zeta)."""
 
 
 def trunk_grid(stand_height: float, pitch_clip: tuple[float, float], roll_clip: tuple[float, float], *,
@@ -64,9 +59,9 @@ def trunk_grid(stand_height: float, pitch_clip: tuple[float, float], roll_clip: 
 
 def trunk_body_q(n: int, pitch: float, roll: float, height: float) -> np.ndarray:
     """(n, 7) world trunk transforms (x, y, z, qx, qy, qz, qw) at the origin: R = Ry(pitch) Rx(roll), yaw 0."""
-    cp, sp, cr, sr = math.cos(pitch / 2), math.sin(pitch / 2), math.cos(roll / 2), math.sin(roll / 2)
-    q = np.array([cp * sr, sp * cr, -sp * sr, cp * cr])  # quat(y, pitch) * quat(x, roll), xyzw
-    row = np.concatenate([[0.0, 0.0, height], q])
+    from duetwarp.metrics import euler_zyx_to_quat
+
+    row = np.concatenate([[0.0, 0.0, height], euler_zyx_to_quat(roll, pitch, 0.0)])
     return np.tile(row, (n, 1)).astype(np.float32)
 
 
@@ -139,7 +134,10 @@ def solve_floor(targets: dict[str, np.ndarray], weights: list[float], *, robot: 
 
 def summarize(targets: dict[str, np.ndarray], floor: dict[str, np.ndarray], weights: list[float]) -> str:
     """Markdown tables: per weight and body, mean D / zeta and the 3 cm / 5 deg share, on all targets and on the
-    policy's collision-free ones beside the policy's own means; then zeta per target-height band."""
+    policy's collision-free ones beside the policy's own means; then zeta per target-height band.  The share
+    within 3 cm / 5 deg uses zeta (the success thresholds of duetwarp.metrics; theta <= zeta)."""
+    from duetwarp.metrics import SUCCESS_ANGLE, SUCCESS_DISTANCE
+
     has_policy = "err_D" in targets
     keep = ~targets["self_collision"].astype(bool) if has_policy and "self_collision" in targets else \
         np.ones(len(targets["xyz"]), bool)
@@ -151,7 +149,7 @@ def summarize(targets: dict[str, np.ndarray], floor: dict[str, np.ndarray], weig
     for b in bodies:
         for w in weights:
             D, Z = floor[f"{b}_D_w{w:g}"], floor[f"{b}_zeta_w{w:g}"]
-            ok = 100.0 * np.mean((D <= D_SUCCESS) & (Z <= ZETA_SUCCESS))
+            ok = 100.0 * np.mean((D <= SUCCESS_DISTANCE) & (Z <= SUCCESS_ANGLE))
             lines.append(f"| {b} | {w:g} | {D.mean():.3f} | {Z.mean():.3f} | {ok:.1f} | {D[keep].mean():.3f} | "
                          f"{Z[keep].mean():.3f} |")
     if has_policy:
