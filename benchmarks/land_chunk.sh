@@ -5,6 +5,8 @@
 # eval/* -> benchmarks/results/training_go1_arx5_2026-12-16/chunkNN/; the metrics rows past the last landed
 # iteration are appended to that folder's metrics.jsonl.gz; kcache.tar.xz (when the machine compiled modules) ->
 # .device/kcache.tar.xz; then benchmarks/training_progress.py rewrites the progress table and plot.
+# Rows past the lean checkpoint's iteration (progress.json; a run killed after its last save logged them) are left
+# out: the next chunk continues from the checkpoint and logs those iterations anew.
 # The metrics must continue the landed run: rows at iterations already landed must equal the landed ones (a resumed
 # run's file repeats them), and the first new row must follow the last landed one; otherwise (another run, e.g. the
 # other arm of an A/B) it refuses before changing anything.
@@ -32,12 +34,18 @@ done
 if [ "$side" = 1 ]; then
   mkdir -p "$dst" .device/side_runs
   cp "$src/lean.pt" ".device/side_runs/$name.lean.pt" && chmod u+w ".device/side_runs/$name.lean.pt"
-  gzip -c "$src/metrics.jsonl" > "$dst/metrics.jsonl.gz"
+  "$py" - "$src/metrics.jsonl" "$src/progress.json" <<'PY' | gzip -c > "$dst/metrics.jsonl.gz"
+import json, sys
+upto = json.load(open(sys.argv[2]))["iteration"]
+sys.stdout.writelines(l if l.endswith("\n") else l + "\n" for l in open(sys.argv[1])
+                      if l.strip() and json.loads(l).get("iteration", -1) <= upto)
+PY
 else
   # check the continuity and append (the first change; nothing is touched when it refuses)
-  "$py" - "$src/metrics.jsonl" "$R/metrics.jsonl.gz" <<'PY'
+  "$py" - "$src/metrics.jsonl" "$R/metrics.jsonl.gz" "$src/progress.json" <<'PY'
 import gzip, json, sys
 new, gz = sys.argv[1], sys.argv[2]
+upto = json.load(open(sys.argv[3]))["iteration"]  # the lean checkpoint's: later rows are of iterations it lacks
 rows = [json.loads(l) for l in gzip.open(gz, "rt") if l.strip()]
 landed = {r.get("iteration", -1): r for r in rows}
 last = max(landed, default=-1)
@@ -47,6 +55,8 @@ differ = [i for _, r, i in its if i in landed and r != landed[i]]
 if differ:
     sys.exit(f"error: {new} has other values than the landed metrics at iteration {differ[0]} ({len(differ)} rows):"
              " another run (an A/B arm?); land it with LAND_SIDE=1")
+past = sum(1 for _, _, i in its if i > upto)
+its = [t for t in its if t[2] <= upto]
 add = [(l, i) for l, _, i in its if i > last]
 first = min((i for _, i in add), default=None)
 if first is not None and last >= 0 and first != last + 1:
@@ -54,7 +64,8 @@ if first is not None and last >= 0 and first != last + 1:
 add = [l for l, _ in add]
 with gzip.open(gz, "at") as f:
     f.writelines(add)
-print(f"metrics: {len(rows)} rows up to iteration {last}, {len(add)} added")
+print(f"metrics: {len(rows)} rows up to iteration {last}, {len(add)} added"
+      + (f"; {past} past the checkpoint's iteration {upto} left out (the run stopped before saving them)" if past else ""))
 PY
   mkdir -p "$dst" checkpoints/training
   cp "$src/lean.pt" checkpoints/training/lean.pt && chmod u+w checkpoints/training/lean.pt

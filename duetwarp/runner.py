@@ -176,6 +176,7 @@ class Runner:
             self._start_from_loco(loco_ck)
         cfg.run_dir = str(self.run_dir)  # checkpoints and config.json name their run dir (resumes continue there)
         self._interrupted = False
+        self._final_save = False
 
     # ------------------------------------------------------------------ buffers
     def _alloc_buffers(self) -> None:
@@ -460,6 +461,11 @@ class Runner:
                         print(f"--max-minutes {cfg.max_minutes:g} reached at iteration {self.iteration}",
                               file=sys.stderr)
                     break
+            # the final save runs under the stop-signal handler too: a SIGTERM now (a timeout's, after the
+            # --max-minutes break) lets it finish instead of killing the process mid-write
+            if self.iteration % cfg.save_interval != 0 or last is None:
+                self._final_save = True
+                last = self.save()
         except KeyboardInterrupt as exc:
             if isinstance(exc, StopAtBoundary):  # state is at an iteration boundary: the checkpoint is exact
                 last = self.save()
@@ -472,10 +478,9 @@ class Runner:
         finally:
             for s, handler in old.items():
                 signal.signal(s, handler)
+            self._final_save = False
             if self.logger is not None:
                 self.logger.flush()
-        if self.iteration % cfg.save_interval != 0 or last is None:
-            last = self.save()
         return last
 
     def _on_stop_signal(self, signum: int, frame: Any) -> None:
@@ -484,7 +489,10 @@ class Runner:
         if self._interrupted:
             raise KeyboardInterrupt
         self._interrupted = True
-        if self.rank == 0 and not self.quiet:
+        if self.rank == 0 and not self.quiet and self._final_save:
+            print(f"{signal.Signals(signum).name}: finishing the final checkpoint of iteration {self.iteration} "
+                  f"(send it again to stop at once, without it)", file=sys.stderr, flush=True)
+        elif self.rank == 0 and not self.quiet:
             print(f"{signal.Signals(signum).name}: stopping after iteration {self.iteration + 1} to save an exact "
                   f"checkpoint (send it again to stop at once, without saving)", file=sys.stderr, flush=True)
 

@@ -358,9 +358,10 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     (src / "lean.pt").write_bytes(b"lean-bytes")
     (src / "kcache.tar.xz").write_bytes(b"cache-bytes")
     (src / "train.log").write_text("log\n")
-    # a resumed run's file repeats the landed rows (2, 3) exactly, then continues
+    # a resumed run's file repeats the landed rows (2, 3) exactly, then continues; its row 6 is past the lean
+    # checkpoint's iteration 5 (the run was killed after its last save) and must not be landed
     (src / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": i if i <= 3 else 10 * i}) + "\n"
-                                               for i in (2, 3, 4, 5)))
+                                               for i in (2, 3, 4, 5, 6)))
     (src / "progress.json").write_text(json.dumps({"iteration": 5, "stage": 2, "env_steps": 5e5, "train_seconds": 60.0,
                                                    "device": "cpu"}))
     modes = {m: {k: [0.5, 0.0] for k in ("D", "zeta", "survival", "workspace")} for m in ("still", "move")}
@@ -381,6 +382,7 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     assert os.access(res / "chunk01" / "eval" / "eval.json", os.W_OK)
     rows = [json.loads(ln) for ln in gzip.open(res / "metrics.jsonl.gz", "rt")]
     assert [(x["iteration"], x["loss"]) for x in rows] == [(1, 1), (2, 2), (3, 3), (4, 40), (5, 50)]
+    assert "1 past the checkpoint's iteration 5 left out" in r.stdout
     assert "| chunk01 |" in (res / "progress.md").read_text()
     again = land(str(src), "chunk01")
     assert again.returncode == 2 and again.stderr.count("\n") == 1 and "exists already" in again.stderr
@@ -389,16 +391,18 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     bad = land(str(empty), "chunk02")
     assert bad.returncode == 2 and "lean.pt is missing" in bad.stderr and not (res / "chunk02").exists()
 
-    def other_run(folder: str, iterations: tuple[int, ...], lean: bytes) -> Path:
+    def other_run(folder: str, iterations: tuple[int, ...], lean: bytes, upto: int | None = None) -> Path:
+        """A chunk output whose metrics rows are at `iterations` and whose lean checkpoint is at `upto` (the last)."""
         o = tmp_path / folder
         o.mkdir()
         (o / "lean.pt").write_bytes(lean)
         (o / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": -i}) + "\n" for i in iterations))
-        (o / "progress.json").write_text((src / "progress.json").read_text())
+        progress = json.loads((src / "progress.json").read_text())
+        (o / "progress.json").write_text(json.dumps({**progress, "iteration": upto or iterations[-1]}))
         return o
 
     before = (res / "metrics.jsonl.gz").read_bytes()
-    arm_b = other_run("arm_b", (4, 5, 6), b"arm-b")  # the other arm: continues iteration 3 too, other values
+    arm_b = other_run("arm_b", (4, 5, 6), b"arm-b", upto=5)  # the other arm: continues iteration 3 too, other values
     refused = land(str(arm_b), "chunk02")
     assert refused.returncode != 0 and "another run" in refused.stderr and "LAND_SIDE=1" in refused.stderr
     assert (res / "metrics.jsonl.gz").read_bytes() == before and not (res / "chunk02").exists()
@@ -412,7 +416,7 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     assert (repo / "checkpoints" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
     assert (repo / ".device" / "side_runs" / "ab_b.lean.pt").read_bytes() == b"arm-b"
     side_rows = [json.loads(ln) for ln in gzip.open(res / "side_runs" / "ab_b" / "metrics.jsonl.gz", "rt")]
-    assert [x["iteration"] for x in side_rows] == [4, 5, 6]
+    assert [x["iteration"] for x in side_rows] == [4, 5]  # its progress.json says iteration 5 too
     assert "ab_b" not in (res / "progress.md").read_text()
 
 

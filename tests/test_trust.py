@@ -132,6 +132,39 @@ def test_interrupt_checkpoint_resumes_exactly(tmp_path: Path) -> None:
     assert load_checkpoint(latest)["iteration"] == 2
 
 
+def test_sigterm_during_the_final_save_lets_it_finish(tmp_path: Path) -> None:
+    """A SIGTERM that lands while learn() writes its final checkpoint (train_chunk.sh's timeout right after the
+    --max-minutes break) is handled by learn's stop handler: the save completes and learn returns it, instead of
+    the process's own SIGTERM handler (here one that raises) cutting the write."""
+
+    class Killed(Exception):
+        """What the outer SIGTERM handler raises: a process killed by the signal."""
+
+    def outer(signum: int, frame: object) -> None:
+        """The handler learn() restores when it returns (default SIGTERM would end the process)."""
+        raise Killed()
+
+    runner = Runner(_small_cfg(tmp_path / "run"), quiet=True)
+    orig_save, calls = runner.save, []
+
+    def save() -> Path:
+        """Send SIGTERM to this process as the final save begins, then save."""
+        calls.append(runner.iteration)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return orig_save()
+
+    runner.save = save
+    previous = signal.signal(signal.SIGTERM, outer)
+    try:
+        path = runner.learn()
+        assert signal.getsignal(signal.SIGTERM) is outer  # learn() hands the signal back when it returns
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert calls == [5]  # 2 + 3 iterations, no periodic save: only the final one
+    assert path is not None and load_checkpoint(path)["iteration"] == 5
+    assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["iteration"] == 5
+
+
 # ------------------------------------------------------------------------------------------ 3. settings from the checkpoint
 def test_resume_takes_the_checkpoints_settings_and_checks_before_the_env(tiny_run: Path, tmp_path: Path,
                                                                          monkeypatch, capsys) -> None:
