@@ -93,6 +93,10 @@ class ModelConfig:
     """Also feed the arm actor its current EE orientation (6D, yaw-only frame), computed by forward kinematics from
     its own joint-angle and base roll/pitch observations (duetwarp/ppo/arm_fk.py): the deployable form of the
     original's adaptation estimate of its EE pose. Off = the paper's observation list. Cooperative variants only."""
+    arm_orientation_error: bool = False
+    """With arm_fk_orientation: also feed the arm actor the rotation still to make from that orientation to the
+    target's, E = R* R^T in the yaw-only frame, as sin(theta) * axis and cos(theta) (4 inputs; duetwarp/ppo/arm_fk.py).
+    A parameter-free function of the observation (no new information), in the form a controller uses."""
 
 
 @dataclass
@@ -237,6 +241,8 @@ class TrainConfig:
             raise ValueError("--init-loco-from needs the roboduet variant (cooperative and two-stage)")
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
+        if self.model.arm_orientation_error and not self.model.arm_fk_orientation:
+            raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that orientation)")
 
 
 # ---------------------------------------------------------------------------------------------- nesting

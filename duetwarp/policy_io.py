@@ -18,8 +18,7 @@ from duetwarp.env import DuetEnv
 from duetwarp.kernels.env_kernels import ARM_JOINT_COUNT
 from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT, layout_as_dict
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
-from duetwarp.ppo.arm_fk import FEATURE_DIM as FK_FEATURE_DIM
-from duetwarp.ppo.arm_fk import ArmOrientationFK
+from duetwarp.ppo.arm_fk import ArmOrientationFK, feature_dim
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 
 ARM_JOINT_ACTIONS = ARM_JOINT_COUNT
@@ -43,11 +42,11 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
         loco = ActorCritic(DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + P, DuetEnv.LEG_ACTION_DIM,
                            hidden=model.hidden, init_std=model.loco_init_std,
                            normalize_obs=model.normalize_obs).to(device)
-        fk = ArmOrientationFK(cfg.robot) if model.arm_fk_orientation else None
+        extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error)
+        fk = ArmOrientationFK(cfg.robot, with_error=model.arm_orientation_error) if extra else None
         arm = ActorCritic(DuetEnv.ARM_OBS_DIM, DuetEnv.ARM_OBS_DIM + P, DuetEnv.ARM_ACTION_DIM,
                           hidden=model.hidden, init_std=model.arm_init_std, tanh_last=model.arm_tanh_outputs,
-                          normalize_obs=model.normalize_obs, actor_features=fk,
-                          actor_feature_dim=FK_FEATURE_DIM if fk is not None else 0).to(device)
+                          normalize_obs=model.normalize_obs, actor_features=fk, actor_feature_dim=extra).to(device)
         return CooperativePPO(PPO(loco, **kw), PPO(arm, **{**kw, "seed": cfg.seed + ppo.arm_seed_offset}),
                               loco_active=True, arm_active=False)
     if model.arm_fk_orientation:

@@ -26,7 +26,7 @@ from duetwarp.logger import TrainLogger
 from duetwarp.policy_io import (CheckpointError, build_policies, model_config_from_checkpoint, policy_meta,
                                 write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
-from duetwarp.ppo.arm_fk import widen_learner_state
+from duetwarp.ppo.arm_fk import feature_dim, widen_learner_state
 from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
@@ -382,16 +382,21 @@ class Runner:
 
     def _continue_from(self, ck: dict[str, Any]) -> None:
         """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset; a run
-        with --arm-fk-orientation continues a checkpoint without it through a zero-widened arm actor (same actions
-        at the start; ppo/arm_fk.widen_learner_state)."""
-        if self.cooperative and self.cfg.model.arm_fk_orientation \
-                and not model_config_from_checkpoint(ck).arm_fk_orientation:
+        with --arm-fk-orientation (or --arm-orientation-error) continues a checkpoint without that input through a
+        zero-widened arm actor (same actions at the start; ppo/arm_fk.widen_learner_state)."""
+        ck_model, model = model_config_from_checkpoint(ck), self.cfg.model
+        have = feature_dim(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error)
+        want = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error)
+        if self.cooperative and want > have:
             policies = dict(ck["policies"])
-            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic)
+            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic, columns=want - have)
             ck = {**ck, "policies": policies}
             if not self.quiet and self.rank == 0:
-                print("init-from: the checkpoint's arm actor has no FK orientation input; it gets one, "
-                      "zero-weighted (same actions at the start)", file=sys.stderr)
+                added = "an FK orientation input" if have == 0 else "an orientation-error input"
+                if have == 0 and model.arm_orientation_error:
+                    added = "FK orientation and orientation-error inputs"
+                print(f"init-from: the checkpoint's arm actor gets {added}, zero-weighted (same actions at the "
+                      "start)", file=sys.stderr)
         self._restore_learner(ck)
         self._restore_rng(ck["rng"])
         if self.stage == 2 and self.cfg.blend_iterations > 0 and self.cfg.two_stage:
@@ -540,15 +545,18 @@ def _check_same_policy(ck: dict[str, Any], cfg: TrainConfig, path: str | os.Path
 
 
 def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike, *, resume: bool = False) -> None:
-    """CheckpointError if the checkpoint's arm actor reads the FK orientation input and this run's does not, or (for
-    an exact --resume) the other way round; --init-from widens an actor without it instead."""
-    ck_fk, run_fk = model_config_from_checkpoint(ck).arm_fk_orientation, cfg.model.arm_fk_orientation
-    if ck_fk and not run_fk:
-        raise CheckpointError(f"checkpoint {path} feeds its arm actor the FK orientation: continue it with "
-                              "--arm-fk-orientation")
-    if resume and run_fk and not ck_fk:
-        raise CheckpointError(f"checkpoint {path} was trained without --arm-fk-orientation: resume it without the "
-                              "flag, or add the input with --init-from")
+    """CheckpointError if the checkpoint's arm actor reads the FK orientation (or orientation-error) input and this
+    run's does not, or (for an exact --resume) the other way round; --init-from widens an actor without it instead."""
+    ck_model = model_config_from_checkpoint(ck)
+    for flag, ck_on, run_on, what in (
+            ("--arm-fk-orientation", ck_model.arm_fk_orientation, cfg.model.arm_fk_orientation, "the FK orientation"),
+            ("--arm-orientation-error", ck_model.arm_orientation_error, cfg.model.arm_orientation_error,
+             "the orientation error")):
+        if ck_on and not run_on:
+            raise CheckpointError(f"checkpoint {path} feeds its arm actor {what}: continue it with {flag}")
+        if resume and run_on and not ck_on:
+            raise CheckpointError(f"checkpoint {path} was trained without {flag}: resume it without the flag, or add "
+                                  "the input with --init-from")
 
 
 def _jsonable(x: Any) -> Any:

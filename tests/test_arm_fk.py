@@ -45,15 +45,17 @@ def test_fk_orientation_equals_the_simulated_ee_orientation(robot: str) -> None:
     assert sorted(j for j in joint_at if j >= 0) == list(range(6)) and np.allclose(np.linalg.norm(axes, axis=1), 1)
 
 
-def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path) -> None:
-    """With arm_fk_orientation the arm actor's MLP takes obs ++ FK(obs) (37 inputs), a short CPU run saves and
-    reloads it to the same actions, export/TorchScript/ONNX give those actions too, and unified refuses it."""
+@pytest.mark.parametrize("error", [False, True])
+def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path, error: bool) -> None:
+    """With arm_fk_orientation the arm actor's MLP takes obs ++ FK(obs) (37 inputs; 41 with the orientation error
+    too), a short CPU run saves and reloads it to the same actions, export/TorchScript/ONNX give those actions too,
+    and unified refuses it (the error input without the FK one too)."""
     cfg = TrainConfig(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
                       stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,
-                      model=ModelConfig(arm_fk_orientation=True))
+                      model=ModelConfig(arm_fk_orientation=True, arm_orientation_error=error))
     r = Runner(cfg, quiet=True)
     arm = r.alg.arm.actor_critic
-    assert arm.actor[0].in_features == DuetEnv.ARM_OBS_DIM + 6 and arm.critic[0].in_features == (
+    assert arm.actor[0].in_features == DuetEnv.ARM_OBS_DIM + (10 if error else 6) and arm.critic[0].in_features == (
         DuetEnv.ARM_OBS_DIM + DuetEnv.PRIV_OBS_DIM)
     loco = r.alg.loco.actor_critic
     assert loco.actor[0].in_features == DuetEnv.LOCO_OBS_DIM
@@ -61,7 +63,7 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path) -> None:
     path = r.save(tmp_path / "fk.pt")
     obs = r.views.arm_obs.clone()
     with torch.no_grad():
-        x = torch.cat([obs, ArmOrientationFK("go1_arx5")(obs)], dim=1)
+        x = torch.cat([obs, ArmOrientationFK("go1_arx5", with_error=error)(obs)], dim=1)
         y = arm.actor(x)
         manual = torch.cat([y[:, :6], torch.tanh(y[:, 6:])], dim=1)
         torch.testing.assert_close(arm.act_inference(obs), manual, atol=1e-6, rtol=0)
@@ -80,6 +82,55 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path) -> None:
         torch.testing.assert_close(out[4], manual, atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="cooperative variants"):
         TrainConfig(variant="unified", model=ModelConfig(arm_fk_orientation=True)).validate()
+    with pytest.raises(ValueError, match="needs --arm-fk-orientation"):
+        TrainConfig(model=ModelConfig(arm_orientation_error=True)).validate()
+    if error:
+        moved = obs.clone()
+        moved[:, 15] = -moved[:, 15]  # another target orientation (ee_target_6d's r11): only the error input sees it
+        with torch.no_grad():
+            f0, f1 = (ArmOrientationFK("go1_arx5", with_error=True)(o) for o in (obs, moved))
+        assert torch.equal(f0[:, :6], f1[:, :6]) and not torch.allclose(f0[:, 6:], f1[:, 6:])
+
+
+def _rot(six: torch.Tensor) -> np.ndarray:
+    """Rotation matrices [B, 3, 3] (numpy) from exact 6D rotation columns [B, 6]: third column = cross."""
+    a, b = six[:, :3].double().numpy(), six[:, 3:].double().numpy()
+    return np.stack([a, b, np.cross(a, b)], axis=2)
+
+
+def test_orientation_error_is_the_rotation_from_the_ee_to_the_target() -> None:
+    """On a stepped randomized robot with random targets, the error input (v, c) equals scipy's rotation from the
+    simulated EE orientation to the target's (yaw frame): v = sin(theta) * axis, c = cos(theta), and theta is the
+    evaluation's zeta (metrics.quat_geodesic_distance) between the two; a target at the EE's own orientation gives
+    v = 0, c = 1."""
+    from scipy.spatial.transform import Rotation
+
+    from duetwarp import metrics as M
+    from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
+
+    env = DuetEnv("go1_arx5", 16, device="cpu", stage=2, cfg=EnvConfig(seed=5, randomize=True))
+    v = env.torch()
+    g = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        v.leg_actions.copy_(0.3 * torch.randn(16, 12, generator=g))
+        v.arm_actions.copy_(3.0 * torch.randn(16, 8, generator=g))
+        env.step()
+    obs = v.arm_obs.clone()
+    f = ArmOrientationFK("go1_arx5", with_error=True)(obs)
+    t = block_slots(ARM_OBS_LAYOUT)["ee_target_6d"].offset
+    R_tgt, R_ee = _rot(obs[:, t:t + 6]), _rot(_ee_6d(env))
+    E = Rotation.from_matrix(R_tgt @ np.transpose(R_ee, (0, 2, 1)))
+    theta = E.magnitude()
+    assert theta.min() < 1.0 < theta.max() and theta.max() < np.pi - 0.05  # a spread of errors, axis well defined
+    axis = E.as_rotvec() / theta[:, None]
+    np.testing.assert_allclose(f[:, 6:9].numpy(), np.sin(theta)[:, None] * axis, atol=5e-5)
+    np.testing.assert_allclose(f[:, 9].numpy(), np.cos(theta), atol=5e-5)
+    zeta = M.quat_geodesic_distance(Rotation.from_matrix(R_tgt).as_quat(), Rotation.from_matrix(R_ee).as_quat())
+    np.testing.assert_allclose(np.arccos(np.clip(f[:, 9].double().numpy(), -1, 1)), zeta, atol=2e-3)
+    own = obs.clone()
+    own[:, t:t + 6] = f[:, :6]  # the target is where the EE points now
+    f_own = ArmOrientationFK("go1_arx5", with_error=True)(own)
+    assert f_own[:, 6:9].abs().max() < 1e-5 and (f_own[:, 9] - 1.0).abs().max() < 1e-5
 
 
 def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_path: Path) -> None:
@@ -132,3 +183,38 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
         Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            resume=str(lean_path.parent / "latest.pt"), model=ModelConfig(arm_fk_orientation=True),
                            **base), quiet=True)
+
+
+def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path: Path) -> None:
+    """--init-from a checkpoint with the FK input into a run with the orientation error as well: the arm actor's
+    first layer gets 4 zero columns after the 6 FK ones (same actions at the start, old columns unchanged), training
+    moves them, and leaving the error input out when continuing such a checkpoint, or adding it on an exact
+    --resume, is a one-line CheckpointError."""
+    from duetwarp.runner import CheckpointError
+
+    base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
+    fk = ModelConfig(arm_fk_orientation=True)
+    src = Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, model=fk, **base),
+                 quiet=True)
+    lean_path = src.learn().parent / "lean.pt"
+    both = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True)
+    cont = Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
+                              init_from=str(lean_path), model=both, **base), quiet=True)
+    W_old, W_new = src.alg.arm.actor_critic.actor[0].weight, cont.alg.arm.actor_critic.actor[0].weight
+    A = DuetEnv.ARM_OBS_DIM + 6
+    assert W_new.shape == (W_old.shape[0], A + 4)
+    assert torch.equal(W_new[:, :A], W_old) and torch.count_nonzero(W_new[:, A:]) == 0
+    obs = cont.views.arm_obs.clone()
+    assert ArmOrientationFK("go1_arx5", with_error=True)(obs)[:, 6:].abs().max() > 0.1
+    with torch.no_grad():
+        torch.testing.assert_close(cont.alg.arm.act_inference(obs), src.alg.arm.act_inference(obs), atol=1e-6,
+                                   rtol=0)
+    out = cont.learn()
+    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A:]) > 0
+    assert load_checkpoint(out)["config"]["model"]["arm_orientation_error"] is True
+    with pytest.raises(CheckpointError, match="continue it with --arm-orientation-error"):
+        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+                           init_from=str(out.parent / "lean.pt"), model=fk, **base), quiet=True)
+    with pytest.raises(CheckpointError, match="trained without --arm-orientation-error"):
+        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+                           resume=str(lean_path.parent / "latest.pt"), model=both, **base), quiet=True)

@@ -9,6 +9,13 @@ of the EE body (``ee_body``) in the yaw-only base frame, returned as its first t
 (r11, r21, r31, r12, r22, r32) -- the encoding of the target's ``ee_target_6d`` block. Opt-in with
 ``ModelConfig.arm_fk_orientation`` (the actor's MLP input grows by 6). The chain constants are rebuilt from the
 robot the policy runs on (non-persistent buffers), so a Go1-trained policy uses Go2's chain on Go2.
+
+With ``with_error`` (``ModelConfig.arm_orientation_error``) it also returns the rotation still to make, from that
+orientation R to the target's R* (``ee_target_6d``), in the yaw-only frame: E = R* R^T as (v, c) with
+v = vee((E - E^T) / 2) = sin(theta) * axis and c = (trace(E) - 1) / 2 = cos(theta), theta the rotation angle (zeta
+of the evaluation at this instant). Smooth everywhere (no log map), near zero error v is the rotation vector
+theta * axis and c = 1; (v, c) together fix theta in [0, pi]. It adds no information (both rotations are in the
+observation), only the representation a controller uses, so the MLP need not learn the rotation algebra.
 """
 
 from __future__ import annotations
@@ -22,7 +29,16 @@ from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
 from duetwarp.robot_spec import get_robot
 
 FEATURE_DIM = 6
-"""Width of the feature: two rotation-matrix columns [-]."""
+"""Width of the FK feature: two rotation-matrix columns [-]."""
+ERROR_DIM = 4
+"""Width of the orientation-error feature: sin(theta) * axis (3) and cos(theta) (1) [-]."""
+
+
+def feature_dim(*, fk: bool, error: bool) -> int:
+    """Extra arm-actor inputs of a model: 6 with the FK orientation, 6 + 4 with the orientation error as well."""
+    if error and not fk:
+        raise ValueError("the orientation-error input needs the FK orientation input (--arm-fk-orientation)")
+    return (FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0)
 
 
 def arm_chain(robot: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -67,11 +83,14 @@ def _cross_matrices(axes: np.ndarray) -> np.ndarray:
 
 
 class ArmOrientationFK(nn.Module):
-    """Arm observation [B, 31] -> current EE orientation in the yaw-only frame, 6D [B, 6] (see the module doc)."""
+    """Arm observation [B, 31] -> current EE orientation in the yaw-only frame, 6D [B, 6], and with ``with_error``
+    the rotation to the target (v [B, 3], c [B, 1]) after it: [B, 10] (see the module doc)."""
 
-    def __init__(self, robot: str) -> None:
+    def __init__(self, robot: str, *, with_error: bool = False) -> None:
         """Chain constants of the robot's arm and the observation offsets of ARM_OBS_LAYOUT."""
         super().__init__()
+        self.with_error = bool(with_error)
+        self.out_dim = feature_dim(fk=True, error=self.with_error)
         fixed, axes, joint_at = arm_chain(robot)
         spec = get_robot(robot)
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
@@ -83,13 +102,15 @@ class ArmOrientationFK(nn.Module):
         self.register_buffer("default_q", f32(spec.default_arm_q), persistent=False)
         self.joint_at = [int(j) for j in joint_at]
         slots = block_slots(ARM_OBS_LAYOUT)
-        q, rp = slots["arm_q_minus_default"], slots["base_roll_pitch"]
-        if set(q.scales) != {1.0} or set(rp.scales) != {1.0}:
-            raise ValueError("ArmOrientationFK expects unscaled arm_q_minus_default and base_roll_pitch blocks")
-        self.q_offset, self.rp_offset = q.offset, rp.offset
+        q, rp, tgt = slots["arm_q_minus_default"], slots["base_roll_pitch"], slots["ee_target_6d"]
+        if set(q.scales) != {1.0} or set(rp.scales) != {1.0} or set(tgt.scales) != {1.0}:
+            raise ValueError("ArmOrientationFK expects unscaled arm_q_minus_default, base_roll_pitch and ee_target_6d "
+                             "blocks")
+        self.q_offset, self.rp_offset, self.target_offset = q.offset, rp.offset, tgt.offset
 
     def forward(self, arm_obs: torch.Tensor) -> torch.Tensor:
-        """(r11, r21, r31, r12, r22, r32) [B, 6] of R_yaw^T R_ee, from raw (unnormalized) arm observations."""
+        """(r11, r21, r31, r12, r22, r32) [B, 6] of R = R_yaw^T R_ee, from raw (unnormalized) arm observations; with
+        the error, then (v, c) [B, 4] of E = R* R^T."""
         q = arm_obs[:, self.q_offset:self.q_offset + 6] + self.default_q
         roll, pitch = arm_obs[:, self.rp_offset], arm_obs[:, self.rp_offset + 1]
         sr, cr, sp, cp = torch.sin(roll), torch.cos(roll), torch.sin(pitch), torch.cos(pitch)
@@ -102,35 +123,52 @@ class ArmOrientationFK(nn.Module):
             if j >= 0:
                 s, c = torch.sin(q[:, j])[:, None, None], torch.cos(q[:, j])[:, None, None]
                 R = R @ (self.eye + s * self.cross[j] + (1.0 - c) * self.cross_sq[j])
-        return torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)
+        six = torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)
+        if not self.with_error:
+            return six
+        E = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6]) @ R.transpose(1, 2)
+        v = 0.5 * torch.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], dim=1)
+        c = 0.5 * (E[:, 0, 0] + E[:, 1, 1] + E[:, 2, 2] - 1.0)
+        return torch.cat([six, v, c[:, None]], dim=1)
 
 
-def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "actor.0.weight") -> dict:
-    """A PPO learner state (``{"model", "optimizer", ...}``) of an arm actor without the FK input, made to fit
-    ``target`` (the same ActorCritic built with it): the first actor layer gets FEATURE_DIM zero input columns at
-    the end (where ArmOrientationFK's output is appended), so the widened actor's actions equal the original's
-    until training moves them. Adam's first moment of the new columns is 0 and its second moment the mean of its
+def target_rotation(six: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices [B, 3, 3] from 6D [B, 6] (first two columns, column-major): Gram-Schmidt, third = cross."""
+    a, b = six[:, 0:3], six[:, 3:6]
+    x = a / torch.sqrt((a * a).sum(dim=1, keepdim=True)).clamp_min(1e-9)  # (TorchScript: no norm(dim=) overload)
+    b = b - (x * b).sum(dim=1, keepdim=True) * x
+    y = b / torch.sqrt((b * b).sum(dim=1, keepdim=True)).clamp_min(1e-9)
+    return torch.stack([x, y, torch.cross(x, y, dim=1)], dim=2)
+
+
+def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "actor.0.weight", *,
+                        columns: int = FEATURE_DIM) -> dict:
+    """A PPO learner state (``{"model", "optimizer", ...}``) of an arm actor without the FK input (or with the FK
+    input but not the error), made to fit ``target`` (the same ActorCritic built with them): the first actor layer
+    gets ``columns`` zero input columns at the end (where ArmOrientationFK's output, or its error part, is
+    appended), so the widened actor's actions equal the original's until training moves them. Adam's first moment of the new columns is 0 and its second moment the mean of its
     row's existing columns (per hidden unit), so their first updates are as large as the trained columns' rather
     than sign-like steps of ~3 learning rates. Everything else is returned unchanged."""
     params = dict(target.named_parameters())
     want = params[first_layer].shape
     old = state["model"][first_layer]
-    if old.shape[0] != want[0] or old.shape[1] + FEATURE_DIM != want[1]:
-        raise ValueError(f"{first_layer} is {tuple(old.shape)}; widening by {FEATURE_DIM} input columns does not "
+    if old.shape[0] != want[0] or old.shape[1] + columns != want[1]:
+        raise ValueError(f"{first_layer} is {tuple(old.shape)}; widening by {columns} input columns does not "
                          f"give the target's {tuple(want)}")
     model = dict(state["model"])
-    model[first_layer] = torch.cat([old, old.new_zeros(old.shape[0], FEATURE_DIM)], dim=1)
+    model[first_layer] = torch.cat([old, old.new_zeros(old.shape[0], columns)], dim=1)
     opt = dict(state["optimizer"])
     opt_state = dict(opt["state"])
     k = list(params).index(first_layer)  # the optimizer numbers parameters in this order
     if k in opt_state:
         moments = dict(opt_state[k])
         m, v = moments["exp_avg"], moments["exp_avg_sq"]
-        moments["exp_avg"] = torch.cat([m, m.new_zeros(m.shape[0], FEATURE_DIM)], dim=1)
-        moments["exp_avg_sq"] = torch.cat([v, v.mean(dim=1, keepdim=True).expand(-1, FEATURE_DIM)], dim=1)
+        moments["exp_avg"] = torch.cat([m, m.new_zeros(m.shape[0], columns)], dim=1)
+        moments["exp_avg_sq"] = torch.cat([v, v.mean(dim=1, keepdim=True).expand(-1, columns)], dim=1)
         opt_state[k] = moments
     opt["state"] = opt_state
     return {**state, "model": model, "optimizer": opt}
 
 
-__all__ = ["ArmOrientationFK", "FEATURE_DIM", "arm_chain", "widen_learner_state"]
+__all__ = ["ArmOrientationFK", "ERROR_DIM", "FEATURE_DIM", "arm_chain", "feature_dim", "target_rotation",
+           "widen_learner_state"]
