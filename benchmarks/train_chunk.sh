@@ -26,7 +26,8 @@
 # EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
 # The FK arm input on the committed run, without losing its training: INIT=checkpoints/training/lean.pt
-#   TRAIN_FLAGS=--arm-fk-orientation (--init-from widens the arm actor with zero-weighted FK inputs).
+#   TRAIN_FLAGS=--arm-fk-orientation (--init-from widens the arm actor with zero-weighted FK inputs); the
+#   orientation-error input on top of it: TRAIN_FLAGS="--arm-fk-orientation --arm-orientation-error".
 # A/B of the arm input on one loco prior, two new runs on the same machine:
 #   RUN=/tmp/ab_off INIT=none INIT_LOCO=checkpoints/go1_arx5_roboduet.pt
 #   RUN=/tmp/ab_fk  INIT=none INIT_LOCO=checkpoints/go1_arx5_roboduet.pt TRAIN_FLAGS=--arm-fk-orientation
