@@ -7,7 +7,13 @@ beside; θ is the pointing error and success the share within 3 cm / 5°, the wo
 `progress.png` (D, zeta, survival, workspace and move-mode velocity errors against training
 minutes):
 
-    python benchmarks/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16
+    python benchmarks/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16 [--fit chunk11:chunk17]
+
+Below the table, `progress.md` gets the trend of D and zeta: least-squares lines in iteration over runs of
+chunks (by default the last 3 and the last 7; `--fit FIRST:LAST` names others), with the slope per 1,000
+iterations, the value each line gives at the schedule's end (`--schedule-end`, 40,600) and the iteration at which
+it would reach the paper's value. The per-chunk values swing (~0.01 rad in zeta between checkpoints late in
+training), so a slope over few chunks is rough; the table gives the residual spread beside it.
 """
 
 from __future__ import annotations
@@ -83,6 +89,72 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+TREND_COLUMNS: tuple[str, ...] = ("zeta_still", "zeta_move", "D_still", "D_move")
+"""Row keys whose trend is fitted (rad, rad, m, m)."""
+
+
+def fit_span(rows: list[dict[str, Any]], first: str, last: str) -> list[dict[str, Any]]:
+    """The rows from chunk `first` to chunk `last` (names, inclusive, in table order); ValueError naming a missing
+    chunk, or if the span holds fewer than two chunks."""
+    names = [r["chunk"] for r in rows]
+    for n in (first, last):
+        if n not in names:
+            raise ValueError(f"--fit: no chunk {n} with progress.json and eval/eval.json")
+    i, j = names.index(first), names.index(last)
+    if j - i < 1:
+        raise ValueError(f"--fit {first}:{last}: a fit needs two chunks or more, in table order")
+    return rows[i:j + 1]
+
+
+def trend(rows: list[dict[str, Any]], key: str, schedule_end: int, target: float) -> dict[str, float]:
+    """Least-squares line of rows[key] against iteration: slope per 1,000 iterations, the residual RMS, the value at
+    schedule_end and the iteration past the last chunk where the line meets target (NaN if none: it moves away from
+    the target, or met it before)."""
+    import numpy as np
+
+    it = np.array([r["iteration"] for r in rows], dtype=float)
+    y = np.array([r[key] for r in rows], dtype=float)
+    ok = np.isfinite(y)
+    it, y = it[ok], y[ok]
+    if len(it) < 2 or np.ptp(it) == 0:
+        return {"slope_per_1k": float("nan"), "rms": float("nan"), "at_end": float("nan"), "reach": float("nan")}
+    slope, icpt = np.polyfit(it, y, 1)
+    rms = float(np.sqrt(np.mean((y - (slope * it + icpt)) ** 2)))
+    reach = (target - icpt) / slope if slope != 0 else float("nan")
+    if not reach > it[-1]:  # the line met the target before the last chunk, or moves away from it
+        reach = float("nan")
+    return {"slope_per_1k": float(slope * 1000.0), "rms": rms, "at_end": float(slope * schedule_end + icpt),
+            "reach": float(reach)}
+
+
+def trend_markdown(rows: list[dict[str, Any]], spans: list[tuple[str, str]], schedule_end: int) -> str:
+    """The trend table: one row per (span, metric)."""
+    p = paper_row()
+    lines = [f"Trend (least-squares line in iteration; value at iteration {schedule_end:,}, and where the line meets "
+             "the paper's):", "",
+             "| chunks | iterations | metric | slope per 1k iterations | residual RMS | at the schedule's end | paper | "
+             "reaches the paper at iteration |", "|---|---|---|---|---|---|---|---|"]
+    for first, last in spans:
+        span = fit_span(rows, first, last)
+        for key in TREND_COLUMNS:
+            t = trend(span, key, schedule_end, p[key])
+            reach = "–" if t["reach"] != t["reach"] else f"{t['reach']:,.0f}"
+            lines.append(f"| {first}-{last} | {span[0]['iteration']}-{span[-1]['iteration']} | {key} | "
+                         f"{t['slope_per_1k']:+.4f} | {t['rms']:.4f} | {t['at_end']:.3f} | {p[key]:.3f} | {reach} |")
+    return "\n".join(lines) + "\n"
+
+
+def default_spans(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    """The last 3 and the last 7 chunks (as far as there are chunks; a span needs two)."""
+    spans = []
+    for k in (3, 7):
+        if len(rows) >= 2:
+            first = rows[max(0, len(rows) - k)]["chunk"]
+            if (first, rows[-1]["chunk"]) not in spans:
+                spans.append((first, rows[-1]["chunk"]))
+    return spans
+
+
 def plot(rows: list[dict[str, Any]], out: Path) -> None:
     """progress.png: one panel per metric family against cumulative training minutes, paper values dashed."""
     import matplotlib
@@ -116,6 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     """Write progress.md and progress.png into the run's results folder."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("root", type=Path, help="folder with one subfolder per chunk")
+    ap.add_argument("--fit", action="append", default=[], metavar="FIRST:LAST",
+                    help="chunks (folder names, inclusive) to fit a trend line over; repeatable "
+                         "(default: the last 3 and the last 7)")
+    ap.add_argument("--schedule-end", type=int, default=40600,
+                    help="iteration at which the trend lines are read off (the schedule's end)")
     args = ap.parse_args(argv)
     if not args.root.is_dir():
         print(f"error: {args.root} is not a folder", file=sys.stderr)
@@ -124,9 +201,17 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         print(f"error: no chunk folder with progress.json and eval/eval.json under {args.root}", file=sys.stderr)
         return 2
-    (args.root / "progress.md").write_text(markdown(rows))
+    try:
+        spans = [tuple(f.split(":")) for f in args.fit] or default_spans(rows)
+        if any(len(sp) != 2 for sp in spans):
+            raise ValueError("--fit takes FIRST:LAST (two chunk folder names)")
+        text = markdown(rows) + ("\n" + trend_markdown(rows, spans, args.schedule_end) if spans else "")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    (args.root / "progress.md").write_text(text)
     plot(rows, args.root / "progress.png")
-    print(markdown(rows))
+    print(text)
     return 0
 
 
