@@ -132,8 +132,8 @@ def trend_markdown(rows: list[dict[str, Any]], spans: list[tuple[str, str]], sch
     p = paper_row()
     lines = [f"Trend (least-squares line in iteration; value at iteration {schedule_end:,}, and where the line meets "
              "the paper's):", "",
-             "| chunks | iterations | metric | slope per 1k iterations | residual RMS | at the schedule's end | paper | "
-             "reaches the paper at iteration |", "|---|---|---|---|---|---|---|---|"]
+             "| chunks | iterations | metric | slope per 1k iterations | residual RMS | at the schedule's end "
+             "| paper | reaches the paper at iteration |", "|---|---|---|---|---|---|---|---|"]
     for first, last in spans:
         span = fit_span(rows, first, last)
         for key in TREND_COLUMNS:

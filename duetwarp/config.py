@@ -242,7 +242,8 @@ class TrainConfig:
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
         if self.model.arm_orientation_error and not self.model.arm_fk_orientation:
-            raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that orientation)")
+            raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that "
+                             "orientation)")
 
 
 # ---------------------------------------------------------------------------------------------- nesting

@@ -90,7 +90,6 @@ class ArmOrientationFK(nn.Module):
         """Chain constants of the robot's arm and the observation offsets of ARM_OBS_LAYOUT."""
         super().__init__()
         self.with_error = bool(with_error)
-        self.out_dim = feature_dim(fk=True, error=self.with_error)
         fixed, axes, joint_at = arm_chain(robot)
         spec = get_robot(robot)
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
@@ -146,9 +145,10 @@ def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "acto
     """A PPO learner state (``{"model", "optimizer", ...}``) of an arm actor without the FK input (or with the FK
     input but not the error), made to fit ``target`` (the same ActorCritic built with them): the first actor layer
     gets ``columns`` zero input columns at the end (where ArmOrientationFK's output, or its error part, is
-    appended), so the widened actor's actions equal the original's until training moves them. Adam's first moment of the new columns is 0 and its second moment the mean of its
-    row's existing columns (per hidden unit), so their first updates are as large as the trained columns' rather
-    than sign-like steps of ~3 learning rates. Everything else is returned unchanged."""
+    appended), so the widened actor's actions equal the original's until training moves them. Adam's first moment
+    of the new columns is 0 and its second moment the mean of its row's existing columns (per hidden unit), so their
+    first updates are as large as the trained columns' rather than sign-like steps of ~3 learning rates. Everything
+    else is returned unchanged."""
     params = dict(target.named_parameters())
     want = params[first_layer].shape
     old = state["model"][first_layer]
