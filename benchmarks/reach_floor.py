@@ -38,8 +38,9 @@ REPO = Path(__file__).resolve().parents[1]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
 
-HEIGHT_BANDS: tuple[float, ...] = (-1.0, 0.0, 0.1, 0.2, 0.3, 10.0)
-"""Edges of the target-height bands [m above the ground], as in benchmarks/error_breakdown.py."""
+HEIGHT_BANDS: tuple[float, ...] = (-10.0, 0.0, 0.1, 0.2, 0.3, 10.0)
+"""Edges of the target-height bands [m above the ground]: error_breakdown.HEIGHT_EDGES (the outer edges are
+catch-alls, so no target falls outside the bands)."""
 
 
 def trunk_grid(stand_height: float, pitch_clip: tuple[float, float], roll_clip: tuple[float, float], *,
@@ -164,7 +165,8 @@ def summarize(targets: dict[str, np.ndarray], floor: dict[str, np.ndarray], weig
         m = keep & (h >= lo) & (h < hi)
         if not m.any():
             continue
-        label = f"< {hi:g}" if lo <= -1.0 else (f"≥ {lo:g}" if hi >= 10.0 else f"{lo:g}-{hi:g}")
+        label = (f"< {hi:g}" if lo == HEIGHT_BANDS[0]
+                 else f"≥ {lo:g}" if hi == HEIGHT_BANDS[-1] else f"{lo:g}-{hi:g}")
         row = [label, str(int(m.sum()))] + [f"{floor[f'{bodies[-1]}_zeta_w{w:g}'][m].mean():.3f}" for w in weights]
         if has_policy:
             row.append(f"{targets['err_zeta'][m].mean():.3f}")
