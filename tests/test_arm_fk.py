@@ -85,8 +85,11 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path, error: bool
     with pytest.raises(ValueError, match="needs --arm-fk-orientation"):
         TrainConfig(model=ModelConfig(arm_orientation_error=True)).validate()
     if error:
+        from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
+
+        r11 = block_slots(ARM_OBS_LAYOUT)["ee_target_6d"].offset
         moved = obs.clone()
-        moved[:, 15] = -moved[:, 15]  # another target orientation (ee_target_6d's r11): only the error input sees it
+        moved[:, r11] = -moved[:, r11]  # another target orientation: only the error input sees it
         with torch.no_grad():
             f0, f1 = (ArmOrientationFK("go1_arx5", with_error=True)(o) for o in (obs, moved))
         assert torch.equal(f0[:, :6], f1[:, :6]) and not torch.allclose(f0[:, 6:], f1[:, 6:])
