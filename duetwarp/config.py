@@ -63,7 +63,10 @@ class PPOConfig:
     lam: float = 0.95
     """GAE lambda."""
     entropy_coef: float = 0.01
-    """Entropy bonus coefficient."""
+    """Entropy bonus coefficient (both learners, unless arm_entropy_coef is given)."""
+    arm_entropy_coef: float | None = None
+    """Entropy bonus coefficient of the arm learner of the cooperative variants; None = entropy_coef. The arm's
+    action std grows from its 0.1 start to ~0.4 under the shared 0.01 bonus (BENCHMARKS.md, 2026-12-22)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip."""
     arm_seed_offset: int = 7
@@ -241,6 +244,13 @@ class TrainConfig:
             raise ValueError("--init-loco-from needs the roboduet variant (cooperative and two-stage)")
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
+        for name in ("entropy_coef", "arm_entropy_coef"):
+            value = getattr(self.ppo, name)
+            if value is not None and not value >= 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0")
+        if self.ppo.arm_entropy_coef is not None and not is_cooperative(self.variant):
+            raise ValueError("--arm-entropy-coef applies to the cooperative variants (roboduet, cooperated); the "
+                             "unified policy has one learner (--entropy-coef)")
         if self.model.arm_orientation_error and not self.model.arm_fk_orientation:
             raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that "
                              "orientation)")

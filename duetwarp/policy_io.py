@@ -47,7 +47,9 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
         arm = ActorCritic(DuetEnv.ARM_OBS_DIM, DuetEnv.ARM_OBS_DIM + P, DuetEnv.ARM_ACTION_DIM,
                           hidden=model.hidden, init_std=model.arm_init_std, tanh_last=model.arm_tanh_outputs,
                           normalize_obs=model.normalize_obs, actor_features=fk, actor_feature_dim=extra).to(device)
-        return CooperativePPO(PPO(loco, **kw), PPO(arm, **{**kw, "seed": cfg.seed + ppo.arm_seed_offset}),
+        arm_entropy = ppo.entropy_coef if ppo.arm_entropy_coef is None else ppo.arm_entropy_coef
+        arm_kw = {**kw, "seed": cfg.seed + ppo.arm_seed_offset, "entropy_coef": arm_entropy}
+        return CooperativePPO(PPO(loco, **kw), PPO(arm, **arm_kw),
                               loco_active=True, arm_active=False)
     if model.arm_fk_orientation:
         raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")

@@ -404,6 +404,55 @@ def test_cooperative_stage1_updates_only_loco() -> None:
     assert not torch.equal(arm0["actor.0.weight"], arm.actor_critic.state_dict()["actor.0.weight"])
 
 
+def test_arm_entropy_coef_reaches_only_the_arm_learner() -> None:
+    """--arm-entropy-coef sets the arm learner's entropy bonus (the loco one keeps --entropy-coef); with zero
+    rewards and a zero-initialised critic the advantages vanish, so the bonus alone moves the arm's log-std: up
+    under a positive coefficient (by Adam's step, whatever its size), not at all at coefficient 0."""
+    from duetwarp.config import TrainConfig
+    from duetwarp.policy_io import build_policies
+
+    def arm_log_std_step(arm_coef: float | None) -> tuple[CooperativePPO, torch.Tensor]:
+        """(learner, change of the arm log-std) after one arm update on zero rewards."""
+        torch.manual_seed(0)
+        cfg = TrainConfig(variant="roboduet", num_envs=8, device="cpu", entropy_coef=0.01,
+                          arm_entropy_coef=arm_coef, cuda_graphs=False)
+        cfg.validate()
+        coop = build_policies("roboduet", torch.device("cpu"), cfg)
+        arm = coop.arm
+        with torch.no_grad():  # V = 0 everywhere: with zero rewards every advantage and return is 0
+            for p_ in arm.actor_critic.critic.parameters():
+                p_.zero_()
+        arm.init_storage(8, 4)
+        g = torch.Generator().manual_seed(1)
+        ac = arm.actor_critic
+        for _ in range(4):
+            arm.act(torch.randn(8, ac.num_actor_obs, generator=g), torch.randn(8, ac.num_critic_obs, generator=g))
+            arm.process_env_step(torch.zeros(8), torch.zeros(8, dtype=torch.bool), torch.zeros(8, dtype=torch.bool))
+        arm.compute_returns(torch.randn(8, ac.num_critic_obs, generator=g))
+        before = ac.log_std.detach().clone()
+        arm.update()
+        return coop, ac.log_std.detach() - before
+
+    shared, d_shared = arm_log_std_step(None)
+    off, d_off = arm_log_std_step(0.0)
+    big, d_big = arm_log_std_step(0.5)
+    assert shared.arm.entropy_coef == pytest.approx(0.01) and shared.loco.entropy_coef == pytest.approx(0.01)
+    assert off.arm.entropy_coef == 0.0 and off.loco.entropy_coef == pytest.approx(0.01)
+    assert big.arm.entropy_coef == 0.5 and big.loco.entropy_coef == pytest.approx(0.01)
+    assert torch.count_nonzero(d_off) == 0  # no advantage and no bonus: the std does not move
+    assert bool((d_shared > 0).all()) and bool((d_big > 0).all())  # the bonus alone widens it
+
+
+def test_arm_entropy_coef_is_checked() -> None:
+    """A negative coefficient, or one given for the unified variant (one learner), is one clear error."""
+    from duetwarp.config import TrainConfig
+
+    with pytest.raises(ValueError, match="--arm-entropy-coef must be >= 0"):
+        TrainConfig(variant="roboduet", arm_entropy_coef=-0.1).validate()
+    with pytest.raises(ValueError, match="cooperative variants"):
+        TrainConfig(variant="unified", arm_entropy_coef=0.0).validate()
+
+
 # --------------------------------------------------------------------------- distributed (gloo)
 
 
