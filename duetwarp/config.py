@@ -65,8 +65,8 @@ class PPOConfig:
     entropy_coef: float = 0.01
     """Entropy bonus coefficient (both learners, unless arm_entropy_coef is given)."""
     arm_entropy_coef: float | None = None
-    """Entropy bonus coefficient of the arm learner of the cooperative variants; None = entropy_coef. The arm's
-    action std grows from its 0.1 start to ~0.4 under the shared 0.01 bonus (BENCHMARKS.md, 2026-12-22)."""
+    """Entropy bonus coefficient of the arm learner of the cooperative variants; None = entropy_coef. Under the
+    shared 0.01 the arm's joint-action std was ~0.4 at iteration 20200, from its 0.1 start (BENCHMARKS.md, 2026-12-22)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip."""
     arm_seed_offset: int = 7
