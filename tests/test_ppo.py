@@ -282,9 +282,12 @@ def test_unified_model_shapes_and_update() -> None:
     before = {k: v.clone() for k, v in ac.state_dict().items()}
     fill_random(ppo, 16, 6, torch.Generator().manual_seed(2))
     stats = ppo.update()
-    assert set(stats) == {"surrogate", "value", "entropy", "kl", "lr"}
+    assert set(stats) == {"surrogate", "value", "entropy", "kl", "lr", "std_leg", "std_arm"}
     assert all(np.isfinite(v) for v in stats.values())
     after = ac.state_dict()
+    std = np.exp(after["log_std"].numpy().astype(np.float64))  # the updated std, per head
+    assert stats["std_leg"] == pytest.approx(std[:12].mean(), rel=1e-6)
+    assert stats["std_arm"] == pytest.approx(std[12:].mean(), rel=1e-6)
     for name in ("leg_head.weight", "arm_head.weight", "leg_critic.0.weight", "arm_critic.0.weight",
                  "actor_trunk.0.weight", "log_std"):
         assert not torch.equal(before[name], after[name]), name
@@ -395,12 +398,19 @@ def test_cooperative_stage1_updates_only_loco() -> None:
     arm0 = copy.deepcopy(arm.actor_critic.state_dict())
     loco0 = copy.deepcopy(loco.actor_critic.state_dict())
     stats = run_iter()
-    assert set(stats) == {f"loco/{k}" for k in ("surrogate", "value", "entropy", "kl", "lr")}
+    assert set(stats) == {f"loco/{k}" for k in ("surrogate", "value", "entropy", "kl", "lr", "std")}
     assert all(torch.equal(arm0[k], v) for k, v in arm.actor_critic.state_dict().items())
     assert not torch.equal(loco0["actor.0.weight"], loco.actor_critic.state_dict()["actor.0.weight"])
     coop.set_active(arm=True)
+    with torch.no_grad():  # distinct joint and guidance noise, so the two std groups must come apart
+        arm.actor_critic.log_std[:6] = torch.linspace(-1.2, -0.7, 6)
     stats = run_iter()
     assert "arm/kl" in stats and "loco/kl" in stats
+    arm_std = np.exp(arm.actor_critic.log_std.detach().numpy().astype(np.float64))
+    assert stats["arm/std"] == pytest.approx(arm_std[:6].mean(), rel=1e-6)  # the 6 joint actions
+    assert stats["arm/std_tanh"] == pytest.approx(arm_std[6:].mean(), rel=1e-6)  # the 2 tanh guidance actions
+    loco_std = np.exp(loco.actor_critic.log_std.detach().numpy().astype(np.float64))
+    assert stats["loco/std"] == pytest.approx(loco_std.mean(), rel=1e-6)
     assert not torch.equal(arm0["actor.0.weight"], arm.actor_critic.state_dict()["actor.0.weight"])
 
 

@@ -234,7 +234,8 @@ class PPO:
         return surrogate_loss.detach(), value_loss.detach(), entropy.detach(), kl
 
     def update(self) -> dict[str, float]:
-        """Run epochs x mini_batches PPO steps on the full storage; returns mean losses, kl and final lr.
+        """Run epochs x mini_batches PPO steps on the full storage; returns mean losses, kl, final lr and the
+        updated action std (mean per actor_critic.std_groups group: "std", "std_tanh", "std_leg", ...).
 
         The KL-adaptive lr rule runs before every step but the first: there the policy is the rollout
         policy, so the KL is exactly 0 or float noise (~1e-6 when the rollout ran other kernels, TF32 or
@@ -259,9 +260,13 @@ class PPO:
         # normalizer statistics change only between iterations, so rollout and update see the same inputs
         ac.update_normalizers(st.actor_obs, st.critic_obs)
         st.clear()
-        vals = torch.stack([s / max(n, 1) for s in sums] + [self._lr.reshape(())]).tolist()
-        stats = dict(zip(LOSS_KEYS, vals[:-1]))
-        stats["lr"] = vals[-1]
+        groups = ac.std_groups
+        with torch.no_grad():  # the updated action std, mean per group; read in the same host copy as the losses
+            std = [part.mean() for part in ac.std.detach().split([size for _, size in groups])]
+        vals = torch.stack([s / max(n, 1) for s in sums] + [self._lr.reshape(())] + std).tolist()
+        stats = dict(zip(LOSS_KEYS, vals[:len(LOSS_KEYS)]))
+        stats["lr"] = vals[len(LOSS_KEYS)]
+        stats.update({name: v for (name, _), v in zip(groups, vals[len(LOSS_KEYS) + 1:])})
         return stats
 
     # -------------------------------------------------------------- checkpoint

@@ -104,6 +104,14 @@ class GaussianActorCriticBase(nn.Module):
         """Current action std [A] (state independent)."""
         return self.log_std.exp()
 
+    @property
+    def std_groups(self) -> tuple[tuple[str, int], ...]:
+        """(stats name, action count) of consecutive action groups whose mean std the learner reports per update;
+        one group per head by default ("std" for a single head, "std_0", "std_1", ... otherwise)."""
+        if self.num_heads == 1:
+            return (("std", self.num_actions),)
+        return tuple((f"std_{k}", n) for k, n in enumerate(self.head_sizes))
+
     def actor_mean(self, obs_n: torch.Tensor) -> torch.Tensor:
         """Action mean [B, A] from normalized actor observations."""
         raise NotImplementedError
@@ -227,6 +235,16 @@ class ActorCritic(GaussianActorCriticBase):
             mean = torch.cat([mean[..., :-k], torch.tanh(mean[..., -k:])], dim=-1)
         return mean
 
+    @property
+    def std_groups(self) -> tuple[tuple[str, int], ...]:
+        """("std", the plain actions) and, with tanh_last, ("std_tanh", the squashed ones): the arm's joint and
+        guidance noise apart."""
+        if not self.tanh_last:
+            return (("std", self.num_actions),)
+        if self.tanh_last == self.num_actions:
+            return (("std_tanh", self.num_actions),)
+        return (("std", self.num_actions - self.tanh_last), ("std_tanh", self.tanh_last))
+
     def critic_values(self, critic_obs_n: torch.Tensor) -> torch.Tensor:
         """Value [B, 1]."""
         return self.critic(critic_obs_n)
@@ -266,6 +284,11 @@ class UnifiedActorCritic(GaussianActorCriticBase):
             _init_orthogonal(self.arm_critic, 1.0)
         elif init != "default":
             raise ValueError(f"init must be 'default' or 'orthogonal', got {init!r}")
+
+    @property
+    def std_groups(self) -> tuple[tuple[str, int], ...]:
+        """("std_leg", the leg head's actions), ("std_arm", the arm head's)."""
+        return (("std_leg", self.head_sizes[0]), ("std_arm", self.head_sizes[1]))
 
     def actor_mean(self, obs_n: torch.Tensor) -> torch.Tensor:
         """Action mean [B, 12 + 6] = [leg head | arm head]."""
