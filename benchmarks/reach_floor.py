@@ -37,10 +37,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
+sys.path.insert(0, str(REPO / "benchmarks"))  # the sibling script error_breakdown.py, also when imported by a test
 
-HEIGHT_BANDS: tuple[float, ...] = (-10.0, 0.0, 0.1, 0.2, 0.3, 10.0)
-"""Edges of the target-height bands [m above the ground]: error_breakdown.HEIGHT_EDGES (the outer edges are
-catch-alls, so no target falls outside the bands)."""
+from error_breakdown import HEIGHT_EDGES  # noqa: E402  (the bands' edges [m above the ground]: one table for both)
 
 
 def trunk_grid(stand_height: float, pitch_clip: tuple[float, float], roll_clip: tuple[float, float], *,
@@ -161,12 +160,12 @@ def summarize(targets: dict[str, np.ndarray], floor: dict[str, np.ndarray], weig
     hdr = ["height [m]", "n"] + [f"floor w={w:g}" for w in weights] + (["policy"] if has_policy else [])
     lines += ["| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
     h = targets["height"]
-    for lo, hi in zip(HEIGHT_BANDS[:-1], HEIGHT_BANDS[1:]):
+    for lo, hi in zip(HEIGHT_EDGES[:-1], HEIGHT_EDGES[1:]):
         m = keep & (h >= lo) & (h < hi)
         if not m.any():
             continue
-        label = (f"< {hi:g}" if lo == HEIGHT_BANDS[0]
-                 else f"≥ {lo:g}" if hi == HEIGHT_BANDS[-1] else f"{lo:g}-{hi:g}")
+        label = (f"< {hi:g}" if lo == HEIGHT_EDGES[0]
+                 else f"≥ {lo:g}" if hi == HEIGHT_EDGES[-1] else f"{lo:g}-{hi:g}")
         row = [label, str(int(m.sum()))] + [f"{floor[f'{bodies[-1]}_zeta_w{w:g}'][m].mean():.3f}" for w in weights]
         if has_policy:
             row.append(f"{targets['err_zeta'][m].mean():.3f}")
