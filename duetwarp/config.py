@@ -244,10 +244,10 @@ class TrainConfig:
             raise ValueError("--init-loco-from needs the roboduet variant (cooperative and two-stage)")
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
-        for name in ("entropy_coef", "arm_entropy_coef"):
-            value = getattr(self.ppo, name)
-            if value is not None and not value >= 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 0")
+        if not self.ppo.entropy_coef >= 0:
+            raise ValueError("--entropy-coef must be >= 0")
+        if self.ppo.arm_entropy_coef is not None and not self.ppo.arm_entropy_coef >= 0:
+            raise ValueError("--arm-entropy-coef must be >= 0")
         if self.ppo.arm_entropy_coef is not None and not is_cooperative(self.variant):
             raise ValueError("--arm-entropy-coef applies to the cooperative variants (roboduet, cooperated); the "
                              "unified policy has one learner (--entropy-coef)")
