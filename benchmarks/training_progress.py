@@ -146,12 +146,13 @@ def trend_markdown(rows: list[dict[str, Any]], spans: list[tuple[str, str]], sch
 
 def default_spans(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
     """The last 3 and the last 7 chunks (as far as there are chunks; a span needs two)."""
+    if len(rows) < 2:
+        return []
     spans = []
     for k in (3, 7):
-        if len(rows) >= 2:
-            first = rows[max(0, len(rows) - k)]["chunk"]
-            if (first, rows[-1]["chunk"]) not in spans:
-                spans.append((first, rows[-1]["chunk"]))
+        span = (rows[max(0, len(rows) - k)]["chunk"], rows[-1]["chunk"])
+        if span not in spans:
+            spans.append(span)
     return spans
 
 
