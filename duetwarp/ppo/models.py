@@ -107,10 +107,8 @@ class GaussianActorCriticBase(nn.Module):
     @property
     def std_groups(self) -> tuple[tuple[str, int], ...]:
         """(stats name, action count) of consecutive action groups whose mean std the learner reports per update;
-        one group per head by default ("std" for a single head, "std_0", "std_1", ... otherwise)."""
-        if self.num_heads == 1:
-            return (("std", self.num_actions),)
-        return tuple((f"std_{k}", n) for k, n in enumerate(self.head_sizes))
+        here one group of all actions (subclasses split theirs)."""
+        return (("std", self.num_actions),)
 
     def actor_mean(self, obs_n: torch.Tensor) -> torch.Tensor:
         """Action mean [B, A] from normalized actor observations."""
