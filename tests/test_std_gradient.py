@@ -1,0 +1,96 @@
+"""benchmarks/std_gradient.py: the surrogate's log-std gradient against the Gaussian policy-gradient formula, and one
+tiny CPU measurement on the committed lean checkpoint."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cli_harness import REPO, script
+from duetwarp.ppo.models import ActorCritic
+from duetwarp.ppo.storage import MiniBatch
+
+SG = script("std_gradient", REPO / "benchmarks")
+LEAN = REPO / "checkpoints" / "training" / "lean.pt"
+
+
+def _batch(ac: ActorCritic, n: int, gen: torch.Generator) -> tuple[MiniBatch, np.ndarray]:
+    """A rollout-policy batch of n samples drawn from ac, with random normalized advantages; also z [n, A]."""
+    obs = torch.randn(n, 10, generator=gen)
+    critic = torch.randn(n, 14, generator=gen)
+    with torch.no_grad():
+        mean = ac.act_inference(obs)
+        std = ac.std.expand_as(mean)
+        z = torch.randn(mean.shape, generator=gen)
+        actions = mean + std * z
+        lp, _, value = ac.evaluate(obs, critic, actions)
+    adv = torch.randn(n, 1, generator=gen)
+    adv = (adv - adv.mean()) / adv.std()
+    batch = MiniBatch(obs, critic, actions, value.reshape(n, -1), adv, value.reshape(n, -1) + adv,
+                      lp.reshape(n, -1), mean, std)
+    return batch, z.numpy().astype(np.float64)
+
+
+def test_log_std_gradients_match_the_gaussian_policy_gradient() -> None:
+    """At the rollout policy (ratio 1) d surrogate / d log_std_i = -mean(A (z_i^2 - 1)) (numpy), and the entropy
+    term's gradient is -entropy_coef for every action, tanh-squashed ones included."""
+    torch.manual_seed(0)
+    ac = ActorCritic(10, 14, 8, hidden=(32, 16), init_std=0.3, tanh_last=2)
+    with torch.no_grad():
+        ac.log_std.copy_(torch.linspace(-3.5, -0.5, 8))
+    gen = torch.Generator().manual_seed(1)
+    batch, z = _batch(ac, 512, gen)
+    g_surr, g_ent = SG.log_std_gradients(ac, batch, clip=0.2, entropy_coef=0.03)
+    adv = batch.advantages.numpy().astype(np.float64)
+    expected = -(adv * (z ** 2 - 1.0)).mean(0)
+    np.testing.assert_allclose(g_surr, expected, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(g_ent, np.full(8, -0.03), rtol=1e-6)
+    # advantages that favour the samples far from the mean ask for more noise: a negative surrogate gradient
+    far = torch.as_tensor((z ** 2 - 1.0).mean(1, keepdims=True), dtype=torch.float32)
+    g_far, _ = SG.log_std_gradients(ac, batch._replace(advantages=far), clip=0.2, entropy_coef=0.0)
+    assert (g_far < 0).all()
+
+
+def test_summarize_is_the_mean_and_standard_error() -> None:
+    """Rollout mean and standard error against hand-computed values."""
+    per = np.array([[1.0, 0.0], [3.0, 0.0], [5.0, 3.0]])
+    mean, sem = SG.summarize(per)
+    np.testing.assert_allclose(mean, [3.0, 1.0])
+    np.testing.assert_allclose(sem, [2.0 / np.sqrt(3.0), np.sqrt(3.0) / np.sqrt(3.0)])
+
+
+@pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
+def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> None:
+    """Two 4-env rollouts on the CPU: per learner one row per action, the checkpoint's own std, the entropy term
+    -0.01 per action (the checkpoint's coefficient), finite gradients that differ between rollouts."""
+    out = tmp_path / "g"
+    assert SG.main(["--checkpoint", str(LEAN), "--num-envs", "4", "--rollouts", "2", "--warmup", "0",
+                    "--out", str(out), "--quiet"]) == 0
+    res = json.loads((out / "std_gradient.json").read_text())
+    ck = torch.load(LEAN, map_location="cpu", weights_only=False)
+    assert res["iteration"] == ck["iteration"]
+    for name, count in (("loco", 12), ("arm", 8)):
+        d = res["learners"][name]
+        log_std = ck["policies"][name]["model"]["log_std"].double().numpy()
+        np.testing.assert_allclose(d["std"], np.exp(log_std), rtol=1e-6)
+        assert len(d["actions"]) == count and np.allclose(d["entropy_grad"], -0.01)
+        per = np.asarray(d["per_rollout"])
+        assert per.shape == (2, count) and np.isfinite(per).all() and not np.allclose(per[0], per[1])
+    assert res["learners"]["arm"]["actions"][-1] == "guidance 2"
+    assert "| arm joint 1 |" in (out / "std_gradient.md").read_text()
+
+
+def test_bad_input_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A missing checkpoint and a non-empty output folder stop before any work, rc 2."""
+    with pytest.raises(SystemExit) as exc:
+        SG.main(["--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2 and "no such file" in capsys.readouterr().err
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        SG.main(["--checkpoint", str(LEAN), "--out", str(tmp_path / "full")])
+    assert exc.value.code == 2 and "not empty" in capsys.readouterr().err
