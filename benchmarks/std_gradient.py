@@ -11,7 +11,9 @@ This script measures that gradient on a checkpoint's fixed policy: it continues 
 --init-from`` (fresh env resets, the checkpoint's settings), collects rollouts without updating, and on each full
 rollout (GAE and the advantage normalization of training) takes the surrogate's gradient on every learner's
 log-std at ratio 1 -- the first minibatch step's gradient, averaged over the whole batch. The first
-``--warmup`` rollouts are dropped (the env starts from fresh resets). Rollout-level means and standard errors:
+``--warmup`` rollouts are dropped (the env starts from fresh resets). Rollout-level means and standard errors.
+``--arm-std-scale`` multiplies the arm's σ first (same mean actions): where the surrogate's gradient falls to a
+smaller entropy coefficient, there that coefficient's σ would settle, for the checkpoint's mean policy:
 
     python benchmarks/std_gradient.py --checkpoint checkpoints/training/lean.pt --device cpu --num-envs 64 \\
         --rollouts 40 --out benchmarks/results/.../std_gradient_it20200
@@ -82,6 +84,8 @@ def measure(args: argparse.Namespace) -> dict:
     if not runner.cooperative:
         raise SystemExit("error: std_gradient.py measures the cooperative learners (loco, arm); this checkpoint is "
                          f"{cfg.variant}")
+    with torch.no_grad():
+        runner.alg.arm.actor_critic.log_std.add_(float(np.log(args.arm_std_scale)))
     grads: dict[str, list[np.ndarray]] = {}
     ent: dict[str, np.ndarray] = {}
     t0 = time.perf_counter()
@@ -102,7 +106,7 @@ def measure(args: argparse.Namespace) -> dict:
                   file=sys.stderr)
     result = {"checkpoint": str(args.checkpoint), "iteration": int(ck["iteration"]), "device": args.device,
               "num_envs": cfg.num_envs, "steps_per_env": cfg.steps_per_env, "rollouts": args.rollouts,
-              "warmup": args.warmup, "seed": args.seed, "learners": {}}
+              "warmup": args.warmup, "seed": args.seed, "arm_std_scale": args.arm_std_scale, "learners": {}}
     for name, ppo in runner.alg._policies():
         per = np.stack(grads[name])
         mean, sem = summarize(per)
@@ -120,7 +124,8 @@ def markdown(result: dict) -> str:
     """The tables of std_gradient.md."""
     lines = [f"# Surrogate vs entropy gradient on log-std, iteration {result['iteration']}", "",
              f"`{result['checkpoint']}`, {result['device']}, {result['num_envs']} envs x {result['steps_per_env']} "
-             f"steps, {result['rollouts']} rollouts after {result['warmup']} warm-up ones (policy fixed).", "",
+             f"steps, {result['rollouts']} rollouts after {result['warmup']} warm-up ones (policy fixed; the arm's "
+             f"σ scaled by {result.get('arm_std_scale', 1.0):g}).", "",
              "Descent moves log-std along -(surrogate + entropy); a positive surrogate gradient asks for less noise.",
              ""]
     for name, d in result["learners"].items():
@@ -142,13 +147,15 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--rollouts", type=int, default=40, help="measured rollouts (default 40)")
     p.add_argument("--warmup", type=int, default=10, help="rollouts dropped first (default 10)")
     p.add_argument("--seed", type=int, default=0, help="env / torch seed (default 0)")
+    p.add_argument("--arm-std-scale", type=float, default=1.0,
+                   help="multiply the arm's action std by this before measuring (default 1: the checkpoint's)")
     p.add_argument("--out", required=True, type=Path, help="output folder (created; must be empty or new)")
     p.add_argument("--quiet", action="store_true", help="no per-rollout progress lines")
     args = p.parse_args(argv)
     if not args.checkpoint.is_file():
         p.error(f"--checkpoint {args.checkpoint}: no such file")
-    if args.rollouts < 2 or args.warmup < 0 or args.num_envs < 1:
-        p.error("--rollouts must be >= 2, --warmup >= 0 and --num-envs >= 1")
+    if args.rollouts < 2 or args.warmup < 0 or args.num_envs < 1 or not args.arm_std_scale > 0:
+        p.error("--rollouts must be >= 2, --warmup >= 0, --num-envs >= 1 and --arm-std-scale > 0")
     if args.out.exists() and any(args.out.iterdir()):
         p.error(f"--out {args.out} exists and is not empty")
     return args

@@ -65,18 +65,19 @@ def test_summarize_is_the_mean_and_standard_error() -> None:
 
 @pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
 def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> None:
-    """Two 4-env rollouts on the CPU: per learner one row per action, the checkpoint's own std, the entropy term
-    -0.01 per action (the checkpoint's coefficient), finite gradients that differ between rollouts."""
+    """Two 4-env rollouts on the CPU with the arm's σ halved: per learner one row per action, the loco's own std
+    and half the arm's, the entropy term -0.01 per action (the checkpoint's coefficient), finite gradients that
+    differ between rollouts."""
     out = tmp_path / "g"
     assert SG.main(["--checkpoint", str(LEAN), "--num-envs", "4", "--rollouts", "2", "--warmup", "0",
-                    "--out", str(out), "--quiet"]) == 0
+                    "--arm-std-scale", "0.5", "--out", str(out), "--quiet"]) == 0
     res = json.loads((out / "std_gradient.json").read_text())
     ck = torch.load(LEAN, map_location="cpu", weights_only=False)
     assert res["iteration"] == ck["iteration"]
     for name, count in (("loco", 12), ("arm", 8)):
         d = res["learners"][name]
         log_std = ck["policies"][name]["model"]["log_std"].double().numpy()
-        np.testing.assert_allclose(d["std"], np.exp(log_std), rtol=1e-6)
+        np.testing.assert_allclose(d["std"], np.exp(log_std) * (0.5 if name == "arm" else 1.0), rtol=1e-6)
         assert len(d["actions"]) == count and np.allclose(d["entropy_grad"], -0.01)
         per = np.asarray(d["per_rollout"])
         assert per.shape == (2, count) and np.isfinite(per).all() and not np.allclose(per[0], per[1])
@@ -94,3 +95,6 @@ def test_bad_input_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     with pytest.raises(SystemExit) as exc:
         SG.main(["--checkpoint", str(LEAN), "--out", str(tmp_path / "full")])
     assert exc.value.code == 2 and "not empty" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        SG.main(["--checkpoint", str(LEAN), "--arm-std-scale", "0", "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2 and "--arm-std-scale > 0" in capsys.readouterr().err
