@@ -61,12 +61,17 @@ def summarize(per_rollout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, sem
 
 
-def _action_names(name: str, count: int, tanh_last: int) -> list[str]:
-    """Column names of one learner's actions (the arm's last tanh_last are its guidance actions)."""
-    if name == "arm":
-        joints = [f"arm joint {i + 1}" for i in range(count - tanh_last)]
-        return joints + [f"guidance {i + 1}" for i in range(tanh_last)]
-    return [f"{name} {i + 1}" for i in range(count)]
+def _action_names(name: str, robot: str, count: int) -> list[str]:
+    """Column names of one learner's actions from the robot file's joint tables (the arm's last two: its pitch and
+    roll guidance)."""
+    from duetwarp.robot_spec import get_robot
+
+    spec = get_robot(robot)
+    names = list(spec.arm_joint_names) + ["guidance pitch", "guidance roll"] if name == "arm" else \
+        list(spec.leg_joint_names)
+    if len(names) != count:
+        raise ValueError(f"{name} learner has {count} actions, the {robot} tables name {len(names)}")
+    return names
 
 
 def measure(args: argparse.Namespace) -> dict:
@@ -114,7 +119,7 @@ def measure(args: argparse.Namespace) -> dict:
         std = ac.std.detach().cpu().numpy().astype(np.float64)
         result["learners"][name] = {
             "entropy_coef": ppo.entropy_coef,
-            "actions": _action_names(name, std.size, int(getattr(ac, "tanh_last", 0))),
+            "actions": _action_names(name, cfg.robot, std.size),
             "std": std.tolist(), "surrogate_grad": mean.tolist(), "surrogate_grad_sem": sem.tolist(),
             "entropy_grad": ent[name].tolist(), "per_rollout": per.tolist()}
     return result

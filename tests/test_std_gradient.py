@@ -81,8 +81,9 @@ def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> N
         assert len(d["actions"]) == count and np.allclose(d["entropy_grad"], -0.01)
         per = np.asarray(d["per_rollout"])
         assert per.shape == (2, count) and np.isfinite(per).all() and not np.allclose(per[0], per[1])
-    assert res["learners"]["arm"]["actions"][-1] == "guidance 2"
-    assert "| arm joint 1 |" in (out / "std_gradient.md").read_text()
+    assert res["learners"]["arm"]["actions"][-2:] == ["guidance pitch", "guidance roll"]
+    assert res["learners"]["loco"]["actions"][0] == "FR_hip_joint"
+    assert "| arm_joint1 |" in (out / "std_gradient.md").read_text()
 
 
 def test_bad_input_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
