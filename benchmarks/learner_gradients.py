@@ -1,4 +1,6 @@
-"""What holds a policy's action std where it is: the PPO surrogate's gradient on log-std against the entropy bonus's.
+"""What the learners' gradients say on a fixed checkpoint policy: what holds each action std where it is (the PPO
+surrogate's gradient on log-std against the entropy bonus's), and how noisy the actor's gradient is (its gradient
+noise scale, against the training's batch).
 
 The learned log-std of each action moves along the negative gradient of the PPO loss
 ``surrogate + value_coef * value - entropy_coef * entropy``. The value loss does not depend on it, and the entropy
@@ -7,19 +9,27 @@ moving sits where the surrogate's mean gradient equals ``+entropy_coef``: the po
 and the bonus for more, by the same amount. With the bonus set to 0 the same std would go on falling at the rate
 that gradient sets.
 
-This script measures that gradient on a checkpoint's fixed policy: it continues the checkpoint like ``train.py
---init-from`` (fresh env resets, the checkpoint's settings), collects rollouts without updating, and on each full
-rollout (GAE and the advantage normalization of training) takes the surrogate's gradient on every learner's
-log-std at ratio 1 -- the first minibatch step's gradient, averaged over the whole batch. The first
-``--warmup`` rollouts are dropped (the env starts from fresh resets). Rollout-level means and standard errors.
-``--arm-std-scale`` multiplies the arm's σ first (same mean actions): where the surrogate's gradient falls to a
-smaller entropy coefficient, there that coefficient's σ would settle, for the checkpoint's mean policy:
+The gradient noise scale (McCandlish et al. 2018, "An empirical model of large-batch training") of the actor's
+weights, B_simple = tr(Sigma) / |G|^2 in samples (Sigma: the per-sample covariance of the surrogate's gradient, G:
+its mean), is the batch size above which a larger batch stops buying a proportionally better gradient. It is
+estimated from the per-rollout gradients and their mean (the paper's unbiased two-batch estimators, with a
+jackknife over rollouts). A rollout's samples come from whole 24-step env segments, which are correlated in time, so
+B_simple is in those samples; the training's minibatches draw random steps of many more envs.
 
-    python benchmarks/std_gradient.py --checkpoint checkpoints/training/lean.pt --device cpu --num-envs 64 \\
-        --rollouts 40 --out benchmarks/results/.../std_gradient_it20200
+This script continues the checkpoint like ``train.py --init-from`` (fresh env resets, the checkpoint's settings),
+collects rollouts without updating, and on each full rollout (GAE and the advantage normalization of training)
+takes the surrogate's gradient at ratio 1 -- the first minibatch step's gradient, averaged over the whole batch --
+on every learner's log-std and actor weights. The first ``--warmup`` rollouts are dropped (the env starts from
+fresh resets). ``--arm-std-scale`` multiplies the arm's std first (same mean actions): where the surrogate's
+gradient falls to a smaller entropy coefficient, there that coefficient's std would settle, for the checkpoint's
+mean policy:
 
-Writes std_gradient.md and std_gradient.json (per learner and action: std, the surrogate's mean gradient on
-log-std and its standard error, the entropy term's gradient).
+    python benchmarks/learner_gradients.py --checkpoint checkpoints/training/lean.pt --device cpu --num-envs 256 \\
+        --rollouts 60 --out benchmarks/results/.../cpu_learner_gradients_it20200
+
+Writes learner_gradients.md and learner_gradients.json (per learner and action: std, the surrogate's mean gradient
+on log-std and its standard error, the entropy term's gradient; per learner: the actor's |G|^2, tr(Sigma) and
+B_simple with its jackknife standard error).
 """
 
 from __future__ import annotations
@@ -38,19 +48,56 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))  # source checkout without install
 
 
-def log_std_gradients(actor_critic, batch, *, clip: float, entropy_coef: float) -> tuple[np.ndarray, np.ndarray]:
-    """(d surrogate / d log_std, d(-entropy_coef * entropy) / d log_std), each [A], on one batch of one stream.
+def surrogate_gradients(actor_critic, batch, *, clip: float,
+                        entropy_coef: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(d surrogate / d log_std [A], d(-entropy_coef * entropy) / d log_std [A], d surrogate / d actor weights [P]
+    flattened, float32) on one batch of one stream.
 
     The surrogate is PPO's clipped one as the update computes it (mean over the batch of max(-A r, -A clip(r)));
-    at the rollout policy r = 1 and it is the plain policy gradient -mean(A (z^2 - 1)) per action."""
+    at the rollout policy r = 1 and it is the plain policy gradient: -mean(A (z^2 - 1)) per action on log-std."""
     out = actor_critic.evaluate_full(batch.actor_obs, batch.critic_obs, batch.actions)
     n = batch.actions.shape[0]
     ratio = torch.exp(out.log_prob.reshape(n, -1) - batch.log_probs)
     adv = batch.advantages
     surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean(0).sum()
-    (g_surr,) = torch.autograd.grad(surrogate, actor_critic.log_std)
+    weights = [w for w in actor_critic.actor.parameters() if w.requires_grad]
+    g_surr, *g_weights = torch.autograd.grad(surrogate, [actor_critic.log_std, *weights])
     (g_ent,) = torch.autograd.grad(-entropy_coef * out.entropy.mean(), actor_critic.log_std)
-    return g_surr.detach().cpu().numpy().astype(np.float64), g_ent.detach().cpu().numpy().astype(np.float64)
+    flat = torch.cat([g.reshape(-1) for g in g_weights]).detach().cpu().numpy().astype(np.float32)
+    return (g_surr.detach().cpu().numpy().astype(np.float64), g_ent.detach().cpu().numpy().astype(np.float64),
+            flat)
+
+
+def noise_scale(per_rollout: np.ndarray, samples_per_rollout: int) -> dict[str, float]:
+    """Gradient noise scale from R per-rollout mean gradients [R, P] of b samples each (McCandlish et al. 2018,
+    appendix A): with |g_b|^2 the mean over rollouts of |g_r|^2 and |g_Rb|^2 that of their mean,
+    |G|^2 = (Rb |g_Rb|^2 - b |g_b|^2) / (Rb - b) and tr(Sigma) = (|g_b|^2 - |g_Rb|^2) / (1/b - 1/(Rb));
+    B_simple = tr(Sigma) / |G|^2 [samples]; its standard error is the jackknife's over leave-one-out subsets of the
+    rollouts (infinite where a subset gives |G|^2 <= 0)."""
+    g = np.asarray(per_rollout, dtype=np.float64)
+    r, b = g.shape[0], float(samples_per_rollout)
+    if r < 3:
+        raise ValueError("the noise scale needs at least three rollouts")
+    gram = g @ g.T  # [R, R] dot products: every subset's norms come from it
+
+    def estimate(keep: np.ndarray) -> tuple[float, float]:
+        """(|G|^2, tr Sigma) of the rollouts where keep is 1."""
+        k = float(keep.sum())
+        small = float(np.diag(gram) @ keep) / k
+        big = float(keep @ gram @ keep) / k ** 2
+        return (k * big - small) / (k - 1.0), (small - big) / ((1.0 - 1.0 / k) / b)
+
+    g2, tr = estimate(np.ones(r))
+    loo = []
+    for i in range(r):
+        keep = np.ones(r)
+        keep[i] = 0.0
+        lg2, ltr = estimate(keep)
+        loo.append(ltr / lg2 if lg2 > 0 else np.inf)
+    loo = np.asarray(loo)
+    sem = float(np.sqrt((r - 1) / r * np.sum((loo - loo.mean()) ** 2))) if np.isfinite(loo).all() else float("inf")
+    return {"grad_sq": g2, "trace_sigma": tr, "b_simple": tr / g2 if g2 > 0 else float("inf"), "b_simple_sem": sem,
+            "samples_per_rollout": int(b), "rollouts": r}
 
 
 def summarize(per_rollout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,11 +134,12 @@ def measure(args: argparse.Namespace) -> dict:
     cfg.validate()
     runner = Runner(cfg, quiet=True)
     if not runner.cooperative:
-        raise SystemExit("error: std_gradient.py measures the cooperative learners (loco, arm); this checkpoint is "
+        raise SystemExit("error: learner_gradients.py measures the cooperative learners (loco, arm); this checkpoint is "
                          f"{cfg.variant}")
     with torch.no_grad():
         runner.alg.arm.actor_critic.log_std.add_(float(np.log(args.arm_std_scale)))
     grads: dict[str, list[np.ndarray]] = {}
+    weight_grads: dict[str, list[np.ndarray]] = {}
     ent: dict[str, np.ndarray] = {}
     t0 = time.perf_counter()
     for r in range(args.warmup + args.rollouts):
@@ -101,9 +149,10 @@ def measure(args: argparse.Namespace) -> dict:
             st = ppo.storage
             if r >= args.warmup:
                 (batch,) = st.mini_batch_generator(1, 1, ppo.generator)
-                g_surr, g_ent = log_std_gradients(ppo.actor_critic, batch, clip=ppo.clip,
-                                                  entropy_coef=ppo.entropy_coef)
+                g_surr, g_ent, g_w = surrogate_gradients(ppo.actor_critic, batch, clip=ppo.clip,
+                                                         entropy_coef=ppo.entropy_coef)
                 grads.setdefault(name, []).append(g_surr)
+                weight_grads.setdefault(name, []).append(g_w)
                 ent[name] = g_ent
             st.clear()
         if not args.quiet:
@@ -121,25 +170,36 @@ def measure(args: argparse.Namespace) -> dict:
             "entropy_coef": ppo.entropy_coef,
             "actions": _action_names(name, cfg.robot, std.size),
             "std": std.tolist(), "surrogate_grad": mean.tolist(), "surrogate_grad_sem": sem.tolist(),
-            "entropy_grad": ent[name].tolist(), "per_rollout": per.tolist()}
+            "entropy_grad": ent[name].tolist(), "per_rollout": per.tolist(),
+            "actor_weights": int(weight_grads[name][0].size),
+            "noise_scale": noise_scale(np.stack(weight_grads[name]), cfg.num_envs * cfg.steps_per_env)}
     return result
 
 
 def markdown(result: dict) -> str:
-    """The tables of std_gradient.md."""
-    lines = [f"# Surrogate vs entropy gradient on log-std, iteration {result['iteration']}", "",
+    """The tables of learner_gradients.md."""
+    lines = [f"# Learner gradients, iteration {result['iteration']}", "",
              f"`{result['checkpoint']}`, {result['device']}, {result['num_envs']} envs x {result['steps_per_env']} "
              f"steps, {result['rollouts']} rollouts after {result['warmup']} warm-up ones (policy fixed; the arm's "
              f"σ scaled by {result.get('arm_std_scale', 1.0):g}).", "",
+             "## Surrogate vs entropy gradient on log-std", "",
              "Descent moves log-std along -(surrogate + entropy); a positive surrogate gradient asks for less noise.",
              ""]
     for name, d in result["learners"].items():
-        lines += [f"## {name} (entropy_coef {d['entropy_coef']:g})", "",
+        lines += [f"### {name} (entropy_coef {d['entropy_coef']:g})", "",
                   "| action | std | surrogate grad | ± s.e. | entropy grad | net |", "|---|---|---|---|---|---|"]
         for a, s, g, e, h in zip(d["actions"], d["std"], d["surrogate_grad"], d["surrogate_grad_sem"],
                                  d["entropy_grad"]):
             lines.append(f"| {a} | {s:.4f} | {g:+.4f} | {e:.4f} | {h:+.4f} | {g + h:+.4f} |")
         lines.append("")
+    lines += ["## Gradient noise scale of the actors' weights", "",
+              "B_simple = tr(Σ) / |G|² in samples of these rollouts (± the jackknife's standard error over rollouts).",
+              "", "| learner | weights | \\|G\\|² | tr(Σ) | B_simple [samples] | ± s.e. |", "|---|---|---|---|---|---|"]
+    for name, d in result["learners"].items():
+        ns = d["noise_scale"]
+        lines.append(f"| {name} | {d['actor_weights']} | {ns['grad_sq']:.3e} | {ns['trace_sigma']:.3e} | "
+                     f"{ns['b_simple']:,.0f} | {ns['b_simple_sem']:,.0f} |")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -159,20 +219,20 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if not args.checkpoint.is_file():
         p.error(f"--checkpoint {args.checkpoint}: no such file")
-    if args.rollouts < 2 or args.warmup < 0 or args.num_envs < 1 or not args.arm_std_scale > 0:
-        p.error("--rollouts must be >= 2, --warmup >= 0, --num-envs >= 1 and --arm-std-scale > 0")
+    if args.rollouts < 3 or args.warmup < 0 or args.num_envs < 1 or not args.arm_std_scale > 0:
+        p.error("--rollouts must be >= 3, --warmup >= 0, --num-envs >= 1 and --arm-std-scale > 0")
     if args.out.exists() and any(args.out.iterdir()):
         p.error(f"--out {args.out} exists and is not empty")
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Measure and write std_gradient.{md,json}."""
+    """Measure and write learner_gradients.{md,json}."""
     args = parse(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     result = measure(args)
-    (args.out / "std_gradient.json").write_text(json.dumps(result, indent=1))
-    (args.out / "std_gradient.md").write_text(markdown(result))
+    (args.out / "learner_gradients.json").write_text(json.dumps(result, indent=1))
+    (args.out / "learner_gradients.md").write_text(markdown(result))
     print(markdown(result))
     return 0
 

@@ -1,5 +1,6 @@
-"""benchmarks/std_gradient.py: the surrogate's log-std gradient against the Gaussian policy-gradient formula, and one
-tiny CPU measurement on the committed lean checkpoint."""
+"""benchmarks/learner_gradients.py: the surrogate's log-std gradient against the Gaussian policy-gradient formula, the
+gradient noise scale against synthetic gradients of known mean and covariance, and one tiny CPU measurement on the
+committed lean checkpoint."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from cli_harness import REPO, script
 from duetwarp.ppo.models import ActorCritic
 from duetwarp.ppo.storage import MiniBatch
 
-SG = script("std_gradient", REPO / "benchmarks")
+SG = script("learner_gradients", REPO / "benchmarks")
 LEAN = REPO / "checkpoints" / "training" / "lean.pt"
 
 
@@ -44,14 +45,15 @@ def test_log_std_gradients_match_the_gaussian_policy_gradient() -> None:
         ac.log_std.copy_(torch.linspace(-3.5, -0.5, 8))
     gen = torch.Generator().manual_seed(1)
     batch, z = _batch(ac, 512, gen)
-    g_surr, g_ent = SG.log_std_gradients(ac, batch, clip=0.2, entropy_coef=0.03)
+    g_surr, g_ent, g_w = SG.surrogate_gradients(ac, batch, clip=0.2, entropy_coef=0.03)
+    assert g_w.shape == (sum(w.numel() for w in ac.actor.parameters()),) and np.abs(g_w).max() > 0
     adv = batch.advantages.numpy().astype(np.float64)
     expected = -(adv * (z ** 2 - 1.0)).mean(0)
     np.testing.assert_allclose(g_surr, expected, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(g_ent, np.full(8, -0.03), rtol=1e-6)
     # advantages that favour the samples far from the mean ask for more noise: a negative surrogate gradient
     far = torch.as_tensor((z ** 2 - 1.0).mean(1, keepdims=True), dtype=torch.float32)
-    g_far, _ = SG.log_std_gradients(ac, batch._replace(advantages=far), clip=0.2, entropy_coef=0.0)
+    g_far, _, _ = SG.surrogate_gradients(ac, batch._replace(advantages=far), clip=0.2, entropy_coef=0.0)
     assert (g_far < 0).all()
 
 
@@ -63,15 +65,44 @@ def test_summarize_is_the_mean_and_standard_error() -> None:
     np.testing.assert_allclose(sem, [2.0 / np.sqrt(3.0), np.sqrt(3.0) / np.sqrt(3.0)])
 
 
+def test_noise_scale_recovers_a_known_mean_and_covariance() -> None:
+    """Per-rollout means of b samples, g_r = G + N(0, s^2 / b I): the estimators give |G|^2, tr(Sigma) = P s^2 and
+    B_simple = P s^2 / |G|^2 within their sampling error, and a zero-mean gradient gives a far larger B_simple."""
+    rng = np.random.default_rng(3)
+    p, b, r, s2 = 4000, 256, 60, 1.5
+    mean = np.full(p, 1.0 / np.sqrt(p))  # |G|^2 = 1
+    per = mean + rng.normal(0.0, np.sqrt(s2 / b), (r, p))
+    ns = SG.noise_scale(per, b)
+    assert ns["grad_sq"] == pytest.approx(1.0, rel=0.1)
+    assert ns["trace_sigma"] == pytest.approx(p * s2, rel=0.05)
+    assert ns["b_simple"] == pytest.approx(p * s2, rel=0.12)
+    assert 0 < ns["b_simple_sem"] < 0.15 * ns["b_simple"]
+    flat = SG.noise_scale(rng.normal(0.0, np.sqrt(s2 / b), (r, p)), b)
+    assert not flat["b_simple"] < 10 * p * s2
+    with pytest.raises(ValueError, match="three rollouts"):
+        SG.noise_scale(per[:2], b)
+
+
+def test_noise_scale_estimators_are_unbiased_with_few_rollouts() -> None:
+    """With only 4 rollouts per estimate the two-batch estimators still average to |G|^2 and tr(Sigma) (the naive
+    ones, |g_Rb|^2 and b (|g_b|^2 - |g_Rb|^2), would be 25 % off here)."""
+    rng = np.random.default_rng(5)
+    p, b, r, s2 = 500, 100, 4, 1.0
+    mean = np.full(p, 1.0 / np.sqrt(p))
+    est = [SG.noise_scale(mean + rng.normal(0.0, np.sqrt(s2 / b), (r, p)), b) for _ in range(200)]
+    assert np.mean([e["grad_sq"] for e in est]) == pytest.approx(1.0, rel=0.05)
+    assert np.mean([e["trace_sigma"] for e in est]) == pytest.approx(p * s2, rel=0.05)
+
+
 @pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
 def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> None:
-    """Two 4-env rollouts on the CPU with the arm's σ halved: per learner one row per action, the loco's own std
+    """Three 4-env rollouts on the CPU with the arm's σ halved: per learner one row per action, the loco's own std
     and half the arm's, the entropy term -0.01 per action (the checkpoint's coefficient), finite gradients that
     differ between rollouts."""
     out = tmp_path / "g"
-    assert SG.main(["--checkpoint", str(LEAN), "--num-envs", "4", "--rollouts", "2", "--warmup", "0",
+    assert SG.main(["--checkpoint", str(LEAN), "--num-envs", "4", "--rollouts", "3", "--warmup", "0",
                     "--arm-std-scale", "0.5", "--out", str(out), "--quiet"]) == 0
-    res = json.loads((out / "std_gradient.json").read_text())
+    res = json.loads((out / "learner_gradients.json").read_text())
     ck = torch.load(LEAN, map_location="cpu", weights_only=False)
     assert res["iteration"] == ck["iteration"]
     for name, count in (("loco", 12), ("arm", 8)):
@@ -80,10 +111,12 @@ def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> N
         np.testing.assert_allclose(d["std"], np.exp(log_std) * (0.5 if name == "arm" else 1.0), rtol=1e-6)
         assert len(d["actions"]) == count and np.allclose(d["entropy_grad"], -0.01)
         per = np.asarray(d["per_rollout"])
-        assert per.shape == (2, count) and np.isfinite(per).all() and not np.allclose(per[0], per[1])
+        assert per.shape == (3, count) and np.isfinite(per).all() and not np.allclose(per[0], per[1])
+        assert d["noise_scale"]["samples_per_rollout"] == 4 * 24 and d["noise_scale"]["trace_sigma"] > 0
     assert res["learners"]["arm"]["actions"][-2:] == ["guidance pitch", "guidance roll"]
     assert res["learners"]["loco"]["actions"][0] == "FR_hip_joint"
-    assert "| arm_joint1 |" in (out / "std_gradient.md").read_text()
+    md = (out / "learner_gradients.md").read_text()
+    assert "| arm_joint1 |" in md and "## Gradient noise scale" in md
 
 
 def test_bad_input_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
