@@ -131,11 +131,11 @@ def measure(args: argparse.Namespace) -> dict:
     cfg = TrainConfig(device=args.device, num_envs=args.num_envs, seed=args.seed, init_from=str(args.checkpoint),
                       run_dir=str(Path(args.out) / "run"), tensorboard=False)
     inherit_settings(cfg, ck, given={"device", "num_envs", "seed", "init_from", "run_dir", "tensorboard"})
+    if not cfg.cooperative:  # before the env is built
+        raise ValueError(f"learner_gradients.py measures the cooperative learners (loco, arm); {args.checkpoint} "
+                         f"is a {cfg.variant} checkpoint")
     cfg.validate()
-    runner = Runner(cfg, quiet=True)
-    if not runner.cooperative:
-        raise SystemExit("error: learner_gradients.py measures the cooperative learners (loco, arm); this checkpoint is "
-                         f"{cfg.variant}")
+    runner = Runner(cfg, quiet=True)  # its collect() and _policies() are the training's own rollout and learners
     with torch.no_grad():
         runner.alg.arm.actor_critic.log_std.add_(float(np.log(args.arm_std_scale)))
     grads: dict[str, list[np.ndarray]] = {}
@@ -193,8 +193,10 @@ def markdown(result: dict) -> str:
             lines.append(f"| {a} | {s:.4f} | {g:+.4f} | {e:.4f} | {h:+.4f} | {g + h:+.4f} |")
         lines.append("")
     lines += ["## Gradient noise scale of the actors' weights", "",
-              "B_simple = tr(Σ) / |G|² in samples of these rollouts (± the jackknife's standard error over rollouts).",
-              "", "| learner | weights | \\|G\\|² | tr(Σ) | B_simple [samples] | ± s.e. |", "|---|---|---|---|---|---|"]
+              "B_simple = tr(Σ) / |G|² in samples of these rollouts (± the jackknife's standard error over "
+              "rollouts).", "",
+              "| learner | weights | \\|G\\|² | tr(Σ) | B_simple [samples] | ± s.e. |",
+              "|---|---|---|---|---|---|"]
     for name, d in result["learners"].items():
         ns = d["noise_scale"]
         lines.append(f"| {name} | {d['actor_weights']} | {ns['grad_sq']:.3e} | {ns['trace_sigma']:.3e} | "
@@ -229,8 +231,14 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Measure and write learner_gradients.{md,json}."""
     args = parse(argv)
+    from duetwarp.runner import CheckpointError
+
+    try:
+        result = measure(args)
+    except (ValueError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    result = measure(args)
     (args.out / "learner_gradients.json").write_text(json.dumps(result, indent=1))
     (args.out / "learner_gradients.md").write_text(markdown(result))
     print(markdown(result))

@@ -119,8 +119,10 @@ def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> N
     assert "| arm_joint1 |" in md and "## Gradient noise scale" in md
 
 
+@pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
 def test_bad_input_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """A missing checkpoint and a non-empty output folder stop before any work, rc 2."""
+    """A missing checkpoint, a non-empty output folder, a bad std scale and a unified checkpoint stop before any
+    work with one error line, rc 2."""
     with pytest.raises(SystemExit) as exc:
         SG.main(["--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "o")])
     assert exc.value.code == 2 and "no such file" in capsys.readouterr().err
@@ -132,3 +134,9 @@ def test_bad_input_is_one_error_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     with pytest.raises(SystemExit) as exc:
         SG.main(["--checkpoint", str(LEAN), "--arm-std-scale", "0", "--out", str(tmp_path / "o")])
     assert exc.value.code == 2 and "--arm-std-scale > 0" in capsys.readouterr().err
+    ck = torch.load(LEAN, map_location="cpu", weights_only=False)
+    torch.save({**ck, "variant": "unified"}, tmp_path / "unified.pt")
+    assert SG.main(["--checkpoint", str(tmp_path / "unified.pt"), "--out", str(tmp_path / "u")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: learner_gradients.py measures the cooperative learners (loco, arm); "
+                   f"{tmp_path / 'unified.pt'} is a unified checkpoint"] and not (tmp_path / "u").exists()
