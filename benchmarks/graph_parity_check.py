@@ -3,7 +3,8 @@
 Separates the two sources of a learning-curve difference between `--cuda-graphs --tf32` and eager runs:
 identical synthetic rollouts are fed to four learners per model (eager/graphed x FP32/TF32 matmuls) for a
 few updates, and the per-update KL, lr and surrogate loss plus the parameter drift from the eager FP32
-learner are written as JSON. On the CPU (`--device cpu`) there are no graphs and no TF32: the check runs
+learner are written as JSON, with the update's reported action std per group against exp(log_std) read back
+(``std_stats_err``; on the graphed path those stats come out of the replayed graph). On the CPU (`--device cpu`) there are no graphs and no TF32: the check runs
 eager FP32 against eager with *emulated* TF32 (every nn.Linear rounds its matmul operands to TF32's 10
 mantissa bits, accumulating in FP32), in the forward pass, the backward pass or both (`--tf32-part`).
 
@@ -107,6 +108,17 @@ def fill(ppo: PPO, data: dict[str, torch.Tensor]) -> None:
     ppo.compute_returns(data["critic_obs"][-1])
 
 
+def std_stats(ppo: PPO, stats: dict[str, float]) -> dict:
+    """The update's reported action std per group ("std", "std_tanh") and its largest difference from the group means
+    of exp(log_std) read back after the update: on the graphed path the stats come out of the replayed graph."""
+    ac = ppo.actor_critic
+    with torch.no_grad():
+        actual = [float(part.mean()) for part in ac.std.split([size for _, size in ac.std_groups])]
+    reported = {name: stats[name] for name, _ in ac.std_groups}
+    return {"std_stats": reported,
+            "std_stats_err": max(abs(reported[name] - a) for (name, _), a in zip(ac.std_groups, actual))}
+
+
 def check(model: str, updates: int, envs: int, steps: int, part: str = "both") -> dict:
     """Per-update stats of the learners (four on CUDA, the two eager ones on the CPU); rollouts always come
     from the eager FP32 learner's policy."""
@@ -124,7 +136,8 @@ def check(model: str, updates: int, envs: int, steps: int, part: str = "both") -
             with torch.no_grad():
                 ref = learners["eager"].actor_critic.parameters()
                 drift = max(float((p - q).abs().max()) for p, q in zip(learners[n].actor_critic.parameters(), ref))
-            out[n].append({"kl": s["kl"], "lr": s["lr"], "surrogate": s["surrogate"], "max_param_diff": drift})
+            out[n].append({"kl": s["kl"], "lr": s["lr"], "surrogate": s["surrogate"], "max_param_diff": drift,
+                           **std_stats(learners[n], s)})
     set_tf32(False)
     return out
 
@@ -156,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
         Path(a.out).write_text(text)
     for m, runs in res["models"].items():
         for n, rows in runs.items():
-            print(m, n, " ".join(f"kl {r['kl']:.4f} lr {r['lr']:.5f} d {r['max_param_diff']:.1e}" for r in rows))
+            print(m, n, " ".join(f"kl {r['kl']:.4f} lr {r['lr']:.5f} d {r['max_param_diff']:.1e} "
+                                 f"std err {r['std_stats_err']:.1e}" for r in rows))
     return 0
 
 

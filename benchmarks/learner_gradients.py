@@ -29,7 +29,7 @@ mean policy:
 
 Writes learner_gradients.md and learner_gradients.json (per learner and action: std, the surrogate's mean gradient
 on log-std and its standard error, the entropy term's gradient; per learner: the actor's |G|^2, tr(Sigma) and
-B_simple with its jackknife standard error).
+B_simple with its jackknife standard error; the critic's explained variance of the return targets).
 """
 
 from __future__ import annotations
@@ -100,6 +100,12 @@ def noise_scale(per_rollout: np.ndarray, samples_per_rollout: int) -> dict[str, 
             "samples_per_rollout": int(b), "rollouts": r}
 
 
+def explained_variance(returns: np.ndarray, values: np.ndarray) -> float:
+    """1 - Var(returns - values) / Var(returns): how much of the return targets' variance the critic explains."""
+    returns, values = np.asarray(returns, np.float64).ravel(), np.asarray(values, np.float64).ravel()
+    return float(1.0 - np.var(returns - values) / np.var(returns))
+
+
 def summarize(per_rollout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard error over rollouts (axis 0) of a [R, A] array of per-rollout gradients."""
     r = per_rollout.shape[0]
@@ -140,6 +146,7 @@ def measure(args: argparse.Namespace) -> dict:
         runner.alg.arm.actor_critic.log_std.add_(float(np.log(args.arm_std_scale)))
     grads: dict[str, list[np.ndarray]] = {}
     weight_grads: dict[str, list[np.ndarray]] = {}
+    value_ev: dict[str, list[float]] = {}
     ent: dict[str, np.ndarray] = {}
     t0 = time.perf_counter()
     for r in range(args.warmup + args.rollouts):
@@ -153,6 +160,8 @@ def measure(args: argparse.Namespace) -> dict:
                                                          entropy_coef=ppo.entropy_coef)
                 grads.setdefault(name, []).append(g_surr)
                 weight_grads.setdefault(name, []).append(g_w)
+                value_ev.setdefault(name, []).append(explained_variance(st.returns.cpu().numpy(),
+                                                                        st.values.cpu().numpy()))
                 ent[name] = g_ent
             st.clear()
         if not args.quiet:
@@ -171,6 +180,8 @@ def measure(args: argparse.Namespace) -> dict:
             "actions": _action_names(name, cfg.robot, std.size),
             "std": std.tolist(), "surrogate_grad": mean.tolist(), "surrogate_grad_sem": sem.tolist(),
             "entropy_grad": ent[name].tolist(), "per_rollout": per.tolist(),
+            "value_explained_variance": float(np.mean(value_ev[name])),
+            "value_explained_variance_sem": float(np.std(value_ev[name], ddof=1) / np.sqrt(len(value_ev[name]))),
             "actor_weights": int(weight_grads[name][0].size),
             "noise_scale": noise_scale(np.stack(weight_grads[name]), cfg.num_envs * cfg.steps_per_env)}
     return result
@@ -201,6 +212,11 @@ def markdown(result: dict) -> str:
         ns = d["noise_scale"]
         lines.append(f"| {name} | {d['actor_weights']} | {ns['grad_sq']:.3e} | {ns['trace_sigma']:.3e} | "
                      f"{ns['b_simple']:,.0f} | {ns['b_simple_sem']:,.0f} |")
+    lines += ["", "## Critics", "",
+              "Explained variance of the return targets, 1 - Var(R - V) / Var(R), mean over rollouts ± s.e.", "",
+              "| learner | explained variance |", "|---|---|"]
+    for name, d in result["learners"].items():
+        lines.append(f"| {name} | {d['value_explained_variance']:.3f} ± {d['value_explained_variance_sem']:.3f} |")
     lines.append("")
     return "\n".join(lines)
 

@@ -72,6 +72,11 @@ def test_graph_parity_check_cpu_emulation(tmp_path: Path) -> None:
         assert set(runs) == {"eager", "eager_tf32"}
         assert all(row["max_param_diff"] == 0.0 for row in runs["eager"])
         assert all(row["max_param_diff"] > 0.0 for row in runs["eager_tf32"])
+        groups = {"loco": {"std"}, "arm": {"std", "std_tanh"}}[model]
+        for rows in runs.values():
+            assert all(set(row["std_stats"]) == groups and row["std_stats_err"] < 1e-6 for row in rows)
+        # the std moved in the update, so a stale (pre-update) value would show as an error
+        assert runs["eager"][0]["std_stats"]["std"] != pytest.approx(1.0 if model == "loco" else 0.1, abs=1e-6)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the no-CUDA message")

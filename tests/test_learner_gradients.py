@@ -94,6 +94,14 @@ def test_noise_scale_estimators_are_unbiased_with_few_rollouts() -> None:
     assert np.mean([e["trace_sigma"] for e in est]) == pytest.approx(p * s2, rel=0.05)
 
 
+def test_explained_variance_by_hand() -> None:
+    """A perfect critic explains 1, a constant one 0, values off by a noise of half the returns' variance 0.5."""
+    ret = np.array([1.0, -1.0, 1.0, -1.0])
+    assert SG.explained_variance(ret, ret) == 1.0
+    assert SG.explained_variance(ret, np.zeros(4)) == 0.0
+    assert SG.explained_variance(ret, ret + np.sqrt(0.5) * np.array([1.0, 1.0, -1.0, -1.0])) == pytest.approx(0.5)
+
+
 @pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
 def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> None:
     """Three 4-env rollouts on the CPU with the arm's σ halved: per learner one row per action, the loco's own std
@@ -116,7 +124,8 @@ def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> N
     assert res["learners"]["arm"]["actions"][-2:] == ["guidance pitch", "guidance roll"]
     assert res["learners"]["loco"]["actions"][0] == "FR_hip_joint"
     md = (out / "learner_gradients.md").read_text()
-    assert "| arm_joint1 |" in md and "## Gradient noise scale" in md
+    assert "| arm_joint1 |" in md and "## Gradient noise scale" in md and "## Critics" in md
+    assert all(-1.0 < res["learners"][n]["value_explained_variance"] <= 1.0 for n in ("loco", "arm"))
 
 
 @pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
