@@ -87,16 +87,22 @@ def noise_scale(per_rollout: np.ndarray, samples_per_rollout: int) -> dict[str, 
         big = float(keep @ gram @ keep) / k ** 2
         return (k * big - small) / (k - 1.0), (small - big) / ((1.0 - 1.0 / k) / b)
 
+    def jackknife(values: np.ndarray) -> float:
+        """Jackknife standard error from the leave-one-out values (infinite if any is)."""
+        if not np.isfinite(values).all():
+            return float("inf")
+        return float(np.sqrt((r - 1) / r * np.sum((values - values.mean()) ** 2)))
+
     g2, tr = estimate(np.ones(r))
-    loo = []
+    loo_g2, loo_b = [], []
     for i in range(r):
         keep = np.ones(r)
         keep[i] = 0.0
         lg2, ltr = estimate(keep)
-        loo.append(ltr / lg2 if lg2 > 0 else np.inf)
-    loo = np.asarray(loo)
-    sem = float(np.sqrt((r - 1) / r * np.sum((loo - loo.mean()) ** 2))) if np.isfinite(loo).all() else float("inf")
-    return {"grad_sq": g2, "trace_sigma": tr, "b_simple": tr / g2 if g2 > 0 else float("inf"), "b_simple_sem": sem,
+        loo_g2.append(lg2)
+        loo_b.append(ltr / lg2 if lg2 > 0 else np.inf)
+    return {"grad_sq": g2, "grad_sq_sem": jackknife(np.asarray(loo_g2)), "trace_sigma": tr,
+            "b_simple": tr / g2 if g2 > 0 else float("inf"), "b_simple_sem": jackknife(np.asarray(loo_b)),
             "samples_per_rollout": int(b), "rollouts": r}
 
 
@@ -104,6 +110,28 @@ def explained_variance(returns: np.ndarray, values: np.ndarray) -> float:
     """1 - Var(returns - values) / Var(returns): how much of the return targets' variance the critic explains."""
     returns, values = np.asarray(returns, np.float64).ravel(), np.asarray(values, np.float64).ravel()
     return float(1.0 - np.var(returns - values) / np.var(returns))
+
+
+def input_blocks(name: str, *, fk: bool, error: bool) -> list[tuple[str, int]]:
+    """(block name, width) of a learner's actor input, in column order: its observation layout, then the arm's
+    parameter-free features (FK orientation 6D, orientation error)."""
+    from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT
+    from duetwarp.ppo.arm_fk import ERROR_DIM, FEATURE_DIM
+
+    blocks = [(b.name, b.size) for b in (ARM_OBS_LAYOUT if name == "arm" else LOCO_OBS_LAYOUT)]
+    if name == "arm" and fk:
+        blocks.append(("fk_orientation_6d (feature)", FEATURE_DIM))
+    if name == "arm" and error:
+        blocks.append(("orientation_error (feature)", ERROR_DIM))
+    return blocks
+
+
+def first_layer_columns(per_rollout: np.ndarray, hidden: int, inputs: int, start: int, width: int) -> np.ndarray:
+    """The per-rollout gradients [R, hidden * width] of the first layer's weights on input columns
+    [start, start + width) from the flattened actor gradients [R, P] (the first layer's weight [hidden, inputs]
+    comes first, row-major, as torch.cat of the parameters gives it)."""
+    w = per_rollout[:, :hidden * inputs].reshape(-1, hidden, inputs)
+    return w[:, :, start:start + width].reshape(per_rollout.shape[0], -1)
 
 
 def summarize(per_rollout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +164,11 @@ def measure(args: argparse.Namespace) -> dict:
     ck = load_checkpoint(args.checkpoint)
     cfg = TrainConfig(device=args.device, num_envs=args.num_envs, seed=args.seed, init_from=str(args.checkpoint),
                       run_dir=str(Path(args.out) / "run"), tensorboard=False)
-    inherit_settings(cfg, ck, given={"device", "num_envs", "seed", "init_from", "run_dir", "tensorboard"})
+    given = {"device", "num_envs", "seed", "init_from", "run_dir", "tensorboard"}
+    if args.arm_orientation_error:
+        cfg.model.arm_fk_orientation = cfg.model.arm_orientation_error = True
+        given |= {"arm_fk_orientation", "arm_orientation_error"}
+    inherit_settings(cfg, ck, given=given)
     if not cfg.cooperative:  # before the env is built
         raise ValueError(f"learner_gradients.py measures the cooperative learners (loco, arm); {args.checkpoint} "
                          f"is a {cfg.variant} checkpoint")
@@ -169,7 +201,9 @@ def measure(args: argparse.Namespace) -> dict:
                   file=sys.stderr)
     result = {"checkpoint": str(args.checkpoint), "iteration": int(ck["iteration"]), "device": args.device,
               "num_envs": cfg.num_envs, "steps_per_env": cfg.steps_per_env, "rollouts": args.rollouts,
-              "warmup": args.warmup, "seed": args.seed, "arm_std_scale": args.arm_std_scale, "learners": {}}
+              "warmup": args.warmup, "seed": args.seed, "arm_std_scale": args.arm_std_scale,
+              "arm_fk_orientation": cfg.model.arm_fk_orientation,
+              "arm_orientation_error": cfg.model.arm_orientation_error, "learners": {}}
     for name, ppo in runner.alg._policies():
         per = np.stack(grads[name])
         mean, sem = summarize(per)
@@ -183,8 +217,25 @@ def measure(args: argparse.Namespace) -> dict:
             "value_explained_variance": float(np.mean(value_ev[name])),
             "value_explained_variance_sem": float(np.std(value_ev[name], ddof=1) / np.sqrt(len(value_ev[name]))),
             "actor_weights": int(weight_grads[name][0].size),
-            "noise_scale": noise_scale(np.stack(weight_grads[name]), cfg.num_envs * cfg.steps_per_env)}
+            "noise_scale": noise_scale(np.stack(weight_grads[name]), cfg.num_envs * cfg.steps_per_env),
+            "input_blocks": block_noise(np.stack(weight_grads[name]), ac, name, cfg)}
     return result
+
+
+def block_noise(per_rollout: np.ndarray, ac, name: str, cfg) -> list[dict]:
+    """The noise-scale estimators on the first actor layer's weights of each input block."""
+    first = next(m for m in ac.actor.modules() if isinstance(m, torch.nn.Linear))
+    hidden, inputs = first.weight.shape
+    blocks = input_blocks(name, fk=cfg.model.arm_fk_orientation, error=cfg.model.arm_orientation_error)
+    if sum(w for _, w in blocks) != inputs:
+        raise ValueError(f"{name} actor has {inputs} inputs, its blocks {sum(w for _, w in blocks)}")
+    out, start = [], 0
+    for block, width in blocks:
+        ns = noise_scale(first_layer_columns(per_rollout, hidden, inputs, start, width),
+                         cfg.num_envs * cfg.steps_per_env)
+        out.append({"block": block, "columns": [start, start + width], "weights": hidden * width, **ns})
+        start += width
+    return out
 
 
 def markdown(result: dict) -> str:
@@ -212,7 +263,21 @@ def markdown(result: dict) -> str:
         ns = d["noise_scale"]
         lines.append(f"| {name} | {d['actor_weights']} | {ns['grad_sq']:.3e} | {ns['trace_sigma']:.3e} | "
                      f"{ns['b_simple']:,.0f} | {ns['b_simple_sem']:,.0f} |")
-    lines += ["", "## Critics", "",
+    lines += ["", "### By input block (the first layer's weights on each block's columns)", "",
+              "Signal share: |G|² / (|G|² + tr(Σ) / 24,576), the policy-gradient share of a 4096-env minibatch "
+              "step's gradient power on those weights (given where |G|² is above twice its jackknife s.e.).", ""]
+    for name, d in result["learners"].items():
+        lines += [f"#### {name}", "", "| input block | weights | \\|G\\|² per weight ± s.e. | tr(Σ) per weight | "
+                  "signal share |", "|---|---|---|---|---|"]
+        for b in d["input_blocks"]:
+            n = b["weights"]
+            resolved = b["grad_sq"] > 2.0 * b["grad_sq_sem"]
+            share = (f"{b['grad_sq'] / (b['grad_sq'] + b['trace_sigma'] / 24576):.3f}" if resolved
+                     else "not resolved")
+            lines.append(f"| {b['block']} | {n} | {b['grad_sq'] / n:.2e} ± {b['grad_sq_sem'] / n:.1e} | "
+                         f"{b['trace_sigma'] / n:.2e} | {share} |")
+        lines.append("")
+    lines += ["## Critics", "",
               "Explained variance of the return targets, 1 - Var(R - V) / Var(R), mean over rollouts ± s.e.", "",
               "| learner | explained variance |", "|---|---|"]
     for name, d in result["learners"].items():
@@ -230,6 +295,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--rollouts", type=int, default=40, help="measured rollouts (default 40)")
     p.add_argument("--warmup", type=int, default=10, help="rollouts dropped first (default 10)")
     p.add_argument("--seed", type=int, default=0, help="env / torch seed (default 0)")
+    p.add_argument("--arm-orientation-error", action="store_true",
+                   help="measure the checkpoint's policy widened by the orientation-error input (zero-weighted, as "
+                        "train.py --init-from ... --arm-fk-orientation --arm-orientation-error makes it)")
     p.add_argument("--arm-std-scale", type=float, default=1.0,
                    help="multiply the arm's action std by this before measuring (default 1: the checkpoint's)")
     p.add_argument("--out", required=True, type=Path, help="output folder (created; must be empty or new)")

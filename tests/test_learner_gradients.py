@@ -77,8 +77,10 @@ def test_noise_scale_recovers_a_known_mean_and_covariance() -> None:
     assert ns["trace_sigma"] == pytest.approx(p * s2, rel=0.05)
     assert ns["b_simple"] == pytest.approx(p * s2, rel=0.12)
     assert 0 < ns["b_simple_sem"] < 0.15 * ns["b_simple"]
+    assert 0 < ns["grad_sq_sem"] < 0.1  # |G|^2 = 1 is resolved
+    assert ns["grad_sq"] > 2 * ns["grad_sq_sem"]
     flat = SG.noise_scale(rng.normal(0.0, np.sqrt(s2 / b), (r, p)), b)
-    assert not flat["b_simple"] < 10 * p * s2
+    assert not flat["b_simple"] < 10 * p * s2 and abs(flat["grad_sq"]) < 3 * flat["grad_sq_sem"]
     with pytest.raises(ValueError, match="three rollouts"):
         SG.noise_scale(per[:2], b)
 
@@ -94,6 +96,26 @@ def test_noise_scale_estimators_are_unbiased_with_few_rollouts() -> None:
     assert np.mean([e["trace_sigma"] for e in est]) == pytest.approx(p * s2, rel=0.05)
 
 
+def test_first_layer_columns_are_the_weight_gradient_columns() -> None:
+    """Slicing the flattened actor gradient gives exactly W.grad[:, block] of the first layer, per rollout; the input
+    blocks add up to the actors' input widths (31 + 6 + 4 for the arm with both features, 47 for the loco)."""
+    torch.manual_seed(2)
+    ac = ActorCritic(10, 14, 8, hidden=(6, 5), tanh_last=2)
+    per = []
+    cols = []
+    for _ in range(2):
+        x = torch.randn(7, 10)
+        ac.zero_grad()
+        ac.actor(x).square().sum().backward()
+        per.append(torch.cat([w.grad.reshape(-1) for w in ac.actor.parameters()]).numpy())
+        cols.append(ac.actor[0].weight.grad[:, 3:7].numpy().copy())
+    got = SG.first_layer_columns(np.stack(per), 6, 10, 3, 4)
+    np.testing.assert_array_equal(got, np.stack(cols).reshape(2, -1))
+    assert sum(w for _, w in SG.input_blocks("arm", fk=True, error=True)) == 41
+    assert sum(w for _, w in SG.input_blocks("arm", fk=False, error=False)) == 31
+    assert sum(w for _, w in SG.input_blocks("loco", fk=True, error=True)) == 47
+
+
 def test_explained_variance_by_hand() -> None:
     """A perfect critic explains 1, a constant one 0, values off by a noise of half the returns' variance 0.5."""
     ret = np.array([1.0, -1.0, 1.0, -1.0])
@@ -104,12 +126,12 @@ def test_explained_variance_by_hand() -> None:
 
 @pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
 def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> None:
-    """Three 4-env rollouts on the CPU with the arm's σ halved: per learner one row per action, the loco's own std
+    """Three 4-env rollouts on the CPU with the arm's σ halved and the orientation-error input added: per learner one row per action, the loco's own std
     and half the arm's, the entropy term -0.01 per action (the checkpoint's coefficient), finite gradients that
     differ between rollouts."""
     out = tmp_path / "g"
     assert SG.main(["--checkpoint", str(LEAN), "--num-envs", "4", "--rollouts", "3", "--warmup", "0",
-                    "--arm-std-scale", "0.5", "--out", str(out), "--quiet"]) == 0
+                    "--arm-std-scale", "0.5", "--arm-orientation-error", "--out", str(out), "--quiet"]) == 0
     res = json.loads((out / "learner_gradients.json").read_text())
     ck = torch.load(LEAN, map_location="cpu", weights_only=False)
     assert res["iteration"] == ck["iteration"]
@@ -121,7 +143,13 @@ def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> N
         per = np.asarray(d["per_rollout"])
         assert per.shape == (3, count) and np.isfinite(per).all() and not np.allclose(per[0], per[1])
         assert d["noise_scale"]["samples_per_rollout"] == 4 * 24 and d["noise_scale"]["trace_sigma"] > 0
+        blocks = d["input_blocks"]
+        assert blocks[0]["columns"][0] == 0 and all(a["columns"][1] == b["columns"][0]
+                                                    for a, b in zip(blocks, blocks[1:]))
     assert res["learners"]["arm"]["actions"][-2:] == ["guidance pitch", "guidance roll"]
+    arm_blocks = res["learners"]["arm"]["input_blocks"]  # widened by the zero-weighted orientation-error input
+    assert res["arm_orientation_error"] and arm_blocks[-1]["block"] == "orientation_error (feature)"
+    assert arm_blocks[-1]["columns"] == [37, 41] and arm_blocks[-1]["weights"] == 4 * 512
     assert res["learners"]["loco"]["actions"][0] == "FR_hip_joint"
     md = (out / "learner_gradients.md").read_text()
     assert "| arm_joint1 |" in md and "## Gradient noise scale" in md and "## Critics" in md
