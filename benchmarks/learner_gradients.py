@@ -29,7 +29,10 @@ mean policy:
 
 Writes learner_gradients.md and learner_gradients.json (per learner and action: std, the surrogate's mean gradient
 on log-std and its standard error, the entropy term's gradient; per learner: the actor's |G|^2, tr(Sigma) and
-B_simple with its jackknife standard error; the critic's explained variance of the return targets).
+B_simple with its jackknife standard error, and the same per input block of the actor's first layer, which says on
+which inputs the gradient has a direction that stands out of the noise; the critic's explained variance of the
+return targets). ``--arm-orientation-error`` measures the checkpoint widened by that zero-weighted input, as a
+``train.py --init-from ... --arm-fk-orientation --arm-orientation-error`` continuation starts.
 """
 
 from __future__ import annotations
