@@ -5,8 +5,9 @@ identical synthetic rollouts are fed to four learners per model (eager/graphed x
 few updates, and the per-update KL, lr and surrogate loss plus the parameter drift from the eager FP32
 learner are written as JSON, with the update's reported action std per group against exp(log_std) read back
 (``std_stats_err``; on the graphed path those stats come out of the replayed graph). On the CPU (`--device cpu`)
-there are no graphs and no TF32: the check runs eager FP32 against eager with *emulated* TF32 (every nn.Linear rounds its matmul operands to TF32's 10
-mantissa bits, accumulating in FP32), in the forward pass, the backward pass or both (`--tf32-part`).
+there are no graphs and no TF32: the check runs eager FP32 against eager with *emulated* TF32 (every nn.Linear
+rounds its matmul operands to TF32's 10 mantissa bits, accumulating in FP32), in the forward pass, the backward
+pass or both (`--tf32-part`).
 
 Usage: python benchmarks/graph_parity_check.py [--device cuda|cpu] [--tf32-part both|fwd|bwd] [--updates 4]
        [--num-envs 4096] [--out check.json]

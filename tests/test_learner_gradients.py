@@ -126,9 +126,9 @@ def test_explained_variance_by_hand() -> None:
 
 @pytest.mark.skipif(not LEAN.is_file(), reason="needs the committed lean checkpoint")
 def test_measures_both_learners_of_the_committed_checkpoint(tmp_path: Path) -> None:
-    """Three 4-env rollouts on the CPU with the arm's σ halved and the orientation-error input added: per learner one row per action, the loco's own std
-    and half the arm's, the entropy term -0.01 per action (the checkpoint's coefficient), finite gradients that
-    differ between rollouts."""
+    """Three 4-env rollouts on the CPU with the arm's σ halved and the orientation-error input added: per learner
+    one row per action, the loco's own std and half the arm's, the entropy term -0.01 per action (the checkpoint's
+    coefficient), finite gradients that differ between rollouts, input blocks that tile the actor's input."""
     out = tmp_path / "g"
     assert SG.main(["--checkpoint", str(LEAN), "--num-envs", "4", "--rollouts", "3", "--warmup", "0",
                     "--arm-std-scale", "0.5", "--arm-orientation-error", "--out", str(out), "--quiet"]) == 0
