@@ -49,6 +49,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
+from duetwarp.ppo.algorithm import clipped_surrogate  # noqa: E402
 
 
 def surrogate_gradients(actor_critic, batch, *, clip: float,
@@ -56,13 +57,13 @@ def surrogate_gradients(actor_critic, batch, *, clip: float,
     """(d surrogate / d log_std [A], d(-entropy_coef * entropy) / d log_std [A], d surrogate / d actor weights [P]
     flattened, float32) on one batch of one stream.
 
-    The surrogate is PPO's clipped one as the update computes it (mean over the batch of max(-A r, -A clip(r)));
-    at the rollout policy r = 1 and it is the plain policy gradient: -mean(A (z^2 - 1)) per action on log-std."""
+    The surrogate is the update's own (ppo.algorithm.clipped_surrogate); at the rollout policy r = 1 it is the plain
+    policy gradient, -mean(A (z^2 - 1)) per action on log-std."""
     out = actor_critic.evaluate_full(batch.actor_obs, batch.critic_obs, batch.actions)
     n = batch.actions.shape[0]
     ratio = torch.exp(out.log_prob.reshape(n, -1) - batch.log_probs)
     adv = batch.advantages
-    surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean(0).sum()
+    surrogate = clipped_surrogate(adv, ratio, clip)
     weights = [w for w in actor_critic.actor.parameters() if w.requires_grad]
     g_surr, *g_weights = torch.autograd.grad(surrogate, [actor_critic.log_std, *weights])
     (g_ent,) = torch.autograd.grad(-entropy_coef * out.entropy.mean(), actor_critic.log_std)

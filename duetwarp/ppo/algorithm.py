@@ -54,6 +54,12 @@ def gaussian_kl(mu_old: torch.Tensor, sigma_old: torch.Tensor, mu: torch.Tensor,
     return kl.sum(-1).mean()
 
 
+def clipped_surrogate(adv: torch.Tensor, ratio: torch.Tensor, clip: float) -> torch.Tensor:
+    """PPO's clipped surrogate loss: mean over the batch of max(-A r, -A clip(r, 1 - clip, 1 + clip)), summed over
+    heads / streams ([B, H] advantages and ratios)."""
+    return torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - clip, 1.0 + clip)).mean(0).sum()
+
+
 def mix_advantages(adv: torch.Tensor, beta: float) -> torch.Tensor:
     """Cross-stream advantage mixing of the unified baseline: [A_0 + beta*A_1, A_1 + beta*A_0] for adv [B, 2]."""
     if adv.shape[-1] != 2:
@@ -214,9 +220,7 @@ class PPO:
         mixing = ac.num_heads == 2 and ac.num_values == 2
         adv = mix_advantages(mb.advantages, self.beta) if mixing else mb.advantages
         ratio = torch.exp(log_prob - mb.log_probs)
-        surr = -adv * ratio
-        surr_clipped = -adv * ratio.clamp(1.0 - self.clip, 1.0 + self.clip)
-        surrogate_loss = torch.max(surr, surr_clipped).mean(0).sum()
+        surrogate_loss = clipped_surrogate(adv, ratio, self.clip)
         if self.value_clip:
             v_clipped = mb.values + (value - mb.values).clamp(-self.clip, self.clip)
             value_loss = torch.max((value - mb.returns).square(),

@@ -238,7 +238,7 @@ class ActorCritic(GaussianActorCriticBase):
         """("std", the plain actions) and, with tanh_last, ("std_tanh", the squashed ones): the arm's joint and
         guidance noise apart."""
         if not self.tanh_last:
-            return (("std", self.num_actions),)
+            return super().std_groups
         if self.tanh_last == self.num_actions:
             return (("std_tanh", self.num_actions),)
         return (("std", self.num_actions - self.tanh_last), ("std_tanh", self.tanh_last))
