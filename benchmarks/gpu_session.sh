@@ -78,14 +78,15 @@ if [[ "$what" == *" baselines "* ]]; then
   # checkpoint's own mean D / zeta (its eval.json first, from the "eval" part or run here), then the two
   # scenarios for RoboDuet and the baselines. One 600 s call may not hold it all: BASELINE_PARTS picks parts.
   ck=${BASELINE_CK:-checkpoints/go1_arx5_roboduet.pt}
+  n=${BASELINE_SAMPLES:-200000}  # samples per mode of the 200k protocol; fewer only where device time is short
   parts=" ${BASELINE_PARTS:-roboduet fb_ik afb_id extreme transfer} "
   q() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   " | tail -${1:-4}; }
-  [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --samples 200000 --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | q
+  [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --samples $n --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | q
   # BASELINE_THR: a RoboDuet eval.json to take the IK thresholds from instead (e.g. the chunk's committed 20k one)
   thr=$([ -f "$OUT/eval_roboduet/eval.json" ] && echo --ik-thresholds "$OUT/eval_roboduet/eval.json")
   [ -n "${BASELINE_THR:-}" ] && thr="--ik-thresholds $BASELINE_THR"
   for b in fb_ik afb_id; do
-    [[ "$parts" == *" $b "* ]] && timeout 400 python3 evaluate.py --samples 200000 --baseline $b --checkpoint "$ck" $thr \
+    [[ "$parts" == *" $b "* ]] && timeout ${BASELINE_TIMEOUT:-400} python3 evaluate.py --samples $n --baseline $b --checkpoint "$ck" $thr \
       --output "$OUT/eval_$b" 2>&1 | q 12
   done
   # the scenarios' five output folders (10 files) go into one $OUT/scenarios.tar.gz: a call brings back 8 files
