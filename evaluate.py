@@ -3,7 +3,9 @@
 Targets are sampled uniformly from the paper's evaluation ranges; each sample gets 4 s to reach its
 target, errors are averaged over the next 2 s, then a random 10-20 N push on the base for 2 s decides
 survival. Writes eval.json (every metric, the config, the checkpoint hash, timing) and a markdown table
-laid out like the paper's (ablation table; with --transfer also the zero-shot transfer table).
+laid out like the paper's (ablation table; with --transfer also the zero-shot transfer table). While it runs,
+eval.partial.json holds every mode finished so far (so a run cut short keeps them); it is removed once eval.json
+is written.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "go1_arx5
 """Where the shipped RoboDuet policy lives (weights only, `python -m duetwarp.ship`; the .json beside it says how far
 it was trained and how it evaluated); --checkpoint defaults to it once the file exists (until then --checkpoint is
 required and --help says so)."""
+PARTIAL_NAME = "eval.partial.json"
+"""Written in --out after each finished mode ('partial': true, eval.json's layout with the finished modes only)."""
 
 
 @dataclass
@@ -38,7 +42,8 @@ class EvalArgs:
     seed: list[int] = field(default_factory=lambda: [0])
     """One or more seeds; metrics are reported as mean +- std over seeds."""
     out: str = "eval_out"
-    """Output folder for eval.json and table.md (also accepted as --output); checked before the evaluation."""
+    """Output folder for eval.json and table.md (also accepted as --output); checked before the evaluation.
+    eval.partial.json there holds the finished modes while the evaluation runs."""
     transfer: bool = False
     """Also evaluate on go1_arx5, go2_arx5 and a1_arx5 and write the zero-shot transfer table."""
     per_sample: bool = False
@@ -166,6 +171,18 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     robots = list(ROBOT_NAMES) if args.transfer else [args.robot]
     results = {}
+    out = Path(args.out)
+    partial_path = out / PARTIAL_NAME
+    sha = None if ck is None else file_sha256(ck)
+
+    def keep_partial(name: str | None):
+        """After each finished mode: write eval.partial.json with every mode finished so far (atomic)."""
+        def write(res: dict) -> None:
+            done = {**results, name or "default": res}
+            write_json(partial_path, {"partial": True, "config": vars(args), "checkpoint_sha256": sha,
+                                      "results": done})
+        return write
+
     try:
         for name in robots:
             if name is not None:
@@ -175,11 +192,10 @@ def main(argv: list[str] | None = None) -> int:
                 None if ck is None else str(ck), robot=name, samples=args.samples, modes=modes,
                 device=None if args.device == "auto" else args.device, num_envs=args.num_envs, seeds=args.seed,
                 ranges=ranges, baseline=baseline, keep_samples=args.per_sample,
-                progress=_progress_printer())
+                progress=_progress_printer(), on_mode_done=keep_partial(name))
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
     first = next(iter(results.values()))
     variant_col = VARIANT_LABELS[first["variant"]] if baseline is None else first["baseline"]["name"]
 
@@ -206,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         md.append("## Zero-shot transfer\n")
         md.append(transfer_table_markdown(ours, robots=ROBOTS))
     text = "\n".join(md)
-    payload = {"config": vars(args), "checkpoint_sha256": None if ck is None else file_sha256(ck), "results": results}
+    payload = {"config": vars(args), "checkpoint_sha256": sha, "results": results}
     if shipped is not None:
         payload["shipped_policy"] = shipped
     if args.per_sample:
@@ -218,6 +234,7 @@ def main(argv: list[str] | None = None) -> int:
                 _np.savez_compressed(out / f"samples_{res['robot']}_{mode}.npz", **arrays)
     write_json(out / "eval.json", payload)
     (out / "table.md").write_text(text)
+    partial_path.unlink(missing_ok=True)  # eval.json now holds everything the partial file had
     print(text)
     print(f"wrote {out / 'eval.json'} and {out / 'table.md'}", file=sys.stderr)
     return 0

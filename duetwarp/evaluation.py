@@ -182,8 +182,12 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
              modes: Sequence[str] = ("still", "move"), device: str | None = None, num_envs: int | None = None,
              seeds: Sequence[int] = (0,), ranges: dict | None = None, proto: EvalProtocol | None = None,
              progress: Callable[[str, bool], None] | None = None, baseline=None,
-             keep_samples: bool = False) -> dict[str, Any]:
+             keep_samples: bool = False,
+             on_mode_done: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run the protocol for every mode and seed; returns {'modes': {mode: metrics (mean, std)}, ...}.
+
+    on_mode_done: called after each mode (all its seeds) with the result so far, the same dict as the return but
+    holding only the finished modes (no 'per_sample'), so a caller can keep them if a later mode never finishes.
 
     keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
@@ -255,12 +259,21 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                                         "self_collision": coll, "min_base_height": min_h,
                                         "success": success, "solvable": ok}
         per_mode[mode] = M.aggregate_seeds(per_seed)
-    elapsed = time.perf_counter() - t0
+        if on_mode_done is not None:
+            on_mode_done(_result(robot, ck, policy, baseline, samples, seeds, n, dev, proto, ranges, dict(per_mode),
+                                 dict(points), time.perf_counter() - t0))
+    res = _result(robot, ck, policy, baseline, samples, seeds, n, dev, proto, ranges, per_mode, points,
+                  time.perf_counter() - t0)
+    return {**res, **({"per_sample": per_sample} if keep_samples else {})}
+
+
+def _result(robot: str, ck: dict | None, policy, baseline, samples: int, seeds: Sequence[int], n: int, dev: str,
+            proto: EvalProtocol, ranges: dict, per_mode: dict, points: dict, elapsed: float) -> dict[str, Any]:
+    """evaluate()'s result dict for the modes in per_mode, elapsed [s] since the first batch."""
     return {"robot": robot, "trained_robot": ck["robot"] if ck else None, "variant": ck["variant"] if ck else None,
             "iteration": ck["iteration"] if ck else None,
             "baseline": policy.describe() if baseline is not None else None,
             "samples": samples, "seeds": list(seeds), "num_envs": n, "device": wp.get_device(dev).name,
             "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": per_mode,
             "workspace_points": points, "elapsed_s": elapsed,
-            "samples_per_s": samples * len(seeds) * len(modes) / elapsed,
-            **({"per_sample": per_sample} if keep_samples else {})}
+            "samples_per_s": samples * len(seeds) * len(per_mode) / elapsed}

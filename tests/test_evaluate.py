@@ -84,6 +84,41 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
                                     str(tiny_checkpoint), "--out", str(tmp_path / "x")]) == 2
 
 
+def test_a_run_cut_short_keeps_its_finished_modes(tiny_checkpoint: Path, tmp_path: Path, monkeypatch) -> None:
+    """Killed in its move mode (the third batch raises), evaluate.py leaves eval.partial.json with the still mode
+    equal to a complete run's still mode and no move mode; a complete run leaves eval.json and no partial file."""
+    from duetwarp import evaluation
+
+    argv = ["--samples", "6", "--num-envs", "3", "--device", "cpu", "--checkpoint", str(tiny_checkpoint)]
+    full = tmp_path / "full"
+    assert script("evaluate").main([*argv, "--out", str(full)]) == 0
+    assert not (full / "eval.partial.json").exists()
+    want = json.loads((full / "eval.json").read_text())["results"]["default"]
+
+    real, calls = evaluation.run_batch, []
+
+    def cut(*a, **k):
+        """run_batch that dies on its third call (the move mode's first batch: 2 batches of 3 per mode)."""
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt("cut")
+        return real(*a, **k)
+
+    monkeypatch.setattr(evaluation, "run_batch", cut)
+    cut_dir = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        script("evaluate").main([*argv, "--out", str(cut_dir)])
+    assert not (cut_dir / "eval.json").exists()
+    part = json.loads((cut_dir / "eval.partial.json").read_text())
+    assert part["partial"] is True and part["checkpoint_sha256"] == json.loads(
+        (full / "eval.json").read_text())["checkpoint_sha256"]
+    got = part["results"]["default"]
+    assert list(got["modes"]) == ["still"] and got["samples"] == 6
+    for k in ("D", "zeta", "survival", "self_collision", "solvability"):
+        assert got["modes"]["still"][k] == pytest.approx(want["modes"]["still"][k]), k
+    assert got["workspace_points"]["still"] == want["workspace_points"]["still"]
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--checkpoint", "/nonexistent.pt"], "checkpoint not found"),
     ([], "the following arguments are required: --checkpoint"),
