@@ -81,26 +81,33 @@ if [[ "$what" == *" baselines "* ]]; then
   n=${BASELINE_SAMPLES:-200000}  # samples per mode of the 200k protocol; fewer only where device time is short
   parts=" ${BASELINE_PARTS:-roboduet fb_ik afb_id extreme transfer} "
   q() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   " | tail -${1:-4}; }
-  [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --samples $n --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | q
+  # every run's whole log (Warp's module loads/compiles included) goes into one $OUT/baseline_logs.tar.gz, so a
+  # slow or cut run can be read afterwards (a call brings back 8 files: 3 eval folders x 2 + scenarios + logs)
+  lg=/tmp/baseline_logs; rm -rf "$lg"; mkdir -p "$lg"
+  [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --verbose --samples $n --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | tee "$lg/eval_roboduet.log" | q
   # BASELINE_THR: a RoboDuet eval.json to take the IK thresholds from instead (e.g. the chunk's committed 20k one)
   thr=$([ -f "$OUT/eval_roboduet/eval.json" ] && echo --ik-thresholds "$OUT/eval_roboduet/eval.json")
   [ -n "${BASELINE_THR:-}" ] && thr="--ik-thresholds $BASELINE_THR"
   for b in fb_ik afb_id; do
-    [[ "$parts" == *" $b "* ]] && timeout ${BASELINE_TIMEOUT:-400} python3 evaluate.py --samples $n --baseline $b --checkpoint "$ck" $thr \
-      --output "$OUT/eval_$b" 2>&1 | q 12
+    [[ "$parts" == *" $b "* ]] && timeout ${BASELINE_TIMEOUT:-400} python3 evaluate.py --verbose --samples $n --baseline $b --checkpoint "$ck" $thr \
+      --output "$OUT/eval_$b" 2>&1 | tee "$lg/eval_$b.log" | q 12
   done
   # the scenarios' five output folders (10 files) go into one $OUT/scenarios.tar.gz: a call brings back 8 files
   sc=/tmp/scenarios_out
   rm -rf "$sc"  # a later call on the same machine must not pack an earlier call's folders
   if [[ "$parts" == *" extreme "* ]]; then
-    timeout 120 python3 evaluate.py --scenario extreme_poses --checkpoint "$ck" --output "$sc/extreme_roboduet" 2>&1 | q 20
-    timeout 120 python3 evaluate.py --scenario extreme_poses --baseline fb_ik --checkpoint "$ck" $thr --output "$sc/extreme_fb_ik" 2>&1 | q 20
+    timeout 120 python3 evaluate.py --verbose --scenario extreme_poses --checkpoint "$ck" --output "$sc/extreme_roboduet" 2>&1 | tee "$lg/extreme_roboduet.log" | q 20
+    timeout 120 python3 evaluate.py --verbose --scenario extreme_poses --baseline fb_ik --checkpoint "$ck" $thr --output "$sc/extreme_fb_ik" 2>&1 | tee "$lg/extreme_fb_ik.log" | q 20
   fi
   if [[ "$parts" == *" transfer "* ]]; then
-    timeout 120 python3 evaluate.py --scenario height_transfer --checkpoint "$ck" --output "$sc/transfer_roboduet" 2>&1 | q 6
+    timeout 120 python3 evaluate.py --verbose --scenario height_transfer --checkpoint "$ck" --output "$sc/transfer_roboduet" 2>&1 | tee "$lg/transfer_roboduet.log" | q 6
     for b in fb_ik afb_id; do
-      timeout 120 python3 evaluate.py --scenario height_transfer --baseline $b --checkpoint "$ck" $thr --output "$sc/transfer_$b" 2>&1 | q 6
+      timeout 120 python3 evaluate.py --verbose --scenario height_transfer --baseline $b --checkpoint "$ck" $thr --output "$sc/transfer_$b" 2>&1 | tee "$lg/transfer_$b.log" | q 6
     done
   fi
   [ -d "$sc" ] && tar -czf "$OUT/scenarios.tar.gz" -C "$sc" . && echo "scenarios: $OUT/scenarios.tar.gz"
+  for f in "$lg"/*.log; do  # --verbose: Warp's module lines; a module compiled here missed the kernel cache
+    [ -f "$f" ] && echo "$(basename "$f" .log): warp modules $(grep -c '^Module.*(cached)' "$f") cached, $(grep -c '^Module.*(compiled)' "$f") compiled"
+  done
+  tar -czf "$OUT/baseline_logs.tar.gz" -C "$lg" . && echo "logs: $OUT/baseline_logs.tar.gz"
 fi
