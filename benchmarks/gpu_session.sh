@@ -76,15 +76,21 @@ fi
 if [[ "$what" == *" baselines "* ]]; then
   # issue 19: FB+IK and AFB+ID on the 200k-sample protocol (still + move), IK thresholds = the RoboDuet
   # checkpoint's own mean D / zeta (its eval.json first, from the "eval" part or run here), then the two
-  # scenarios for RoboDuet and the baselines. One 600 s call may not hold it all: BASELINE_PARTS picks parts.
+  # scenarios for RoboDuet and the baselines; zero_shot (not in the default parts) is the checkpoint's transfer
+  # evaluation. One 600 s call may not hold it all: BASELINE_PARTS picks parts.
   ck=${BASELINE_CK:-checkpoints/go1_arx5_roboduet.pt}
   n=${BASELINE_SAMPLES:-200000}  # samples per mode of the 200k protocol; fewer only where device time is short
   parts=" ${BASELINE_PARTS:-roboduet fb_ik afb_id extreme transfer} "
   q() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   " | tail -${1:-4}; }
   # every run's whole log (Warp's module loads/compiles included) goes into one $OUT/baseline_logs.tar.gz, so a
-  # slow or cut run can be read afterwards (a call brings back 8 files: 3 eval folders x 2 + scenarios + logs)
+  # slow or cut run can be read afterwards (a call brings back 8 files: 3 eval folders x 2 + scenarios + logs;
+  # with zero_shot, leave one of the others to another call)
   lg=/tmp/baseline_logs; rm -rf "$lg"; mkdir -p "$lg"
   [[ "$parts" == *" roboduet "* ]] && timeout 300 python3 evaluate.py --verbose --samples $n --checkpoint "$ck" --output "$OUT/eval_roboduet" 2>&1 | tee "$lg/eval_roboduet.log" | q
+  # zero_shot (issue 16's transfer table): the checkpoint on go1/go2/a1 + ARX5, ZERO_SHOT_SAMPLES per mode and robot
+  # (default 20000, the size of the shipped policy's Go1 evaluation, so the three workspaces compare at equal N)
+  [[ "$parts" == *" zero_shot "* ]] && timeout ${ZERO_SHOT_TIMEOUT:-300} python3 evaluate.py --verbose --transfer \
+    --samples ${ZERO_SHOT_SAMPLES:-20000} --checkpoint "$ck" --output "$OUT/eval_zero_shot" 2>&1 | tee "$lg/eval_zero_shot.log" | q 12
   # BASELINE_THR: a RoboDuet eval.json to take the IK thresholds from instead (e.g. the chunk's committed 20k one)
   thr=$([ -f "$OUT/eval_roboduet/eval.json" ] && echo --ik-thresholds "$OUT/eval_roboduet/eval.json")
   [ -n "${BASELINE_THR:-}" ] && thr="--ik-thresholds $BASELINE_THR"
