@@ -76,8 +76,8 @@ fi
 if [[ "$what" == *" baselines "* ]]; then
   # issue 19: FB+IK and AFB+ID on the 200k-sample protocol (still + move), IK thresholds = the RoboDuet
   # checkpoint's own mean D / zeta (its eval.json first, from the "eval" part or run here), then the two
-  # scenarios for RoboDuet and the baselines; zero_shot (not in the default parts) is the checkpoint's transfer
-  # evaluation. One 600 s call may not hold it all: BASELINE_PARTS picks parts.
+  # scenarios for RoboDuet and the baselines; zero_shot and niter (not in the default parts) are the checkpoint's
+  # transfer evaluation and a solver-iteration diagnostic. One 600 s call may not hold it all: BASELINE_PARTS picks parts.
   ck=${BASELINE_CK:-checkpoints/go1_arx5_roboduet.pt}
   n=${BASELINE_SAMPLES:-200000}  # samples per mode of the 200k protocol; fewer only where device time is short
   parts=" ${BASELINE_PARTS:-roboduet fb_ik afb_id extreme transfer} "
@@ -91,6 +91,12 @@ if [[ "$what" == *" baselines "* ]]; then
   # (default 20000, the size of the shipped policy's Go1 evaluation, so the three workspaces compare at equal N)
   [[ "$parts" == *" zero_shot "* ]] && timeout ${ZERO_SHOT_TIMEOUT:-300} python3 evaluate.py --verbose --transfer \
     --samples ${ZERO_SHOT_SAMPLES:-20000} --checkpoint "$ck" --output "$OUT/eval_zero_shot" 2>&1 | tee "$lg/eval_zero_shot.log" | q 12
+  # niter: MJWarp's solver iterations per world in FB+IK move batches of the protocol's size (the 2026-12-22 stall:
+  # does one batch carry a world at the iteration cap?), 7 x 14286 envs, one JSON
+  [[ "$parts" == *" niter "* ]] && timeout ${NITER_TIMEOUT:-240} python3 benchmarks/solver_iterations.py --device cuda \
+    --baseline fb_ik --mode move --num-envs 14286 --batches ${NITER_BATCHES:-7} \
+    --ik-thresholds "${BASELINE_THR:-benchmarks/results/training_go1_arx5_2026-12-16/chunk17/eval/eval.json}" \
+    --checkpoint "$ck" --out "$OUT/solver_iterations_fb_ik.json" 2>&1 | tee "$lg/solver_iterations.log" | q 8
   # BASELINE_THR: a RoboDuet eval.json to take the IK thresholds from instead (e.g. the chunk's committed 20k one)
   thr=$([ -f "$OUT/eval_roboduet/eval.json" ] && echo --ik-thresholds "$OUT/eval_roboduet/eval.json")
   [ -n "${BASELINE_THR:-}" ] && thr="--ik-thresholds $BASELINE_THR"

@@ -587,3 +587,29 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     over = sh(*tool, "size", str(big), check=False)
     assert over.returncode == 1 and "over 64 MiB" in over.stderr
     assert "of 64" in sh(*tool, "size").stdout
+
+
+def test_solver_iterations_statistics_and_a_cpu_batch(tmp_path: Path, capsys) -> None:
+    """benchmarks/solver_iterations.py: its statistics on a hand-made (substeps, worlds) array, then one 4-env CPU
+    batch of the shipped policy: one record per policy step of the protocol, iterations between 1 and the cap, the
+    slowest world at least the mean; a missing checkpoint or a bad --out is one line and exit code 2."""
+    si = script("solver_iterations", REPO / "benchmarks")
+    niter = np.array([[1, 2, 20], [1, 1, 3], [2, 20, 20], [1, 1, 1]])
+    st = si.iteration_stats(niter, cap=20)
+    assert st["mean_niter"] == pytest.approx(73 / 12) and st["mean_slowest_world"] == pytest.approx(44 / 4)
+    assert st["max_niter"] == 20 and st["substeps_slowest_at_cap"] == pytest.approx(0.5)
+    assert st["world_substeps_at_cap"] == pytest.approx(3 / 12) and st["worlds_ever_at_cap"] == 2
+    out = tmp_path / "niter.json"
+    assert si.main(["--num-envs", "4", "--mode", "move", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    from duetwarp.env_config import EnvConfig
+    from duetwarp.evaluation import EvalProtocol
+
+    p = EvalProtocol()
+    assert res["recorded_substeps_per_batch"] == round((p.reach_s + p.measure_s + p.push_s) / EnvConfig().policy_dt)
+    row = res["batches"][0]
+    assert 1.0 <= row["mean_niter"] <= row["mean_slowest_world"] <= row["max_niter"] <= res["cap"] == 20
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["batch"] == 0
+    assert si.main(["--checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert si.main(["--out", str(tmp_path)]) == 2
+    assert "error:" in capsys.readouterr().err
