@@ -58,9 +58,10 @@ def run(checkpoint: str, *, baseline: str = "none", mode: str = "move", num_envs
     ck = load_checkpoint(checkpoint)
     cfg = None
     if baseline != "none":
-        d, z = thresholds_from_results(ik_thresholds) if ik_thresholds else (None, None)
-        cfg = BaselineConfig(kind=baseline) if d is None else BaselineConfig(kind=baseline, ik_max_distance=d,
-                                                                               ik_max_angle=z)
+        kw: dict[str, float] = {}
+        if ik_thresholds:
+            kw["ik_max_distance"], kw["ik_max_angle"] = thresholds_from_results(ik_thresholds)
+        cfg = BaselineConfig(kind=baseline, **kw)
     env = DuetEnv(str(ck["robot"]), num_envs, device=device, stage=2,
                   cfg=EnvConfig(randomize=False, seed=0, push_interval_s=0.0))
     policy = E.build_policy(env, ck, cfg)

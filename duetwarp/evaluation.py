@@ -218,6 +218,18 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     per_mode: dict[str, Any] = {}
     points: dict[str, list] = {}
     per_sample: dict[str, dict[str, np.ndarray]] = {}
+
+    def result() -> dict[str, Any]:
+        """The result dict for the modes finished so far (copies), elapsed [s] since the first batch."""
+        elapsed = time.perf_counter() - t0
+        return {"robot": robot, "trained_robot": ck["robot"] if ck else None,
+                "variant": ck["variant"] if ck else None, "iteration": ck["iteration"] if ck else None,
+                "baseline": policy.describe() if baseline is not None else None,
+                "samples": samples, "seeds": list(seeds), "num_envs": n, "device": wp.get_device(dev).name,
+                "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": dict(per_mode),
+                "workspace_points": dict(points), "elapsed_s": elapsed,
+                "samples_per_s": samples * len(seeds) * len(per_mode) / elapsed}
+
     for mode in modes:
         per_seed = []
         for seed in seeds:
@@ -260,20 +272,5 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                                         "success": success, "solvable": ok}
         per_mode[mode] = M.aggregate_seeds(per_seed)
         if on_mode_done is not None:
-            on_mode_done(_result(robot, ck, policy, baseline, samples, seeds, n, dev, proto, ranges, dict(per_mode),
-                                 dict(points), time.perf_counter() - t0))
-    res = _result(robot, ck, policy, baseline, samples, seeds, n, dev, proto, ranges, per_mode, points,
-                  time.perf_counter() - t0)
-    return {**res, **({"per_sample": per_sample} if keep_samples else {})}
-
-
-def _result(robot: str, ck: dict | None, policy, baseline, samples: int, seeds: Sequence[int], n: int, dev: str,
-            proto: EvalProtocol, ranges: dict, per_mode: dict, points: dict, elapsed: float) -> dict[str, Any]:
-    """evaluate()'s result dict for the modes in per_mode, elapsed [s] since the first batch."""
-    return {"robot": robot, "trained_robot": ck["robot"] if ck else None, "variant": ck["variant"] if ck else None,
-            "iteration": ck["iteration"] if ck else None,
-            "baseline": policy.describe() if baseline is not None else None,
-            "samples": samples, "seeds": list(seeds), "num_envs": n, "device": wp.get_device(dev).name,
-            "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": per_mode,
-            "workspace_points": points, "elapsed_s": elapsed,
-            "samples_per_s": samples * len(seeds) * len(per_mode) / elapsed}
+            on_mode_done(result())
+    return {**result(), **({"per_sample": per_sample} if keep_samples else {})}
