@@ -50,6 +50,13 @@ def main(argv: list[str] | None = None) -> int:
             if cfg.resume:
                 run_dir = run_dir or checkpoint_run_dir(source, ck)
             del ck  # the Runner loads it again; do not hold a second copy of the env state while training
+        if not cfg.resume and (not cfg.init_from or {"recipe", "recipe_without"} & set(given)):
+            from duetwarp.recipes import apply_recipe
+
+            cfg.validate()  # unknown recipe / switch names: one line before anything is set
+            applied = apply_recipe(cfg, given)  # a continuation keeps its run's resolved recipe unless --recipe is given
+            if applied and cfg.recipe != "paper":
+                print(f"recipe {cfg.recipe}: " + ", ".join(applied), file=sys.stderr)
         check_output_dir(run_dir or "runs", "--run-dir")
         runner = Runner(cfg)
     except (UnknownRobotError, UnknownVariantError, CheckpointError, DeviceUnavailableError, ValueError) as exc:

@@ -253,7 +253,7 @@ class ModelBasedPolicy:
         if self.loco_actor is None:
             v.leg_actions.zero_()
         else:
-            v.leg_actions.copy_(self.loco_actor(v.loco_obs))
+            v.leg_actions.copy_(self.loco_actor(v.loco_obs, v.arm_obs))
 
     def batch_flags(self) -> dict[str, np.ndarray]:
         """Per-sample flags of the current batch: ik_failure (n,) bool = no accepted IK solution for the target."""
@@ -267,14 +267,17 @@ class ModelBasedPolicy:
         return d
 
 
-def loco_actor_from_checkpoint(ck: dict, device: torch.device) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The deterministic loco actor (loco obs -> 12 leg actions) of a roboduet/cooperated checkpoint."""
-    from duetwarp.policy_io import load_policies
+def loco_actor_from_checkpoint(ck: dict, device: torch.device) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The deterministic loco actor ((loco obs, arm obs) -> 12 leg actions; the arm obs gives the EE target to a
+    loco policy trained with it) of a roboduet/cooperated checkpoint."""
+    from duetwarp.policy_io import load_policies, loco_input, loco_sees_target
 
     if not is_cooperative(ck["variant"]):
         raise BaselineError(f"the baselines need a checkpoint with a separate loco policy (roboduet or cooperated); "
                             f"this one is {ck['variant']!r} (or use --loco pd_stand)")
-    return load_policies(ck, device).loco.act_inference
+    loco = load_policies(ck, device).loco
+    with_target = loco_sees_target(loco.actor_critic)
+    return lambda loco_obs, arm_obs: loco.act_inference(loco_input(loco_obs, arm_obs, with_target))
 
 
 __all__ = ["BASELINES", "LABELS", "LOCO_SOURCES", "BaselineConfig", "BaselineError", "ModelBasedPolicy",

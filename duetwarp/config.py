@@ -97,6 +97,12 @@ class ModelConfig:
     """Also feed the arm actor its current EE orientation (6D, yaw-only frame), computed by forward kinematics from
     its own joint-angle and base roll/pitch observations (duetwarp/ppo/arm_fk.py): the deployable form of the
     original's adaptation estimate of its EE pose. Off = the paper's observation list. Cooperative variants only."""
+    loco_ee_target: bool = False
+    """Also feed the loco actor and critic the EE target (the arm observation's ee_target_lpy and ee_target_6d
+    blocks, 9 inputs, zeros in stage 1), as the original's dog observation does in stage 2; off = the paper's loco
+    observation list. --init-from / --init-loco-from of a checkpoint without it widen the loco's first layers with
+    zero-weighted columns (same actions at the start). Cooperative variants only (the unified actor sees the arm
+    observation anyway)."""
     arm_orientation_error: bool = False
     """With arm_fk_orientation: also feed the arm actor the rotation still to make from that orientation to the
     target's, E = R* R^T in the yaw-only frame, as sin(theta) * axis and cos(theta) (4 inputs; duetwarp/ppo/arm_fk.py).
@@ -164,6 +170,14 @@ class TrainConfig:
     """Stage-2 raw reward weights replacing the table's, as NAME=WEIGHT (e.g. arm_guidance=0; names: the reward
     table, duetwarp.rewards.TERM_NAMES), for both policies that receive the term; an entry for
     orientation_heuristic wins over --orientation-heuristic. For A/B tests of reward terms (docs/CONVENTIONS.md)."""
+    recipe: str = "paper"
+    """Training recipe (duetwarp/recipes.py): 'paper' follows the paper's text, 'original' the released code that
+    produced the paper's numbers (no L1 guidance penalty, the loco sees the EE target, orientation heuristic, reverse-
+    pitch termination, the code's arm smoothness terms, v_xy weight 0.7, l up to 0.77 m, random episode phases, arm
+    reset noise, the arm's EE-pose input). Flags given on the command line win over the recipe's settings."""
+    recipe_without: list[str] = field(default_factory=list)
+    """Switches of --recipe to leave out (names in duetwarp.recipes, e.g. loco_sees_target), for A/Bs of the recipe
+    one element at a time."""
     cuda_graphs: bool = True
     """CUDA only (ignored on the CPU and, for the update, under torchrun): replay policy sampling and the whole
     PPO update (all minibatch steps, with a capturable fused Adam) as CUDA graphs instead of eager launches;
@@ -217,6 +231,9 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise ValueError with one clear line for an invalid setting."""
         check_variant(self.variant)
+        from duetwarp.recipes import recipe_switches
+
+        recipe_switches(self.recipe, self.recipe_without)
         self.stage2_weight_overrides()
         for name in ("stage1_iterations", "stage2_iterations", "blend_iterations"):
             if getattr(self, name) < 0:
@@ -252,6 +269,9 @@ class TrainConfig:
         if self.ppo.arm_entropy_coef is not None and not is_cooperative(self.variant):
             raise ValueError("--arm-entropy-coef applies to the cooperative variants (roboduet, cooperated); the "
                              "unified policy has one learner (--entropy-coef)")
+        if self.model.loco_ee_target and not is_cooperative(self.variant):
+            raise ValueError("--loco-ee-target applies to the cooperative variants (roboduet, cooperated); the unified "
+                             "actor sees the arm observation, target included")
         if self.model.arm_orientation_error and not self.model.arm_fk_orientation:
             raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that "
                              "orientation)")

@@ -17,7 +17,7 @@ import warp as wp
 import newton
 from newton.sensors import SensorContact
 
-from duetwarp.env_config import EnvConfig
+from duetwarp.env_config import EnvConfig, orientation_reward_k
 from duetwarp.kernels import env_kernels as K
 from duetwarp.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, COMMAND_COLUMNS, EE_STATE_COLUMNS,
                                  EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT)
@@ -87,6 +87,10 @@ class DuetEnv:
         self.last_leg_actions = z(n, K.LEG_ACTION_DIM)
         self.last_last_leg_actions = z(n, K.LEG_ACTION_DIM)
         self.last_arm_actions = z(n, K.ARM_ACTION_DIM)
+        self.last_last_arm_actions = z(n, K.ARM_ACTION_DIM)
+        self.arm_target = z(n, K.ARM_JOINT_COUNT)
+        self.last_arm_target = z(n, K.ARM_JOINT_COUNT)
+        self.last_last_arm_target = z(n, K.ARM_JOINT_COUNT)
         self.leg_target = z(n, K.LEG_JOINT_COUNT)
         self.last_leg_target = z(n, K.LEG_JOINT_COUNT)
         self.last_last_leg_target = z(n, K.LEG_JOINT_COUNT)
@@ -107,6 +111,7 @@ class DuetEnv:
         self.gait_phase = z(n)
         self.vel_timer = z(n, dtype=i32)
         self.ee_timer = z(n, dtype=i32)
+        self.ee_hold = z(n, dtype=i32)
         self.episode_step = z(n, dtype=i32)
         self.base_state = z(n, len(self.BASE_STATE))
         self.ee_state = z(n, len(EE_STATE_COLUMNS))
@@ -173,10 +178,11 @@ class DuetEnv:
         rp.ee_tracking_w = cfg.ee_tracking_w
         r = cfg.ranges
         rp.k_lpy = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.l, r.p, r.y)))
-        rp.k_abg = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.alpha, r.beta, r.gamma)))
+        rp.k_abg = wp.vec3(*orientation_reward_k(r))
         rp.frame_height = self.cfg.ee_frame_height
         rp.heuristic_dz = wp.vec2(*cfg.orientation_heuristic_dz)
         rp.heuristic_pitch = wp.vec2(*cfg.orientation_heuristic_pitch)
+        rp.guidance_scale = cfg.guidance_scale
         self.reward_params = rp
 
         cp = K.CommandParams()
@@ -196,7 +202,8 @@ class DuetEnv:
         nj = K.JOINT_COUNT
         hist = K.Histories()
         for name in ("leg_actions", "last_leg_actions", "last_last_leg_actions", "leg_target", "last_leg_target",
-                     "last_last_leg_target", "arm_actions", "last_arm_actions", "last_dof_vel", "last_contacts"):
+                     "last_last_leg_target", "arm_actions", "last_arm_actions", "last_last_arm_actions", "arm_target",
+                     "last_arm_target", "last_last_arm_target", "last_dof_vel", "last_contacts"):
             setattr(hist, name, getattr(self, name))
         self.histories = hist
         st = K.StepState()
@@ -225,6 +232,7 @@ class DuetEnv:
         rs = K.ResetParams()
         rs.init_height = float(self.spec.init_base_height)
         rs.init_joint_scale = wp.vec2(*cfg.init_joint_scale)
+        rs.init_arm_joint_scale = wp.vec2(*cfg.init_arm_joint_scale)
         rs.init_base_vel = cfg.init_base_vel
         rs.motor_offset = wp.vec2(*cfg.motor_offset_range)
         self.reset_params = rs
@@ -393,6 +401,12 @@ class DuetEnv:
         wp.launch(K.advance_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
                   inputs=[self.dt, cfg.gait_frequency, self.step_state], outputs=[self.histories, self.gait_phase])
         self.any_reset.zero_()
+        if cfg.reverse_pitch_termination:
+            wp.launch(K.reverse_pitch_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
+                      inputs=[self.stage_arr, self.base_state, self.ee_target, self.ee_timer, self.ee_hold,
+                              cfg.ee_frame_height, cfg.reverse_pitch, cfg.reverse_pitch_dz,
+                              cfg.reverse_pitch_hold_share],
+                      outputs=[self.force_reset])
         wp.launch(K.termination_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
                   inputs=[lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, cfg.terminal_height,
                           self.max_episode_steps],
@@ -424,8 +438,8 @@ class DuetEnv:
         s = self.sim.state_0
         wp.launch(K.command_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
                   inputs=[self.command_params, self.stage_arr, self.reset_env, self.freeze_commands],
-                  outputs=[self.vel_timer, self.ee_timer, self.rng, self.commands, self.ee_target, self.ee_target_6d,
-                           self.ee_target_rpy])
+                  outputs=[self.vel_timer, self.ee_timer, self.ee_hold, self.rng, self.commands, self.ee_target,
+                           self.ee_target_6d, self.ee_target_rpy])
         self._observe(s)
 
     def _observe(self, s) -> None:
@@ -498,6 +512,14 @@ class DuetEnv:
             self.finished_length.zero_()
             self.dones.zero_()
             self.time_outs.zero_()
+            if self.cfg.random_initial_episode_step:
+                self.randomize_episode_steps()
+
+    def randomize_episode_steps(self) -> None:
+        """Set every env's episode counter to a uniform integer in [0, max_episode_steps) (numpy, seeded by
+        EnvConfig.seed): the original's init_at_random_ep_len, so timeouts stay spread over the episode length."""
+        rng = np.random.default_rng([int(self.cfg.seed), 0x5EED])
+        self.episode_step.assign(rng.integers(0, self.max_episode_steps, self.num_envs, dtype=np.int32))
 
     def _launch_post(self, weights, sums, rew_loco, rew_arm) -> None:
         """Launch the state/reward kernel with the given weight, episode-sum and reward buffers."""

@@ -47,6 +47,19 @@ class CommandRanges:
             raise ValueError(f"invalid command range l={self.l}: radius must be >= 0")
 
 
+def orientation_reward_k(ranges: CommandRanges) -> tuple[float, float, float]:
+    """k of r_chi's orientation part for the included angles (alpha, beta, gamma) of duetwarp.kernels.math [1/rad].
+
+    The included angles are alpha = atan2(r21, r11) (yaw-like), beta = atan2(r32, r22) (roll-like) and
+    gamma = atan2(r13, r33) (pitch-like), while the range table's alpha, beta, gamma rows are the sampled Z-Y-X
+    roll, pitch and yaw. Each angle gets 1 / width of the sampling range of its own physical axis, as the original
+    pairs them (``legged_robot.py``, the scales of ``_reward_ee_tracking``): alpha <- yaw (the gamma row), beta <- roll
+    (the alpha row), gamma <- pitch (the beta row). Before 2026-12-24 the rows were applied in table order, which
+    weighted pitch 0.79x, roll 1.36x and yaw 0.93x the original's (docs/CONVENTIONS.md)."""
+    width = lambda rng: max(rng[1] - rng[0], 1e-6)  # noqa: E731
+    return 1.0 / width(ranges.gamma), 1.0 / width(ranges.alpha), 1.0 / width(ranges.beta)
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Everything DuetEnv needs besides the robot."""
@@ -124,6 +137,25 @@ class EnvConfig:
     """Observations are clipped to +-obs_clip."""
     init_joint_scale: tuple[float, float] = (0.5, 1.5)
     """Reset leg joints to default * U(range) (multiplicative, as the original)."""
+    init_arm_joint_scale: tuple[float, float] = (1.0, 1.0)
+    """Reset arm joints to default * U(range), clamped to the joint limits [-]; (1, 1) = exactly the default (the
+    paper recipe). The original draws U(0.5, 1.5) for every dof, arm included (recipe switch arm_reset_noise)."""
+    random_initial_episode_step: bool = False
+    """After the env's first full reset, start each env's episode counter at a uniform step in [0, episode length)
+    (the original's init_at_random_ep_len), so timeouts and command re-draws do not stay synchronised across envs
+    (recipe switch random_episode_phase). Off: every env starts at step 0."""
+    reverse_pitch_termination: bool = False
+    """Stage 2: end an episode whose body pitches away from the EE target (the original's use_terminal_pitch,
+    ``legged_robot.py`` check_termination): base pitch < -reverse_pitch [rad] (nose up) while the target is more than
+    reverse_pitch_dz below the base, or > +reverse_pitch (nose down) while it is more than reverse_pitch_dz above it,
+    once reverse_pitch_hold_share of the target's hold time has passed (recipe switch reverse_pitch_termination)."""
+    reverse_pitch: float = 0.2
+    """Pitch bound of reverse_pitch_termination [rad] (Z-Y-X pitch, positive = nose down)."""
+    reverse_pitch_dz: float = 0.1
+    """Target-minus-base height beyond which reverse_pitch_termination applies [m]; the height is
+    l sin(p) + ee_frame_height - base z, as orientation_heuristic's."""
+    reverse_pitch_hold_share: float = 0.6
+    """Share of the current EE target's hold time after which reverse_pitch_termination applies [-]."""
     init_base_vel: float = 0.5
     """Reset base linear/angular velocity components uniformly in +-init_base_vel [m/s, rad/s]."""
     friction_range: tuple[float, float] = (0.5, 2.0)
@@ -166,7 +198,7 @@ class EnvConfig:
         self.ranges.validate()
         for name in ("ee_resample_s", "friction_range", "added_mass_range", "motor_strength_range",
                      "gravity_offset_range",
-                     "motor_offset_range", "init_joint_scale", "push_force_range"):
+                     "motor_offset_range", "init_joint_scale", "init_arm_joint_scale", "push_force_range"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
@@ -184,3 +216,6 @@ class EnvConfig:
             raise ValueError("episode_length_s must be > 0")
         if not 0.0 <= self.zero_command_share <= 1.0:
             raise ValueError("zero_command_share must be in [0, 1]")
+        if not (math.isfinite(self.reverse_pitch) and math.isfinite(self.reverse_pitch_dz)
+                and 0.0 <= self.reverse_pitch_hold_share <= 1.0):
+            raise ValueError("reverse_pitch and reverse_pitch_dz must be finite, reverse_pitch_hold_share in [0, 1]")

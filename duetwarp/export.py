@@ -38,7 +38,8 @@ from duetwarp.env_config import EnvConfig
 from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, layout_as_dict, layout_size
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 from duetwarp.robot_spec import RobotSpec, get_robot
-from duetwarp.policy_io import CheckpointError, load_policies
+from duetwarp.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointError, load_policies,
+                                loco_sees_target, model_config_from_checkpoint)
 from duetwarp.runner import file_sha256, load_checkpoint
 
 INPUT_NAMES: tuple[str, ...] = ("loco_obs", "arm_obs")
@@ -144,13 +145,18 @@ class CooperativeActors(nn.Module):
     """RoboDuet's two policies: loco on loco_obs (12 actions), arm on arm_obs (6 joints + 2 tanh guidance)."""
 
     def __init__(self, loco: ActorCritic, arm: ActorCritic) -> None:
-        """Wrap the deterministic actors of both trained policies."""
+        """Wrap the deterministic actors of both trained policies (a loco actor trained with the EE target reads it
+        from arm_obs, duetwarp.obs_layout.LOCO_TARGET_BLOCKS)."""
         super().__init__()
         self.loco = MeanActor(loco)
         self.arm = MeanActor(arm)
+        self.loco_target = bool(loco_sees_target(loco))
+        self.target_start, self.target_stop = int(LOCO_TARGET_START), int(LOCO_TARGET_STOP)
 
     def forward(self, loco_obs: torch.Tensor, arm_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(leg_actions [B, 12], arm_actions [B, 8]) raw actions."""
+        if self.loco_target:
+            loco_obs = torch.cat([loco_obs, arm_obs[:, self.target_start:self.target_stop]], dim=1)
         return self.loco(loco_obs), self.arm(arm_obs)
 
 
@@ -269,6 +275,8 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
             "loco_obs": {"shape": ["batch", layout_size(LOCO_OBS_LAYOUT)], "layout": layout_as_dict(LOCO_OBS_LAYOUT)},
             "arm_obs": {"shape": ["batch", layout_size(ARM_OBS_LAYOUT)], "layout": layout_as_dict(ARM_OBS_LAYOUT)},
             "obs_clip": cfg.obs_clip,
+            "loco_reads_ee_target_from_arm_obs": (
+                [LOCO_TARGET_START, LOCO_TARGET_STOP] if model_config_from_checkpoint(ck).loco_ee_target else None),
             "notes": ("raw observations as DuetEnv builds them (no normalization needed: the module applies "
                       "the checkpoint's own normalizer, if any, and clips to +-obs_clip). Gait clock: 3 Hz, "
                       "theta = [0.5, 0, 0], phases FR, FL, RR, RL = [t, t+0.5, t+0.5, t], clock = sin(2 pi phase), "

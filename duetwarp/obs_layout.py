@@ -69,6 +69,12 @@ ARM_OBS_LAYOUT: tuple[ObsBlock, ...] = (
 )
 """Arm policy observation (31), the paper's list."""
 
+LOCO_TARGET_BLOCKS: tuple[str, ...] = ("ee_target_lpy", "ee_target_6d")
+"""Blocks of the arm observation that the loco actor and critic also get with ModelConfig.loco_ee_target (the
+original's dog observation carries the EE target, ``commands_arm_obs[:, :6]``, in stage 2): appended after the loco
+observation (actor) and after the privileged block (critic). Zeros in stage 1, as the env zeroes the target there."""
+
+
 PRIV_OBS_LAYOUT: tuple[ObsBlock, ...] = (
     ObsBlock("base_lin_vel", 3, 2.0, "m/s, trunk frame"),
     ObsBlock("base_ang_vel", 3, 0.25, "rad/s, trunk frame"),
@@ -103,6 +109,16 @@ COMMAND_COLUMNS: tuple[str, ...] = ("vx", "vy", "wz", "pitch", "roll")
 EE_TARGET_COLUMNS: tuple[str, ...] = ("l", "p", "y", "alpha", "beta", "gamma")
 """Columns of the env's ``ee_target``: EE target l [m], p, y [rad] and included angles alpha, beta, gamma [rad]
 in the yaw frame."""
+
+
+def loco_target_columns() -> tuple[int, int]:
+    """(start, stop) of the LOCO_TARGET_BLOCKS in the arm observation (they are adjacent and unscaled)."""
+    slots = block_slots(ARM_OBS_LAYOUT)
+    first, last = slots[LOCO_TARGET_BLOCKS[0]], slots[LOCO_TARGET_BLOCKS[-1]]
+    start, stop = first.offset, last.offset + last.size
+    if sum(slots[b].size for b in LOCO_TARGET_BLOCKS) != stop - start:
+        raise ValueError("LOCO_TARGET_BLOCKS must be adjacent in ARM_OBS_LAYOUT")
+    return start, stop
 
 
 def layout_size(layout: tuple[ObsBlock, ...]) -> int:

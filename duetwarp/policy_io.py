@@ -16,7 +16,8 @@ import torch
 from duetwarp.config import ModelConfig, TrainConfig, check_variant, flat_settings, is_cooperative
 from duetwarp.env import DuetEnv
 from duetwarp.kernels.env_kernels import ARM_JOINT_COUNT
-from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT, layout_as_dict
+from duetwarp.obs_layout import (ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS, PRIV_OBS_LAYOUT, layout_as_dict,
+                                 loco_target_columns)
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
 from duetwarp.ppo.arm_fk import ArmOrientationFK, feature_dim
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
@@ -25,8 +26,57 @@ ARM_JOINT_ACTIONS = ARM_JOINT_COUNT
 """Arm joint actions at the start of the arm action buffer (the rest are the guidance pitch/roll)."""
 
 
+LOCO_TARGET_START, LOCO_TARGET_STOP = loco_target_columns()
+LOCO_TARGET_DIM = LOCO_TARGET_STOP - LOCO_TARGET_START
+"""Width of the EE-target input of a loco policy with ModelConfig.loco_ee_target (arm obs columns
+LOCO_TARGET_START:LOCO_TARGET_STOP)."""
+
+
+def loco_target_dim(model: ModelConfig) -> int:
+    """Extra loco actor (and critic) inputs of a model config: LOCO_TARGET_DIM with loco_ee_target, else 0."""
+    return LOCO_TARGET_DIM if model.loco_ee_target else 0
+
+
+def loco_sees_target(loco: torch.nn.Module) -> bool:
+    """Whether a loco ActorCritic was built with the EE-target input (from its actor input width)."""
+    n = int(loco.num_actor_obs)
+    if n not in (DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + LOCO_TARGET_DIM):
+        raise CheckpointError(f"loco policy has {n} inputs; this code knows {DuetEnv.LOCO_OBS_DIM} or "
+                              f"{DuetEnv.LOCO_OBS_DIM + LOCO_TARGET_DIM} (with the EE target)")
+    return n != DuetEnv.LOCO_OBS_DIM
+
+
+def loco_input(loco_obs: torch.Tensor, arm_obs: torch.Tensor, with_target: bool) -> torch.Tensor:
+    """Actor input of a loco policy: the loco observation, with_target followed by the arm observation's EE-target
+    columns (duetwarp.obs_layout.LOCO_TARGET_BLOCKS)."""
+    if not with_target:
+        return loco_obs
+    return torch.cat([loco_obs, arm_obs[:, LOCO_TARGET_START:LOCO_TARGET_STOP]], dim=1)
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint is missing, corrupt, or belongs to another robot/variant/size (one-line message)."""
+
+
+def widen_loco_state(state: dict[str, Any], loco: torch.nn.Module) -> dict[str, Any]:
+    """A loco learner state ({"model", "optimizer", ...}, or weights-only {"model"}) of a policy without the
+    EE-target input, made to fit ``loco`` (the loco ActorCritic built with it): the first actor and critic layers get
+    LOCO_TARGET_DIM zero-weighted input columns at their ends, where the runner appends the target, so actions and
+    values equal the original's until training moves them (ppo/arm_fk.widen_learner_state; Adam moments as there).
+    CheckpointError for a policy with observation normalizers (no statistics for the new inputs)."""
+    from duetwarp.ppo.arm_fk import widen_learner_state
+
+    if getattr(loco, "normalize_obs", False):
+        raise CheckpointError("--loco-ee-target cannot widen a loco policy trained with --normalize-obs (its "
+                              "normalizer has no statistics for the new inputs)")
+    weights_only = "optimizer" not in state
+    if weights_only:
+        state = {**state, "optimizer": {"state": {}, "param_groups": []}}
+    for layer in ("actor.0.weight", "critic.0.weight"):
+        state = widen_learner_state(state, loco, layer, columns=LOCO_TARGET_DIM)
+    if weights_only:
+        state = {k: v for k, v in state.items() if k != "optimizer"}
+    return state
 
 
 # ---------------------------------------------------------------------------------------------- learner
@@ -39,7 +89,8 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
               desired_kl=ppo.desired_kl, seed=cfg.seed, cuda_graph=cfg.cuda_graphs)
     P = DuetEnv.PRIV_OBS_DIM
     if is_cooperative(variant):
-        loco = ActorCritic(DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + P, DuetEnv.LEG_ACTION_DIM,
+        T = loco_target_dim(model)
+        loco = ActorCritic(DuetEnv.LOCO_OBS_DIM + T, DuetEnv.LOCO_OBS_DIM + P + T, DuetEnv.LEG_ACTION_DIM,
                            hidden=model.hidden, init_std=model.loco_init_std,
                            normalize_obs=model.normalize_obs).to(device)
         extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error)
@@ -51,8 +102,8 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
         arm_kw = {**kw, "seed": cfg.seed + ppo.arm_seed_offset, "entropy_coef": arm_entropy}
         return CooperativePPO(PPO(loco, **kw), PPO(arm, **arm_kw),
                               loco_active=True, arm_active=False)
-    if model.arm_fk_orientation:
-        raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
+    if model.arm_fk_orientation or model.loco_ee_target:
+        raise ValueError("--arm-fk-orientation and --loco-ee-target apply to the cooperative variants (roboduet, cooperated)")
     obs = DuetEnv.LOCO_OBS_DIM + DuetEnv.ARM_OBS_DIM
     unified = UnifiedActorCritic(obs, obs + P, num_leg_actions=DuetEnv.LEG_ACTION_DIM,
                                  num_arm_actions=ARM_JOINT_ACTIONS, hidden=model.unified_hidden,
@@ -69,6 +120,7 @@ def policy_meta(robot: str, variant: str) -> dict[str, Any]:
         "arm_obs": layout_as_dict(ARM_OBS_LAYOUT),
         "priv_obs": layout_as_dict(PRIV_OBS_LAYOUT),
         "loco_obs_dim": DuetEnv.LOCO_OBS_DIM,
+        "loco_target_blocks": list(LOCO_TARGET_BLOCKS),
         "arm_obs_dim": DuetEnv.ARM_OBS_DIM,
         "priv_obs_dim": DuetEnv.PRIV_OBS_DIM,
         "leg_action_dim": DuetEnv.LEG_ACTION_DIM,
@@ -137,7 +189,9 @@ def act_deterministic(alg: Any, cooperative: bool, views: Any) -> None:
     """Write the deterministic (mean) actions of a learner for the env's current observations."""
     if cooperative:
         arm = alg.arm.act_inference(views.arm_obs)
-        write_cooperative_actions(views, alg.loco.act_inference(views.loco_obs), arm)
+        loco = alg.loco.act_inference(loco_input(views.loco_obs, views.arm_obs,
+                                                 loco_sees_target(alg.loco.actor_critic)))
+        write_cooperative_actions(views, loco, arm)
     else:
         write_unified_actions(views, alg.act_inference(unified_obs(views)))
 
@@ -157,5 +211,5 @@ class PolicyAdapter:
         act_deterministic(self.alg, self.cooperative, v)
 
 
-__all__ = ["ARM_JOINT_ACTIONS", "CheckpointError", "PolicyAdapter", "act_deterministic", "build_policies",
-           "load_policies", "model_config_from_checkpoint", "policy_meta", "unified_obs", "write_cooperative_actions", "write_unified_actions"]
+__all__ = ["ARM_JOINT_ACTIONS", "CheckpointError", "LOCO_TARGET_DIM", "PolicyAdapter", "act_deterministic",
+           "build_policies", "load_policies", "loco_input", "loco_sees_target", "loco_target_dim", "widen_loco_state", "model_config_from_checkpoint", "policy_meta", "unified_obs", "write_cooperative_actions", "write_unified_actions"]

@@ -12,10 +12,11 @@ the paper's energy term). Stage 2 applies the paper's reward table: the Raibert 
 the hip constraint, velocity tracking is halved (paper: 1.0 -> 0.5 and 0.5 -> 0.25; the original code
 uses 0.7 for v_xy — we follow the paper), and the EE tracking, arm smoothness and guidance terms
 switch on. Terms the paper does not list keep the original's stage-2 values. Original-only stage-2
-terms left out (the paper does not list them): orientation_heuristic (in the table at weight 0: opt-in with
-train.py --orientation-heuristic, the original's -2.0), arm_control_limits (the guidance
-is clipped instead) and the 5-10x arm copies of action_rate / action_smoothness_1/2 (the paper's
-r_smooth = |a_{t-1} - a_t|^2 over the 8 arm actions replaces them). Both policies receive every term
+terms the paper does not list are in the table at stage-2 weight 0, and the original recipe
+(``train.py --recipe original``, duetwarp.recipes) gives them the original's weights: orientation_heuristic (-2.0; also
+train.py --orientation-heuristic) and the arm copies of action_rate / action_smoothness_1/2 plus the guidance's
+arm_control_smoothness_1 (-0.1 / -0.5 / -0.5 / -0.1, which replace the paper's r_smooth = |a_{t-1} - a_t|^2 over the
+8 arm actions). arm_control_limits is left out (the guidance is clipped instead). Both policies receive every term
 except velocity tracking, which only the loco policy gets (as the original); r_chi is in both.
 """
 
@@ -86,6 +87,19 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
                doc="(pitch - 0.4)^2 if the EE target is > 0.1 m below the base, (pitch + 0.3)^2 if > 0.4 m above, else 0;"
                    " base Z-Y-X pitch [rad^2]; the original's stage-2 shaping, off (weight 0) unless"
                    " given a stage-2 weight (train.py --orientation-heuristic: -2.0)"),
+    RewardTerm("arm_action_rate", 0.0, 0.0,
+               doc="sum_arm_joints (a_t - a_{t-1})^2 over the 6 raw joint actions [-]; the original's stage-2"
+                   " arm_action_rate (-0.1), off in the paper recipe (duetwarp.recipes)"),
+    RewardTerm("arm_action_smoothness_1", 0.0, 0.0,
+               doc="sum_arm_joints (q*_t - q*_{t-1})^2 of the arm PD targets [rad^2], entry skipped on an episode's"
+                   " first step; the original's arm_action_smoothness_1 (-0.5), off in the paper recipe"),
+    RewardTerm("arm_action_smoothness_2", 0.0, 0.0,
+               doc="sum_arm_joints (q*_t - 2 q*_{t-1} + q*_{t-2})^2 of the arm PD targets [rad^2], skipped on an"
+                   " episode's first two steps; the original's arm_action_smoothness_2 (-0.5), off in the paper recipe"),
+    RewardTerm("arm_control_smoothness_1", 0.0, 0.0,
+               doc="sum_{pitch,roll} (s a_G_t - s a_G_{t-1})^2, s = guidance_scale (0.4 rad per unit action): the"
+                   " change of the unclipped guidance commands [rad^2]; the original's arm_control_smoothness_1 (-0.1),"
+                   " off in the paper recipe"),
     RewardTerm("arm_dof_vel", 0.0, -1e-3, doc="sum_arm qd^2 [rad^2/s^2]"),
     RewardTerm("arm_dof_acc", 0.0, -2.5e-6, doc="sum_arm ((qd - qd_prev)/dt)^2 [rad^2/s^4]"),
     RewardTerm("arm_energy", 0.0, -4e-5, doc="sum_arm |tau * qd|^2 [W^2]"),

@@ -23,10 +23,12 @@ from duetwarp.config import TrainConfig, check_variant, is_cooperative
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig
 from duetwarp.logger import TrainLogger
-from duetwarp.policy_io import (CheckpointError, build_policies, model_config_from_checkpoint, policy_meta,
+from duetwarp.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointError, build_policies,
+                                loco_target_dim, model_config_from_checkpoint, policy_meta, widen_loco_state,
                                 write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
 from duetwarp.ppo.arm_fk import feature_dim, widen_learner_state
+from duetwarp.recipes import apply_env_overrides, env_overrides
 from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
@@ -142,6 +144,7 @@ class Runner:
         torch.manual_seed(seed)
         ecfg = env_cfg or EnvConfig()
         ecfg = dataclasses.replace(ecfg, seed=seed, randomize=cfg.randomize)
+        ecfg = apply_env_overrides(ecfg, env_overrides(cfg.recipe, cfg.recipe_without))  # --recipe (recipes.py)
         overrides = cfg.stage2_weight_overrides()  # --orientation-heuristic, --stage2-reward-weights
         if overrides:
             ecfg = dataclasses.replace(ecfg, stage2_reward_weights=tuple(sorted(overrides.items())))
@@ -180,10 +183,14 @@ class Runner:
 
     # ------------------------------------------------------------------ buffers
     def _alloc_buffers(self) -> None:
-        """Preallocated critic-input buffers (actor obs ++ privileged obs) and the unified obs buffer."""
+        """Preallocated critic-input buffers (actor obs ++ privileged obs [++ the loco's EE target]), the loco actor
+        input with the EE target (ModelConfig.loco_ee_target) and the unified obs buffer."""
         n, dev = self.cfg.num_envs, self.torch_device
         P = DuetEnv.PRIV_OBS_DIM
-        self.loco_critic_obs = torch.zeros(n, DuetEnv.LOCO_OBS_DIM + P, device=dev)
+        T = loco_target_dim(self.cfg.model) if self.cooperative else 0
+        self.loco_target = T > 0
+        self.loco_actor_obs = torch.zeros(n, DuetEnv.LOCO_OBS_DIM + T, device=dev) if T else None
+        self.loco_critic_obs = torch.zeros(n, DuetEnv.LOCO_OBS_DIM + P + T, device=dev)
         self.arm_critic_obs = torch.zeros(n, DuetEnv.ARM_OBS_DIM + P, device=dev)
         U = DuetEnv.LOCO_OBS_DIM + DuetEnv.ARM_OBS_DIM
         self.unified_obs = torch.zeros(n, U, device=dev)
@@ -199,8 +206,14 @@ class Runner:
         v = self.views
         L, A = DuetEnv.LOCO_OBS_DIM, DuetEnv.ARM_OBS_DIM
         if self.cooperative:
+            P = DuetEnv.PRIV_OBS_DIM
             self.loco_critic_obs[:, :L].copy_(v.loco_obs)
-            self.loco_critic_obs[:, L:].copy_(v.priv_obs)
+            self.loco_critic_obs[:, L:L + P].copy_(v.priv_obs)
+            if self.loco_target:
+                target = v.arm_obs[:, LOCO_TARGET_START:LOCO_TARGET_STOP]
+                self.loco_critic_obs[:, L + P:].copy_(target)
+                self.loco_actor_obs[:, :L].copy_(v.loco_obs)
+                self.loco_actor_obs[:, L:].copy_(target)
             self.arm_critic_obs[:, :A].copy_(v.arm_obs)
             self.arm_critic_obs[:, A:].copy_(v.priv_obs)
         else:
@@ -241,7 +254,8 @@ class Runner:
                 self._fill_obs()
                 if self.cooperative:
                     arm = self.alg.act_arm(v.arm_obs, self.arm_critic_obs) if self.stage == 2 else None
-                    write_cooperative_actions(v, self.alg.act_loco(v.loco_obs, self.loco_critic_obs), arm)
+                    loco_in = self.loco_actor_obs if self.loco_target else v.loco_obs
+                    write_cooperative_actions(v, self.alg.act_loco(loco_in, self.loco_critic_obs), arm)
                 else:
                     write_unified_actions(v, self.alg.act(self.unified_obs, self.unified_critic_obs))
                 self.env.step()
@@ -397,15 +411,32 @@ class Runner:
                     added = "FK orientation and orientation-error inputs"
                 print(f"init-from: the checkpoint's arm actor gets {added}, zero-weighted (same actions at the "
                       "start)", file=sys.stderr)
+        if self.cooperative and model.loco_ee_target and not ck_model.loco_ee_target:
+            policies = dict(ck["policies"])
+            policies["loco"] = self._widen_loco(policies["loco"])
+            ck = {**ck, "policies": policies}
         self._restore_learner(ck)
         self._restore_rng(ck["rng"])
         if self.stage == 2 and self.cfg.blend_iterations > 0 and self.cfg.two_stage:
             self._update_schedule()
 
+    def _widen_loco(self, state: dict[str, Any]) -> dict[str, Any]:
+        """A loco learner state (or a weights-only {"model": ...}) of a policy without the EE-target input, made to
+        fit this run's loco with it: actor and critic first layers get the target's columns at their ends, zero-
+        weighted (same actions and values at the start; ppo/arm_fk.widen_learner_state)."""
+        state = widen_loco_state(state, self.alg.loco.actor_critic)
+        T = LOCO_TARGET_STOP - LOCO_TARGET_START
+        if not self.quiet and self.rank == 0:
+            print(f"the checkpoint's loco policy gets the EE-target input ({T} columns), zero-weighted (same actions "
+                  "at the start)", file=sys.stderr)
+        return state
+
     def _start_from_loco(self, ck: dict[str, Any]) -> None:
         """--init-loco-from: the checkpoint's loco learner (its whole state, or the weights of a shipped policy),
         a fresh arm, and the schedule placed at the stage switch."""
         state = ck["policies"]["loco"]
+        if self.cfg.model.loco_ee_target and not model_config_from_checkpoint(ck).loco_ee_target:
+            state = self._widen_loco(state)
         try:
             if set(state) == {"model"}:  # weights-only (shipped) file: fresh optimizer
                 self.alg.loco.actor_critic.load_state_dict(state["model"])
@@ -551,9 +582,11 @@ def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
     for flag, ck_on, run_on, what in (
             ("--arm-fk-orientation", ck_model.arm_fk_orientation, cfg.model.arm_fk_orientation, "the FK orientation"),
             ("--arm-orientation-error", ck_model.arm_orientation_error, cfg.model.arm_orientation_error,
-             "the orientation error")):
+             "the orientation error"),
+            ("--loco-ee-target", ck_model.loco_ee_target, cfg.model.loco_ee_target, "the EE target")):
         if ck_on and not run_on:
-            raise CheckpointError(f"checkpoint {path} feeds its arm actor {what}: continue it with {flag}")
+            who = "loco policy" if flag == "--loco-ee-target" else "arm actor"
+            raise CheckpointError(f"checkpoint {path} feeds its {who} {what}: continue it with {flag}")
         if resume and run_on and not ck_on:
             raise CheckpointError(f"checkpoint {path} was trained without {flag}: resume it without the flag, or add "
                                   "the input with --init-from")

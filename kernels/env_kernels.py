@@ -128,6 +128,10 @@ class Histories:
     last_last_leg_target: wp.array2d(dtype=wp.float32)  # (N, 12) [rad]
     arm_actions: wp.array2d(dtype=wp.float32)  # (N, 8) 6 joint + 2 guidance raw actions [-]
     last_arm_actions: wp.array2d(dtype=wp.float32)  # (N, 8)
+    last_last_arm_actions: wp.array2d(dtype=wp.float32)  # (N, 8) of the step before
+    arm_target: wp.array2d(dtype=wp.float32)  # (N, 6) arm PD targets of this step [rad]
+    last_arm_target: wp.array2d(dtype=wp.float32)  # (N, 6) [rad]
+    last_last_arm_target: wp.array2d(dtype=wp.float32)  # (N, 6) [rad]
     last_dof_vel: wp.array2d(dtype=wp.float32)  # (N, 18) legs + arm joint velocity of the last step [rad/s]
     last_contacts: wp.array2d(dtype=wp.int32)  # (N, 4) foot contact flags of the last step
 
@@ -185,6 +189,7 @@ class ResetParams:
 
     init_height: float  # trunk height [m]
     init_joint_scale: wp.vec2  # leg joints = default * U(low, high) [-]
+    init_arm_joint_scale: wp.vec2  # arm joints = default * U(low, high) [-]; no draw when low == high
     init_base_vel: float  # base velocity components in +-init_base_vel [m/s, rad/s]
     motor_offset: wp.vec2  # per-env leg target offset U(low, high) [rad]
 
@@ -212,6 +217,7 @@ class RewardParams:
     frame_height: float  # EE target frame height above the ground [m]
     heuristic_dz: wp.vec2  # orientation_heuristic: (low, high) target-minus-base height bounds [m]
     heuristic_pitch: wp.vec2  # orientation_heuristic: base pitch asked for below / above them [rad]
+    guidance_scale: float  # guidance command per unit action [rad] (arm_control_smoothness_1)
 
 
 @wp.struct
@@ -243,7 +249,7 @@ def apply_actions_kernel(
     joints: JointDefaults,
     params: ActionParams,
     stage: wp.array(dtype=wp.int32),  # (1,) 1 or 2
-    hist: Histories,  # reads leg/arm actions, writes leg_target
+    hist: Histories,  # reads leg/arm actions, writes leg_target and arm_target
     motor_offset: wp.array2d(dtype=wp.float32),  # (N, 12) [rad]
     commands: wp.array2d(dtype=wp.float32),  # (N, 5) out: pitch/roll overwritten in stage 2
     joint_target_q: wp.array(dtype=wp.float32),  # (N * coord_count,) out: Newton control targets (coord layout)
@@ -265,6 +271,7 @@ def apply_actions_kernel(
             a = wp.clamp(hist.arm_actions[e, j], -clip, clip)
             t = wp.clamp(t + params.arm_scale * a, joints.q_lower[LEG_JOINT_COUNT + j],
                          joints.q_upper[LEG_JOINT_COUNT + j])
+        hist.arm_target[e, j] = t
         joint_target_q[coord0 + idx.arm_coord[j]] = t
     for j in range(GRIPPER_JOINT_COUNT):
         joint_target_q[coord0 + idx.grip_coord[j]] = joints.grip_q[j]
@@ -531,6 +538,16 @@ def post_physics_kernel(
     term_values[e, wp.static(TERM["arm_smoothness"])] = kr.r_arm_smoothness(hist.arm_actions[e],
                                                                             hist.last_arm_actions[e], 0,
                                                                             ARM_ACTION_DIM)
+    term_values[e, wp.static(TERM["arm_action_rate"])] = kr.r_action_rate(hist.arm_actions[e],
+                                                                          hist.last_arm_actions[e], 0,
+                                                                          ARM_JOINT_COUNT)
+    term_values[e, wp.static(TERM["arm_action_smoothness_1"])] = kr.r_action_smoothness_1(
+        hist.arm_target[e], hist.last_arm_target[e], hist.last_arm_actions[e], 0, ARM_JOINT_COUNT)
+    term_values[e, wp.static(TERM["arm_action_smoothness_2"])] = kr.r_action_smoothness_2(
+        hist.arm_target[e], hist.last_arm_target[e], hist.last_last_arm_target[e], hist.last_arm_actions[e],
+        hist.last_last_arm_actions[e], 0, ARM_JOINT_COUNT)
+    term_values[e, wp.static(TERM["arm_control_smoothness_1"])] = rp.guidance_scale * rp.guidance_scale * (
+        kr.sum_sq_diff(hist.arm_actions[e], hist.last_arm_actions[e], ARM_JOINT_COUNT, 2))
     term_values[e, wp.static(TERM["arm_guidance"])] = kr.r_arm_guidance(rpy[0], rpy[1], cmd_pitch, cmd_roll)
     target_dz = lpy_t[0] * wp.sin(lpy_t[1]) + rp.frame_height - p_base[2]
     term_values[e, wp.static(TERM["orientation_heuristic"])] = kr.r_orientation_heuristic(
@@ -544,6 +561,36 @@ def post_physics_kernel(
     r_loco, r_arm = combine_rewards(e, weights, rp.dt, rp.sigma_neg, term_values, episode_sums)
     rew_loco[e] = r_loco
     rew_arm[e] = r_arm
+
+
+@wp.kernel
+def reverse_pitch_kernel(
+    stage: wp.array(dtype=wp.int32),  # (1,) 1 or 2
+    base_state: wp.array2d(dtype=wp.float32),  # (N, 16) columns BASE_STATE_COLUMNS
+    ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) columns EE_TARGET_COLUMNS
+    ee_timer: wp.array(dtype=wp.int32),  # (N,) policy steps to the next EE target resample
+    ee_hold: wp.array(dtype=wp.int32),  # (N,) hold time of the current target [policy steps]
+    frame_height: float,  # EE target frame height above the ground [m]
+    pitch_bound: float,  # [rad]
+    dz_bound: float,  # [m]
+    hold_share: float,  # [-]
+    force_reset: wp.array(dtype=wp.int32),  # (N,) out: set to 1 where the body pitches away from the target
+):
+    """Stage 2: flag envs whose base pitches away from the EE target (the original's use_terminal_pitch): pitch <
+    -pitch_bound while the target is > dz_bound below the base, or pitch > pitch_bound while it is > dz_bound above,
+    once hold_share of the target's hold has passed (pitch positive = nose down). termination_kernel ends them."""
+    e = wp.tid()
+    if stage[0] != 2:
+        return
+    hold = ee_hold[e]
+    if hold <= 0 or float(hold - ee_timer[e]) + 1.0e-4 < hold_share * float(hold):  # (float32 slack at the bound)
+        return
+    l = ee_target[e, wp.static(EE_TGT["l"])]
+    p = ee_target[e, wp.static(EE_TGT["p"])]
+    dz = l * wp.sin(p) + frame_height - base_state[e, wp.static(BASE["z"])]
+    pitch = base_state[e, wp.static(BASE["pitch"])]
+    if (pitch < -pitch_bound and dz < -dz_bound) or (pitch > pitch_bound and dz > dz_bound):
+        force_reset[e] = 1
 
 
 @wp.kernel
@@ -652,13 +699,23 @@ def reset_kernel(
         hist.last_last_leg_actions[e, j] = 0.0
         hist.last_leg_target[e, j] = 0.0
         hist.last_last_leg_target[e, j] = 0.0
+    arm_lo = params.init_arm_joint_scale[0]
+    arm_hi = params.init_arm_joint_scale[1]
     for j in range(ARM_JOINT_COUNT):
-        joint_q[coord0 + idx.arm_coord[j]] = joints.arm_q[j]
+        q = joints.arm_q[j]
+        if arm_hi != arm_lo:  # the original's default * U(0.5, 1.5) for every dof; no draw at a fixed scale
+            q = wp.clamp(q * (arm_lo + (arm_hi - arm_lo) * wp.randf(s)), joints.q_lower[LEG_JOINT_COUNT + j],
+                         joints.q_upper[LEG_JOINT_COUNT + j])
+        joint_q[coord0 + idx.arm_coord[j]] = q
+        hist.arm_target[e, j] = 0.0
+        hist.last_arm_target[e, j] = 0.0
+        hist.last_last_arm_target[e, j] = 0.0
     for j in range(GRIPPER_JOINT_COUNT):
         joint_q[coord0 + idx.grip_coord[j]] = joints.grip_q[j]
     for j in range(ARM_ACTION_DIM):
         hist.arm_actions[e, j] = 0.0
         hist.last_arm_actions[e, j] = 0.0
+        hist.last_last_arm_actions[e, j] = 0.0
     for j in range(JOINT_COUNT):
         hist.last_dof_vel[e, j] = 0.0
     for f in range(FOOT_COUNT):
@@ -690,7 +747,11 @@ def advance_kernel(
         hist.last_last_leg_target[e, j] = hist.last_leg_target[e, j]
         hist.last_leg_target[e, j] = hist.leg_target[e, j]
     for j in range(ARM_ACTION_DIM):
+        hist.last_last_arm_actions[e, j] = hist.last_arm_actions[e, j]
         hist.last_arm_actions[e, j] = hist.arm_actions[e, j]
+    for j in range(ARM_JOINT_COUNT):
+        hist.last_last_arm_target[e, j] = hist.last_arm_target[e, j]
+        hist.last_arm_target[e, j] = hist.arm_target[e, j]
     for f in range(FOOT_COUNT):
         hist.last_contacts[e, f] = st.foot_contact[e, f]
     gait_phase[e] = kg.gait_advance(gait_phase[e], dt, gait_frequency)
@@ -704,6 +765,7 @@ def command_kernel(
     freeze: wp.array(dtype=wp.int32),  # (1,) 1 = never resample (evaluation sets commands itself)
     vel_timer: wp.array(dtype=wp.int32),  # (N,) policy steps to the next velocity resample
     ee_timer: wp.array(dtype=wp.int32),  # (N,) policy steps to the next EE target resample
+    ee_hold: wp.array(dtype=wp.int32),  # (N,) out: hold time of the current EE target [policy steps]
     rng: wp.array(dtype=wp.uint32),  # (N,) per-env RNG state (advanced)
     commands: wp.array2d(dtype=wp.float32),  # (N, 5) columns COMMAND_COLUMNS
     ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) columns EE_TARGET_COLUMNS
@@ -747,9 +809,11 @@ def command_kernel(
         for k in range(3):
             ee_target_rpy[e, k] = 0.0
         ee_timer[e] = 0
+        ee_hold[e] = 0
     else:
         if rst or et <= 0:
             et = int(wp.randf(s, cp.ee_hold[0], cp.ee_hold[1]))
+            ee_hold[e] = et
             l = wp.randf(s, cp.l[0], cp.l[1])
             p = wp.randf(s, cp.p[0], cp.p[1])
             y = wp.randf(s, cp.y[0], cp.y[1])

@@ -417,11 +417,11 @@ def r_ee_tracking(
 
     lpy / lpy_cmd: (l [m], p [rad], y [rad]) in the yaw-only frame; abg / abg_cmd: included angles [rad] of
     the EE rotation in that frame; k_u = 1 / sampling range of u.  Original: w = 3 (orientation weight
-    1), ranges l 0.47 m, p 0.9 pi, y pi.  Note on pairing k with the included angles: the paper's
-    alpha = atan2(r21, r11) is the yaw-like angle, beta roll-like, gamma pitch-like, so the matching
-    ranges are (yaw 5 pi / 6, roll 0.9 pi, pitch 2 pi / 3) -> k_abg = (1.2 / pi, 1.11 / pi, 1.5 / pi).
-    (The paper's table lists alpha +-0.45 pi, beta +-0.33 pi, gamma +-0.42 pi, i.e. the original's
-    roll/pitch/yaw order; the original's own abg are (roll-like, pitch-like, yaw-like).)
+    1), ranges l 0.47 m, p 0.9 pi, y pi.  Pairing k with the included angles: the paper's
+    alpha = atan2(r21, r11) is the yaw-like angle, beta roll-like, gamma pitch-like, so each gets the
+    range of its own physical axis (the original's pairing): k_abg = (1 / yaw width, 1 / roll width,
+    1 / pitch width), from duetwarp.env_config.orientation_reward_k (the paper's table lists alpha
+    +-0.45 pi, beta +-0.33 pi, gamma +-0.42 pi in roll/pitch/yaw order).
     """
     return wp.exp(-w * ee_pos_error_weighted(lpy, lpy_cmd, k_lpy) - ee_ori_error_weighted(abg, abg_cmd, k_abg))
 

@@ -56,11 +56,12 @@ def step() -> dict:
         v.arm_actions.copy_(0.4 * torch.randn(N, 8, generator=g))
         before = {k: _np(getattr(env, k)) for k in (
             "last_leg_actions", "last_last_leg_actions", "last_leg_target", "last_last_leg_target",
-            "last_arm_actions", "last_dof_vel", "last_contacts", "gait_phase")}
+            "last_arm_actions", "last_last_arm_actions", "last_arm_target", "last_last_arm_target", "last_dof_vel",
+            "last_contacts", "gait_phase")}
         env.step()
     assert not env.dones.numpy().any(), "the hand-set step must not reset an env"
     after = {k: _np(getattr(env, k)) for k in (
-        "leg_actions", "arm_actions", "leg_target", "commands", "ee_target", "base_state", "ee_state", "term_values",
+        "leg_actions", "arm_actions", "leg_target", "arm_target", "commands", "ee_target", "base_state", "ee_state", "term_values",
         "loco_obs", "arm_obs", "priv_obs", "foot_contact", "friction", "added_mass", "motor_strength", "gait_phase")}
     nj = 18
     for k in ("jq", "jqd", "tau"):
@@ -122,6 +123,14 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
         "ee_tracking": f(kh.ee_tracking_batch(ee[:, 0:3], tgt[:, 0:3], ee[:, 3:6], tgt[:, 3:6], cfg.ee_tracking_w,
                                               k_lpy, k_abg, DEV)),
         "arm_smoothness": f(kh.arm_smoothness_batch(a["arm_actions"], b["last_arm_actions"], DEV)),
+        "arm_action_rate": f(kh.action_rate_batch(a["arm_actions"][:, :6], b["last_arm_actions"][:, :6], DEV)),
+        "arm_action_smoothness_1": f(kh.action_smoothness_1_batch(a["arm_target"], b["last_arm_target"],
+                                                                  b["last_arm_actions"][:, :6], DEV)),
+        "arm_action_smoothness_2": f(kh.action_smoothness_2_batch(
+            a["arm_target"], b["last_arm_target"], b["last_last_arm_target"], b["last_arm_actions"][:, :6],
+            b["last_last_arm_actions"][:, :6], DEV)),
+        "arm_control_smoothness_1": cfg.guidance_scale ** 2 * np.sum(
+            (a["arm_actions"][:, 6:] - b["last_arm_actions"][:, 6:]) ** 2, axis=1),
         "arm_guidance": f(kh.arm_guidance_batch(bs[:, [BASE["roll"], BASE["pitch"]]], cmd[:, 3:5], DEV)),
         "orientation_heuristic": f(kh.orientation_heuristic_batch(
             np.stack([bs[:, BASE["pitch"]], tgt[:, 0] * np.sin(tgt[:, 1]) + cfg.ee_frame_height - bs[:, BASE["z"]]], 1),
