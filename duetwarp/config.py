@@ -97,6 +97,11 @@ class ModelConfig:
     """Also feed the arm actor its current EE orientation (6D, yaw-only frame), computed by forward kinematics from
     its own joint-angle and base roll/pitch observations (duetwarp/ppo/arm_fk.py): the deployable form of the
     original's adaptation estimate of its EE pose. Off = the paper's observation list. Cooperative variants only."""
+    arm_fk_position: bool = False
+    """With arm_fk_orientation: also feed the arm actor its EE point's position relative to the trunk origin in the
+    yaw-only frame [m] (3 inputs), by the same forward kinematics (duetwarp/ppo/arm_fk.py): the position part of the
+    original's learned EE-pose estimate, which tells the actor where its mount puts the EE (e.g. A1's 3 cm forward
+    mount). Appended after the orientation (and error) inputs."""
     loco_ee_target: bool = False
     """Also feed the loco actor and critic the EE target (the arm observation's ee_target_lpy and ee_target_6d
     blocks, 9 inputs, zeros in stage 1), as the original's dog observation does in stage 2; off = the paper's loco
@@ -272,6 +277,8 @@ class TrainConfig:
         if self.model.loco_ee_target and not is_cooperative(self.variant):
             raise ValueError("--loco-ee-target applies to the cooperative variants (roboduet, cooperated); the unified "
                              "actor sees the arm observation, target included")
+        if self.model.arm_fk_position and not self.model.arm_fk_orientation:
+            raise ValueError("--arm-fk-position needs --arm-fk-orientation (its features follow the orientation's)")
         if self.model.arm_orientation_error and not self.model.arm_fk_orientation:
             raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that "
                              "orientation)")

@@ -93,8 +93,10 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
         loco = ActorCritic(DuetEnv.LOCO_OBS_DIM + T, DuetEnv.LOCO_OBS_DIM + P + T, DuetEnv.LEG_ACTION_DIM,
                            hidden=model.hidden, init_std=model.loco_init_std,
                            normalize_obs=model.normalize_obs).to(device)
-        extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error)
-        fk = ArmOrientationFK(cfg.robot, with_error=model.arm_orientation_error) if extra else None
+        extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
+                            position=model.arm_fk_position)
+        fk = ArmOrientationFK(cfg.robot, with_error=model.arm_orientation_error,
+                              with_position=model.arm_fk_position) if extra else None
         arm = ActorCritic(DuetEnv.ARM_OBS_DIM, DuetEnv.ARM_OBS_DIM + P, DuetEnv.ARM_ACTION_DIM,
                           hidden=model.hidden, init_std=model.arm_init_std, tanh_last=model.arm_tanh_outputs,
                           normalize_obs=model.normalize_obs, actor_features=fk, actor_feature_dim=extra).to(device)

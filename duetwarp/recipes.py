@@ -105,8 +105,9 @@ ORIGINAL_SWITCHES: tuple[RecipeSwitch, ...] = (
         "arm_ee_pose_input",
         "the arm actor gets an estimate of its own EE pose (go1_gym_learn/ppo_cse_automatic/arm_ac.py: the adaptation "
         "module regresses EE l, p, y and quaternion from a 29-frame history); here the exact, deployable forward "
-        "kinematics of the arm chain from its joint angles and base roll/pitch (ModelConfig.arm_fk_orientation)",
-        model=(("arm_fk_orientation", True),)),
+        "kinematics of the arm chain from its joint angles and base roll/pitch: EE orientation and position "
+        "(ModelConfig.arm_fk_orientation, arm_fk_position)",
+        model=(("arm_fk_orientation", True), ("arm_fk_position", True))),
 )
 """The original recipe's switches, in the order docs/CONVENTIONS.md lists them."""
 

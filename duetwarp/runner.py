@@ -27,7 +27,7 @@ from duetwarp.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointE
                                 loco_target_dim, model_config_from_checkpoint, policy_meta, widen_loco_state,
                                 write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
-from duetwarp.ppo.arm_fk import feature_dim, widen_learner_state
+from duetwarp.ppo.arm_fk import feature_blocks, feature_dim, widen_learner_state
 from duetwarp.recipes import apply_env_overrides, env_overrides
 from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
@@ -399,18 +399,27 @@ class Runner:
         with --arm-fk-orientation (or --arm-orientation-error) continues a checkpoint without that input through a
         zero-widened arm actor (same actions at the start; ppo/arm_fk.widen_learner_state)."""
         ck_model, model = model_config_from_checkpoint(ck), self.cfg.model
-        have = feature_dim(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error)
-        want = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error)
-        if self.cooperative and want > have:
+        have = feature_blocks(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error,
+                              position=ck_model.arm_fk_position)
+        want = feature_blocks(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
+                              position=model.arm_fk_position)
+        if self.cooperative and want != have:
+            if want[:len(have)] != have:  # new feature columns can only be appended after the trained ones
+                raise CheckpointError(f"checkpoint {self.cfg.init_from}: its arm actor reads the FK inputs "
+                                      f"{'+'.join(have)}; this run's {'+'.join(want) or 'none'} do not extend them at "
+                                      "the end (train with the checkpoint's FK flags, or add inputs in the order "
+                                      "orientation, error, position)")
+            extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
+                                position=model.arm_fk_position)
+            extra -= feature_dim(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error,
+                                 position=ck_model.arm_fk_position)
             policies = dict(ck["policies"])
-            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic, columns=want - have)
+            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic, columns=extra)
             ck = {**ck, "policies": policies}
             if not self.quiet and self.rank == 0:
-                added = "an FK orientation input" if have == 0 else "an orientation-error input"
-                if have == 0 and model.arm_orientation_error:
-                    added = "FK orientation and orientation-error inputs"
-                print(f"init-from: the checkpoint's arm actor gets {added}, zero-weighted (same actions at the "
-                      "start)", file=sys.stderr)
+                added = ", ".join(f"FK {b}" for b in want[len(have):])
+                print(f"init-from: the checkpoint's arm actor gets the inputs {added}, zero-weighted (same actions "
+                      "at the start)", file=sys.stderr)
         if self.cooperative and model.loco_ee_target and not ck_model.loco_ee_target:
             policies = dict(ck["policies"])
             policies["loco"] = self._widen_loco(policies["loco"])
@@ -583,6 +592,7 @@ def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
             ("--arm-fk-orientation", ck_model.arm_fk_orientation, cfg.model.arm_fk_orientation, "the FK orientation"),
             ("--arm-orientation-error", ck_model.arm_orientation_error, cfg.model.arm_orientation_error,
              "the orientation error"),
+            ("--arm-fk-position", ck_model.arm_fk_position, cfg.model.arm_fk_position, "the FK EE position"),
             ("--loco-ee-target", ck_model.loco_ee_target, cfg.model.loco_ee_target, "the EE target")):
         if ck_on and not run_on:
             who = "loco policy" if flag == "--loco-ee-target" else "arm actor"

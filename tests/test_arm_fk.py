@@ -221,3 +221,38 @@ def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path:
     with pytest.raises(CheckpointError, match="trained without --arm-orientation-error"):
         Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            resume=str(lean_path.parent / "latest.pt"), model=both, **base), quiet=True)
+
+
+@pytest.mark.parametrize("robot", ["go1_arx5", "a1_arx5"])
+def test_fk_position_equals_the_simulated_ee_point(robot: str) -> None:
+    """With the position part, the FK of the arm observation gives the EE point (the EE body's origin + ee_offset in
+    its frame) relative to the trunk origin in the yaw-only frame [m], as the physics engine has it, after random
+    actions on a randomized robot; A1's 3 cm forward arm mount shows in it."""
+    from scipy.spatial.transform import Rotation
+
+    from duetwarp.obs_layout import BASE_STATE_COLUMNS
+
+    n = 12
+    env = DuetEnv(robot, n, device="cpu", stage=2, cfg=EnvConfig(seed=5, randomize=True))
+    v = env.torch()
+    g = torch.Generator().manual_seed(1)
+    for _ in range(30):
+        v.leg_actions.copy_(0.3 * torch.randn(n, 12, generator=g))
+        v.arm_actions.copy_(3.0 * torch.randn(n, 8, generator=g))
+        env.step()
+    fk = ArmOrientationFK(robot, with_error=True, with_position=True)
+    out = fk(v.arm_obs.clone())
+    assert out.shape == (n, 13)
+    bq = env.sim.state_0.body_q.numpy().reshape(n, -1, 7)
+    idx = env.index
+    ee = bq[:, int(idx.ee_body)]
+    spec = env.spec
+    p_ee = ee[:, :3] + Rotation.from_quat(ee[:, 3:7]).apply(np.asarray(spec.ee_offset))
+    bs = env.base_state.numpy()
+    c = {k: i for i, k in enumerate(BASE_STATE_COLUMNS)}
+    rel = p_ee - bs[:, [c["x"], c["y"], c["z"]]]
+    want = Rotation.from_euler("z", bs[:, c["yaw"]][:, None]).inv().apply(rel)
+    assert np.std(want, axis=0).min() > 0.02  # the poses really differ
+    np.testing.assert_allclose(out[:, 10:].numpy(), want, atol=5e-5)
+    # the orientation part is unchanged by the position option
+    torch.testing.assert_close(out[:, :10], ArmOrientationFK(robot, with_error=True)(v.arm_obs.clone()))

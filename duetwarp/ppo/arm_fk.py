@@ -32,13 +32,39 @@ FEATURE_DIM = 6
 """Width of the FK feature: two rotation-matrix columns [-]."""
 ERROR_DIM = 4
 """Width of the orientation-error feature: sin(theta) * axis (3) and cos(theta) (1) [-]."""
+POSITION_DIM = 3
+"""Width of the FK position feature: the EE point relative to the trunk origin in the yaw-only frame [m]."""
 
 
-def feature_dim(*, fk: bool, error: bool) -> int:
-    """Extra arm-actor inputs of a model: 6 with the FK orientation, 6 + 4 with the orientation error as well."""
-    if error and not fk:
-        raise ValueError("the orientation-error input needs the FK orientation input (--arm-fk-orientation)")
-    return (FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0)
+def feature_dim(*, fk: bool, error: bool, position: bool = False) -> int:
+    """Extra arm-actor inputs of a model: 6 with the FK orientation, + 4 with the orientation error, + 3 with the
+    FK position (in that order)."""
+    if (error or position) and not fk:
+        raise ValueError("the orientation-error and FK position inputs need the FK orientation input "
+                         "(--arm-fk-orientation)")
+    return (FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0) + (POSITION_DIM if position else 0)
+
+
+def feature_blocks(*, fk: bool, error: bool, position: bool = False) -> tuple[str, ...]:
+    """Names of the arm actor's FK feature blocks, in input order (orientation, error, position)."""
+    feature_dim(fk=fk, error=error, position=position)
+    return tuple(n for n, on in (("orientation", fk), ("error", error), ("position", position)) if on)
+
+
+def arm_chain_offsets(robot: str) -> tuple[np.ndarray, np.ndarray]:
+    """(body_pos (K, 3) [m], ee_offset (3,) [m]) of the chain of arm_chain: body k's origin in its parent's frame, and
+    the EE point in the EE body's frame (RobotSpec.ee_offset); the arm hinges sit at their bodies' origins."""
+    spec = get_robot(robot)
+    m = mujoco.MjModel.from_xml_path(str(spec.mjcf_path))
+    base, b, chain = m.body(spec.base_body).id, m.body(spec.ee_body).id, []
+    while b != base:
+        chain.append(b)
+        b = int(m.body_parentid[b])
+    for c in chain:
+        for j in range(m.body_jntadr[c], m.body_jntadr[c] + m.body_jntnum[c]):
+            if m.body_jntnum[c] > 0 and np.abs(m.jnt_pos[j]).max() > 1e-9:
+                raise ValueError(f"{robot}: joint of body {m.body(c).name} is not at the body origin")
+    return np.stack([m.body_pos[c] for c in reversed(chain)]), np.asarray(spec.ee_offset, dtype=np.float64)
 
 
 def arm_chain(robot: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -83,14 +109,17 @@ def _cross_matrices(axes: np.ndarray) -> np.ndarray:
 
 
 class ArmOrientationFK(nn.Module):
-    """Arm observation [B, 31] -> current EE orientation in the yaw-only frame, 6D [B, 6], and with ``with_error``
-    the rotation to the target (v [B, 3], c [B, 1]) after it: [B, 10] (see the module doc)."""
+    """Arm observation [B, 31] -> current EE orientation in the yaw-only frame, 6D [B, 6], with ``with_error`` the
+    rotation to the target (v [B, 3], c [B, 1]) after it, and with ``with_position`` the EE point relative to the
+    trunk origin in the yaw-only frame [m] (B, 3) last (see the module doc)."""
 
-    def __init__(self, robot: str, *, with_error: bool = False) -> None:
+    def __init__(self, robot: str, *, with_error: bool = False, with_position: bool = False) -> None:
         """Chain constants of the robot's arm and the observation offsets of ARM_OBS_LAYOUT."""
         super().__init__()
         self.with_error = bool(with_error)
+        self.with_position = bool(with_position)
         fixed, axes, joint_at = arm_chain(robot)
+        body_pos, ee_offset = arm_chain_offsets(robot)
         spec = get_robot(robot)
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         self.register_buffer("fixed", f32(fixed), persistent=False)
@@ -99,6 +128,8 @@ class ArmOrientationFK(nn.Module):
         self.register_buffer("cross_sq", f32(K @ K), persistent=False)
         self.register_buffer("eye", torch.eye(3), persistent=False)
         self.register_buffer("default_q", f32(spec.default_arm_q), persistent=False)
+        self.register_buffer("body_pos", f32(body_pos), persistent=False)
+        self.register_buffer("ee_offset", f32(ee_offset), persistent=False)
         self.joint_at = [int(j) for j in joint_at]
         slots = block_slots(ARM_OBS_LAYOUT)
         q, rp, tgt = slots["arm_q_minus_default"], slots["base_roll_pitch"], slots["ee_target_6d"]
@@ -117,18 +148,22 @@ class ArmOrientationFK(nn.Module):
         Rx = torch.stack([one, zero, zero, zero, cr, -sr, zero, sr, cr], dim=1).view(-1, 3, 3)
         Ry = torch.stack([cp, zero, sp, zero, one, zero, -sp, zero, cp], dim=1).view(-1, 3, 3)
         R = Ry @ Rx  # trunk in the yaw-only frame: Z-Y-X Euler without the yaw
+        p = torch.zeros_like(R[:, :, 0])  # body origin relative to the trunk origin, yaw-only frame [m]
         for k, j in enumerate(self.joint_at):
+            p = p + R @ self.body_pos[k]
             R = R @ self.fixed[k]
             if j >= 0:
                 s, c = torch.sin(q[:, j])[:, None, None], torch.cos(q[:, j])[:, None, None]
                 R = R @ (self.eye + s * self.cross[j] + (1.0 - c) * self.cross_sq[j])
-        six = torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)
-        if not self.with_error:
-            return six
-        E = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6]) @ R.transpose(1, 2)
-        v = 0.5 * torch.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], dim=1)
-        c = 0.5 * (E[:, 0, 0] + E[:, 1, 1] + E[:, 2, 2] - 1.0)
-        return torch.cat([six, v, c[:, None]], dim=1)
+        out = [torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)]
+        if self.with_error:
+            E = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6]) @ R.transpose(1, 2)
+            v = 0.5 * torch.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], dim=1)
+            c = 0.5 * (E[:, 0, 0] + E[:, 1, 1] + E[:, 2, 2] - 1.0)
+            out += [v, c[:, None]]
+        if self.with_position:
+            out.append(p + R @ self.ee_offset)
+        return torch.cat(out, dim=1) if len(out) > 1 else out[0]
 
 
 def target_rotation(six: torch.Tensor) -> torch.Tensor:
@@ -170,5 +205,6 @@ def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "acto
     return {**state, "model": model, "optimizer": opt}
 
 
-__all__ = ["ArmOrientationFK", "ERROR_DIM", "FEATURE_DIM", "arm_chain", "feature_dim", "target_rotation",
+__all__ = ["ArmOrientationFK", "ERROR_DIM", "FEATURE_DIM", "POSITION_DIM", "arm_chain", "arm_chain_offsets",
+           "feature_blocks", "feature_dim", "target_rotation",
            "widen_learner_state"]
