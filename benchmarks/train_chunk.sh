@@ -23,7 +23,7 @@
 # chunk to the call's own kill, and the evaluation gets what is left (at most 240 s). When the session has less
 # device time left than a full call, the device tool cuts the call at that budget: set CALL_S to the budget left
 # at the call (less ~40 s for the transfers) so the chunk still lands.
-# EVAL_SAMPLES (20000), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
+# EVAL_SAMPLES (20000), EVAL_FLAGS (extra evaluate.py flags, e.g. --per-sample), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
 # The FK arm input on the committed run, without losing its training: INIT=checkpoints/training/lean.pt
 #   TRAIN_FLAGS=--arm-fk-orientation (--init-from widens the arm actor with zero-weighted FK inputs); the
@@ -90,5 +90,5 @@ if [ "$eval_timeout" -lt 20 ]; then
   exit 0
 fi
 timeout "$eval_timeout" python3 evaluate.py --samples "${EVAL_SAMPLES:-20000}" --checkpoint "$OUT/lean.pt" \
-  --output "$OUT/eval" 2>&1 | quiet | tail -30 > "$OUT/eval.log"
+  --output "$OUT/eval" ${EVAL_FLAGS:-} 2>&1 | quiet | tail -30 > "$OUT/eval.log"
 tail -22 "$OUT/eval.log"
