@@ -122,6 +122,9 @@ class TrainConfig:
     """Output folder (config, checkpoints, TensorBoard); default runs/<robot>_<variant>_<time>."""
     resume: Optional[str] = None
     """Checkpoint to continue from exactly (model, optimizers, normalizers, env state, RNG states)."""
+    overwrite: bool = False
+    """Start a new run in a --run-dir that holds an earlier run: its config.json, metrics.jsonl, checkpoints/ and tb/
+    are deleted first (other files stay). Without it a new run refuses a non-empty run dir. Excludes --resume."""
     init_from: Optional[str] = None
     """Checkpoint (lean.pt or a full one) to continue training from on another machine or env count: policies,
     optimizers, normalizers, schedule position and RNG states are restored, the env restarts from fresh resets
@@ -237,6 +240,8 @@ class TrainConfig:
             raise ValueError("--lr must be > 0")
         if self.resume and self.init_from:
             raise ValueError("--resume and --init-from exclude each other (exact resume vs continuation)")
+        if self.resume and self.overwrite:
+            raise ValueError("--overwrite starts a new run and --resume continues one: they exclude each other")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError("--max-minutes must be > 0")
         if self.init_loco_from and (self.resume or self.init_from):

@@ -3,7 +3,11 @@ checkpoint belongs to, config.json's resume records, metrics.jsonl truncation an
 
 A run dir holds ``config.json`` (the run's full configuration, written once, plus one record per resume under
 ``"resumes"``), ``metrics.jsonl`` (one row per iteration 1..N of the run's current history), ``tb/``
-(TensorBoard, same steps) and ``checkpoints/`` (``model_<iteration>.pt``, ``latest.pt``).
+(TensorBoard, same steps), ``checkpoints/`` (``model_<iteration>.pt``, ``latest.pt``, ``lean.pt``) and, while a
+trainer writes into it, ``run.lock`` (:class:`RunLock`).
+
+A new run refuses a run dir that holds anything (:func:`check_new_run_dir`) unless it is started with ``--overwrite``,
+which deletes the old run's entries first (:func:`clear_run`); ``--resume`` continues a run in its own run dir.
 """
 
 from __future__ import annotations
@@ -11,18 +15,68 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
+import socket
 import time
 from pathlib import Path
 from typing import Any, Iterable
 
 INVOCATION_FIELDS: frozenset[str] = frozenset({
     "resume", "run_dir", "device", "cuda_graphs", "tf32", "log_interval", "tensorboard", "max_minutes",
-    "init_from", "init_loco_from"})
+    "init_from", "init_loco_from", "overwrite"})
 """TrainConfig fields that belong to one invocation (machine, output, console, wall-clock budget) and are never
 taken from the checkpoint; every other setting is, unless given on the command line."""
 
 TMP_PATTERN = re.compile(r"^\..+\.tmp(\d+)$")
 """Name of a checkpoint temp file of save_checkpoint_atomic: ``.<name>.tmp<pid>``."""
+
+LOCK_NAME = "run.lock"
+"""Lock file of a run dir while a trainer writes into it (:class:`RunLock`)."""
+
+RUN_ENTRIES: tuple[str, ...] = ("config.json", "metrics.jsonl", "checkpoints", "tb")
+"""Entries of a run dir that a run writes (and --overwrite deletes); other files in the folder are left alone."""
+
+
+class RunDirError(ValueError):
+    """A run dir that a run may not use as asked (one-line message naming the folder and what to do)."""
+
+
+class RunDirBusyError(RunDirError):
+    """Another live trainer holds the run dir's lock."""
+
+
+def check_new_run_dir(run_dir: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """RunDirError if a new run would write into run_dir while it holds anything (a left-over run.lock aside),
+    unless overwrite; a missing or empty folder is fine. Reads only."""
+    folder = Path(run_dir)
+    if overwrite or not folder.is_dir():
+        return
+    entries = sorted(p.name for p in folder.iterdir() if p.name != LOCK_NAME)
+    if not entries:
+        return
+    shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+    latest = folder / "checkpoints" / "latest.pt"
+    resume = f"--resume {latest}" if latest.is_file() else "--resume <its checkpoint>"
+    raise RunDirError(f"--run-dir {folder} is not empty (it holds {shown}): continue that run with {resume}, or "
+                      f"pass --overwrite to delete its {', '.join(RUN_ENTRIES)} and start a new run there "
+                      "(or give another --run-dir)")
+
+
+def clear_run(run_dir: str | os.PathLike) -> list[Path]:
+    """--overwrite: delete the run entries (RUN_ENTRIES) and stale temp files of run_dir; returns what was deleted.
+    Files that are not a run's (the user's own) stay."""
+    folder = Path(run_dir)
+    removed: list[Path] = []
+    if not folder.is_dir():
+        return removed
+    for p in sorted(folder.iterdir()):
+        if p.name in RUN_ENTRIES or TMP_PATTERN.match(p.name):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
 
 
 def inherit_settings(cfg: Any, ck: dict[str, Any], given: Iterable[str]) -> dict[str, Any]:

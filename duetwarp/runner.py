@@ -137,6 +137,12 @@ class Runner:
             if loco_ck["robot"] != cfg.robot or not is_cooperative(str(loco_ck["variant"])):
                 raise CheckpointError(f"checkpoint {cfg.init_loco_from} is a {loco_ck['variant']} policy for "
                                       f"{loco_ck['robot']}; --init-loco-from needs a cooperative one for {cfg.robot}")
+        self.run_dir = Path(cfg.run_dir) if cfg.run_dir else Path("runs") / (
+            f"{cfg.robot}_{cfg.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
+        if self._resume_ck is not None and not cfg.run_dir:  # a resume continues in the checkpoint's run dir
+            self.run_dir = resume_io.checkpoint_run_dir(cfg.resume, self._resume_ck) or self.run_dir
+        if self.rank == 0 and self._resume_ck is None:  # a new run: never into an earlier run's files (fail fast)
+            resume_io.check_new_run_dir(self.run_dir, overwrite=cfg.overwrite)
         random.seed(seed)
         np.random.seed(seed)
         torch.manual_seed(seed)
@@ -163,8 +169,6 @@ class Runner:
         self.alg_init_storage()
         if self.stage == 2:
             self._enter_stage2(blend_done=True)
-        self.run_dir = Path(cfg.run_dir) if cfg.run_dir else Path("runs") / (
-            f"{cfg.robot}_{cfg.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
         self.logger: TrainLogger | None = None
         """Console / metrics.jsonl / TensorBoard output of learn() (rank 0; None before learn())."""
         if cfg.resume:
@@ -177,6 +181,8 @@ class Runner:
         cfg.run_dir = str(self.run_dir)  # checkpoints and config.json name their run dir (resumes continue there)
         self._interrupted = False
         self._final_save = False
+        self._overwrite_pending = bool(cfg.overwrite) and self._resumed is None
+        """--overwrite: learn() deletes the earlier run's files of the run dir before it writes its own."""
 
     # ------------------------------------------------------------------ buffers
     def _alloc_buffers(self) -> None:
@@ -511,8 +517,11 @@ class Runner:
 
     def _prepare_run_dir(self) -> None:
         """Rank 0 at the start of learn(): name the run dir, write config.json (a resume keeps the run's and adds
-        a record), delete stale checkpoint temp files, cut metrics.jsonl to the starting iteration."""
+        a record), delete stale checkpoint temp files, cut metrics.jsonl to the starting iteration; --overwrite
+        deletes the earlier run's files first."""
         cfg = self.cfg
+        cleared = resume_io.clear_run(self.run_dir) if self._overwrite_pending else []
+        self._overwrite_pending = False  # once: a second learn() of this runner continues its own run
         train = dataclasses.asdict(cfg)
         payload = {"train": train, "env": _jsonable(dataclasses.asdict(self.env_cfg)),
                    "meta": policy_meta(cfg.robot, cfg.variant), "device": self.device, "world_size": self.world}
@@ -525,6 +534,8 @@ class Runner:
             start = (f"resuming {self._resumed['path']} at iteration {self.iteration}" if self._resumed
                      else "new run")
             print(f"run dir: {self.run_dir} ({start}, {cfg.total_iterations} iterations in all)", flush=True)
+            if cleared:
+                print(f"--overwrite: deleted the earlier run's {', '.join(p.name for p in cleared)}", file=sys.stderr)
             if stale:
                 print(f"removed {len(stale)} stale checkpoint temp file(s) of a killed run", file=sys.stderr)
             if cut:
