@@ -236,8 +236,22 @@ class TrainConfig:
             raise ValueError("--num-envs must be >= 1")
         if self.num_envs is not None and self.ppo.mini_batches > self.num_envs * self.steps_per_env:
             raise ValueError("--mini-batches exceeds the number of samples per iteration")
-        if not self.ppo.lr > 0:
-            raise ValueError("--lr must be > 0")
+        ppo = self.ppo
+        for name, ok, rule in (("lr", 0 < ppo.lr < math.inf, "> 0 and finite"),
+                               ("gamma", 0 < ppo.gamma <= 1, "in (0, 1]"), ("lam", 0 <= ppo.lam <= 1, "in [0, 1]"),
+                               ("clip", 0 < ppo.clip < math.inf, "> 0 and finite"),
+                               ("desired_kl", 0 < ppo.desired_kl < math.inf, "> 0 and finite"),
+                               ("max_grad_norm", 0 < ppo.max_grad_norm < math.inf, "> 0 and finite"),
+                               ("entropy_coef", 0 <= ppo.entropy_coef < math.inf, ">= 0 and finite"),
+                               ("arm_entropy_coef", ppo.arm_entropy_coef is None
+                                or 0 <= ppo.arm_entropy_coef < math.inf, ">= 0 and finite")):
+            if not ok:  # NaN fails every comparison
+                raise ValueError(f"--{name.replace('_', '-')} must be {rule} (got {getattr(ppo, name)})")
+        for name in ("hidden", "unified_hidden"):
+            sizes = list(getattr(self.model, name))
+            if not sizes or any(int(h) != h or h < 1 for h in sizes):
+                raise ValueError(f"--{name.replace('_', '-')} must be one or more layer sizes >= 1 (got "
+                                 f"{' '.join(map(str, sizes)) or 'none'})")
         if self.resume and self.init_from:
             raise ValueError("--resume and --init-from exclude each other (exact resume vs continuation)")
         if self.resume and self.overwrite:
@@ -250,10 +264,6 @@ class TrainConfig:
             raise ValueError("--init-loco-from needs the roboduet variant (cooperative and two-stage)")
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
-        if not self.ppo.entropy_coef >= 0:
-            raise ValueError("--entropy-coef must be >= 0")
-        if self.ppo.arm_entropy_coef is not None and not self.ppo.arm_entropy_coef >= 0:
-            raise ValueError("--arm-entropy-coef must be >= 0")
         if self.ppo.arm_entropy_coef is not None and not is_cooperative(self.variant):
             raise ValueError("--arm-entropy-coef applies to the cooperative variants (roboduet, cooperated); the "
                              "unified policy has one learner (--entropy-coef)")

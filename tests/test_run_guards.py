@@ -95,3 +95,107 @@ def test_a_new_run_refuses_a_non_empty_run_dir_and_overwrite_starts_clean(tmp_pa
                                        "--no-tensorboard"], capsys)
     assert rc == 0, err[-2000:]
     assert _metrics_iterations(run) == [1, 2]
+
+
+# ------------------------------------------------------------------------------------------ 2. learner settings, divergence
+@pytest.mark.parametrize("args,needle", [
+    (["--lr", "inf"], "--lr"), (["--lr", "nan"], "--lr"), (["--lr", "0"], "--lr"), (["--lr", "-1e-3"], "--lr"),
+    (["--gamma", "0"], "--gamma"), (["--gamma", "1.01"], "--gamma"), (["--gamma", "nan"], "--gamma"),
+    (["--lam", "-0.1"], "--lam"), (["--lam", "1.5"], "--lam"), (["--lam", "nan"], "--lam"),
+    (["--clip", "0"], "--clip"), (["--clip", "inf"], "--clip"), (["--clip", "nan"], "--clip"),
+    (["--hidden", "0"], "--hidden"), (["--hidden", "64", "-1"], "--hidden"),
+    (["--variant", "unified", "--unified-hidden", "0"], "--unified-hidden"),
+    (["--desired-kl", "0"], "--desired-kl"), (["--desired-kl", "nan"], "--desired-kl"),
+    (["--max-grad-norm", "0"], "--max-grad-norm"), (["--max-grad-norm", "inf"], "--max-grad-norm"),
+    (["--entropy-coef", "inf"], "--entropy-coef"), (["--entropy-coef", "nan"], "--entropy-coef"),
+    (["--arm-entropy-coef", "inf"], "--arm-entropy-coef"),
+])
+def test_bad_learner_settings_are_one_line_errors_before_the_env(args: list[str], needle: str, tmp_path: Path,
+                                                                 monkeypatch, capsys) -> None:
+    """Non-finite or out-of-range PPO / network settings: one error line naming the flag, exit code 2, no env."""
+    monkeypatch.setattr(R, "DuetEnv", NoEnv)
+    rc, lines, err = run_main(TRAIN.main, TINY + ["--run-dir", str(tmp_path / "run"), *args], capsys)
+    assert rc == 2, err[-2000:]
+    assert len(lines) == 1 and needle in lines[0], lines
+    assert not (tmp_path / "run").exists()
+
+
+def test_boundary_learner_settings_are_accepted() -> None:
+    """gamma 1 and lambda 0 or 1 are valid settings (no discount; one-step or Monte-Carlo advantages)."""
+    from duetwarp.config import TrainConfig
+
+    for kw in ({"gamma": 1.0}, {"lam": 0.0}, {"lam": 1.0}, {"entropy_coef": 0.0}):
+        TrainConfig(**kw).validate()
+
+
+def _poison_update(monkeypatch, at_call: int, what: str = "param") -> None:
+    """Make the at_call-th PPO.update (counted over all learners) end with a NaN: in the learner's first
+    parameter (what="param") or in its returned surrogate loss (what="loss")."""
+    from duetwarp.ppo import algorithm as A
+
+    orig, calls = A.PPO.update, {"n": 0}
+
+    def update(self) -> dict[str, float]:
+        """PPO.update, then the NaN at the chosen call."""
+        stats = orig(self)
+        calls["n"] += 1
+        if calls["n"] == at_call:
+            if what == "param":
+                with torch.no_grad():
+                    next(self.actor_critic.parameters()).view(-1)[0] = float("nan")
+            else:
+                stats["surrogate"] = float("nan")
+        return stats
+
+    monkeypatch.setattr(A.PPO, "update", update)
+
+
+def _all_finite(ck: dict) -> bool:
+    """Whether every floating tensor of a checkpoint's policies (weights, optimizer moments, ...) is finite."""
+    def walk(x) -> bool:
+        if isinstance(x, torch.Tensor):
+            return not x.is_floating_point() or bool(torch.isfinite(x).all())
+        if isinstance(x, dict):
+            return all(walk(v) for v in x.values())
+        if isinstance(x, (list, tuple)):
+            return all(walk(v) for v in x)
+        return True
+    return walk(ck["policies"])
+
+
+@pytest.mark.parametrize("variant,at_call,what,iteration,learner", [
+    ("roboduet", 3, "param", 2, "arm"),  # iteration 1: loco (call 1); iteration 2: loco (2), arm (3)
+    ("roboduet", 2, "loss", 2, "loco"),
+    ("unified", 2, "param", 2, "unified"),
+])
+def test_a_diverged_update_stops_with_one_line_and_keeps_the_last_finite_checkpoint(
+        variant: str, at_call: int, what: str, iteration: int, learner: str, tmp_path: Path, monkeypatch,
+        capsys) -> None:
+    """A NaN in a learner's parameters or losses after an update: training stops at once with one error line
+    naming the iteration and the learner, a non-zero exit code, the previous checkpoint stays latest.pt and no
+    checkpoint of the diverged state is written."""
+    _poison_update(monkeypatch, at_call, what)
+    run = tmp_path / "run"
+    rc, lines, err = run_main(TRAIN.main, TINY + ["--run-dir", str(run), "--variant", variant, "--stage1-iterations",
+                                                  "1", "--stage2-iterations", "3", "--save-interval", "1"], capsys)
+    assert rc == 1, err[-2000:]
+    assert len(lines) == 1 and f"iteration {iteration}" in lines[0] and f"the {learner} learner" in lines[0], lines
+    assert _models(run) == [f"model_{i:06d}.pt" for i in range(1, iteration)]
+    for name in ("latest.pt", "lean.pt"):
+        ck = load_checkpoint(run / "checkpoints" / name)
+        assert ck["iteration"] == iteration - 1 and _all_finite(ck)
+    assert _metrics_iterations(run) == list(range(1, iteration))
+
+
+def test_save_refuses_non_finite_parameters(tmp_path: Path) -> None:
+    """Runner.save (periodic, final, Ctrl-C) never writes a checkpoint with a NaN in it."""
+    from duetwarp.config import TrainConfig
+
+    r = R.Runner(TrainConfig(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
+                             run_dir=str(tmp_path / "run"), stage1_iterations=1, stage2_iterations=0), quiet=True)
+    r.iterate()
+    with torch.no_grad():
+        next(r.alg.loco.actor_critic.parameters()).view(-1)[0] = float("inf")
+    with pytest.raises(R.DivergenceError, match="loco"):
+        r.save()
+    assert not (tmp_path / "run" / "checkpoints").exists()
