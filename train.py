@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     from duetwarp.ppo import GraphCaptureError
     from duetwarp.resume import checkpoint_run_dir, inherit_settings
     from duetwarp.robot_spec import UnknownRobotError
-    from duetwarp.runner import CheckpointError, Runner, check_resumable, load_checkpoint
+    from duetwarp.runner import CheckpointError, DivergenceError, Runner, check_resumable, load_checkpoint
     from duetwarp.sim import DeviceUnavailableError
 
     try:
@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         path = runner.learn()
     except KeyboardInterrupt:
         return 130
-    except GraphCaptureError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (GraphCaptureError, DivergenceError) as exc:
+        print_error(exc)
         return 1
     from duetwarp.ppo.distributed import shutdown
 

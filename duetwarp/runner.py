@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import os
 import random
 import signal
@@ -36,6 +37,25 @@ CHECKPOINT_FORMAT = 1
 
 class StopAtBoundary(KeyboardInterrupt):
     """Raised by learn() at an iteration boundary after Ctrl-C / SIGTERM: the checkpoint it writes is exact."""
+
+
+class DivergenceError(RuntimeError):
+    """Training produced non-finite (NaN / inf) losses or parameters; one-line message naming the iteration and the
+    learner (loco, arm or unified). Raised by Runner.iterate after such an update and by Runner.save instead of
+    writing such a checkpoint."""
+
+
+def nonfinite_entry(tree: Any, prefix: str = "") -> str | None:
+    """Key path ("loco.optimizer.state.3.exp_avg") of the first floating tensor with a NaN or inf in a nested
+    dict / list of tensors (a checkpoint's policies), or None if all are finite."""
+    if isinstance(tree, torch.Tensor):
+        return prefix if tree.is_floating_point() and not bool(torch.isfinite(tree).all()) else None
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(tree, (list, tuple)) else ()
+    for key, value in items:
+        found = nonfinite_entry(value, f"{prefix}.{key}" if prefix else str(key))
+        if found is not None:
+            return found
+    return None
 
 
 def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
@@ -100,6 +120,8 @@ class Runner:
                 cfg.num_envs = int(self._resume_ck["num_envs"])
             check_resumable(self._resume_ck, cfg, cfg.resume)
         self._resumed: dict[str, Any] | None = None
+        self._last_saved: tuple[Path, int] | None = None
+        """(latest.pt, its iteration) of this runner's last save, for the divergence message."""
         self.cfg = cfg
         self.quiet = quiet
         if int(os.environ.get("WORLD_SIZE", "1")) > 1:
@@ -275,8 +297,10 @@ class Runner:
         sync()
         t1 = time.perf_counter()
         stats = self.alg.update()
+        probes = self._finite_probes()  # on device; read with the reward terms below (no extra host sync)
         sync()
         t2 = time.perf_counter()
+        self._check_losses(stats, self.iteration + 1)
         mean_rew = self._mean_rewards()
         self.iteration += 1
         samples = self.cfg.num_envs * self.cfg.steps_per_env * self.world
@@ -289,10 +313,44 @@ class Runner:
         })
         stats.update(self.env.pop_episode_stats())
         stats.update(self.command_monitor.summary(self.stage))
-        terms = (self.term_acc / self.cfg.steps_per_env).tolist()
+        n_terms = self.term_acc.shape[0]
+        values = torch.cat([self.term_acc / self.cfg.steps_per_env, probes.to(self.term_acc)]).tolist()
+        terms = values[:n_terms]
         self.term_acc.zero_()
+        for (name, _), amax in zip(self._learners(), values[n_terms:]):
+            if not math.isfinite(amax):
+                self._diverged(self.iteration, name, "parameters")
         stats.update({f"term/{n}": v for n, v in zip(TERM_NAMES, terms)})
         return stats
+
+    def _learners(self) -> list[tuple[str, Any]]:
+        """(name, PPO learner) pairs: loco and arm of the cooperative variants, the unified one otherwise."""
+        return [("loco", self.alg.loco), ("arm", self.alg.arm)] if self.cooperative else [("unified", self.alg)]
+
+    def _finite_probes(self) -> torch.Tensor:
+        """Per learner, the largest |value| of its network's floating tensors (weights, std, normalizers): finite
+        exactly when all of them are (NaN propagates through amax). Device tensor [learners], no host sync."""
+        return torch.stack([torch.stack([t.detach().abs().amax() for t in ppo.actor_critic.state_dict().values()
+                                         if t.is_floating_point()]).amax() for _, ppo in self._learners()])
+
+    def _check_losses(self, stats: dict[str, float], iteration: int) -> None:
+        """DivergenceError if an update statistic (losses, kl, lr, std) of a learner is not finite."""
+        for key, value in stats.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                name = key.split("/", 1)[0] if self.cooperative else "unified"
+                self._diverged(iteration, name, f"update statistics ({key} = {value})")
+
+    def _diverged(self, iteration: int, learner: str, what: str) -> None:
+        """Raise the one-line DivergenceError of a non-finite learner state at iteration."""
+        if self._last_saved is not None:
+            kept = f"the last checkpoint is {self._last_saved[0]} (iteration {self._last_saved[1]})"
+        elif self._resumed is not None:
+            kept = f"the last checkpoint is {self._resumed['path']} (iteration {self._resumed['iteration']})"
+        else:
+            kept = "no checkpoint was written"
+        raise DivergenceError(f"training diverged at iteration {iteration}: the {learner} learner's {what} are not "
+                              f"finite (NaN or inf); stopped without saving it, {kept}; a lower --lr or "
+                              "--max-grad-norm may help")
 
     def _mean_rewards(self) -> dict[str, float]:
         """Mean per-step reward of each stream over the last rollout (from the storages)."""
@@ -347,10 +405,16 @@ class Runner:
             return None
         path = Path(path) if path else self.run_dir / "checkpoints" / f"model_{self.iteration:06d}.pt"
         payload = self.checkpoint_payload()
+        bad = nonfinite_entry(payload["policies"])
+        if bad is not None:  # never a NaN checkpoint (periodic, final or Ctrl-C save alike)
+            learner = bad.split(".", 1)[0] if self.cooperative else "unified"
+            raise DivergenceError(f"refusing to write checkpoint {path} of iteration {self.iteration}: the {learner} "
+                                  f"learner's state is not finite (NaN or inf in {bad})")
         save_checkpoint_atomic(path, payload)
         if path.name != "latest.pt":
             save_checkpoint_atomic(path.parent / "latest.pt", payload)
         save_checkpoint_atomic(path.parent / "lean.pt", self.lean_payload())
+        self._last_saved = (path.parent / "latest.pt", self.iteration)
         return path
 
     def load(self, path: str | os.PathLike, ck: dict[str, Any] | None = None) -> None:

@@ -199,3 +199,13 @@ def test_save_refuses_non_finite_parameters(tmp_path: Path) -> None:
     with pytest.raises(R.DivergenceError, match="loco"):
         r.save()
     assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_a_real_divergence_exits_non_zero_without_a_checkpoint(tmp_path: Path, capsys) -> None:
+    """--lr 1e30 (finite, so accepted) blows the first update up: one error line, exit code 1, no NaN checkpoint."""
+    run = tmp_path / "run"
+    rc, lines, err = run_main(TRAIN.main, TINY + ["--run-dir", str(run), "--lr", "1e30", "--stage1-iterations", "3",
+                                                  "--stage2-iterations", "0", "--save-interval", "1"], capsys)
+    assert rc == 1, err[-2000:]
+    assert len(lines) == 1 and "diverged at iteration 1" in lines[0] and "loco learner" in lines[0], lines
+    assert not (run / "checkpoints").exists()
