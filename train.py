@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     from duetwarp.cli import CliError, check_output_dir, print_error
     from duetwarp.config import UnknownVariantError
     from duetwarp.ppo import GraphCaptureError
-    from duetwarp.resume import checkpoint_run_dir, inherit_settings
+    from duetwarp.resume import RunDirBusyError, checkpoint_run_dir, inherit_settings
     from duetwarp.robot_spec import UnknownRobotError
     from duetwarp.runner import CheckpointError, DivergenceError, Runner, check_resumable, load_checkpoint
     from duetwarp.sim import DeviceUnavailableError
@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         path = runner.learn()
     except KeyboardInterrupt:
         return 130
+    except RunDirBusyError as exc:  # another trainer took the run dir after the check before the env
+        return print_error(exc)
     except (GraphCaptureError, DivergenceError) as exc:
         print_error(exc)
         return 1

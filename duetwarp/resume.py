@@ -147,6 +147,126 @@ def clean_stale_tmp(folder: str | os.PathLike) -> list[Path]:
     return removed
 
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: O_EXCL lock file with a stale-pid check instead
+    fcntl = None  # type: ignore[assignment]
+
+
+def _lock_holder(text: str) -> str:
+    """'pid N on HOST' of a lock file's "pid host" line, or 'another process' if it is unreadable."""
+    parts = text.split()
+    if parts and parts[0].isdigit():
+        host = f" on {parts[1]}" if len(parts) > 1 and parts[1] != socket.gethostname() else ""
+        return f"pid {parts[0]}{host}"
+    return "another process"
+
+
+class RunLock:
+    """Exclusive lock of a run dir while one trainer writes into it: ``run.lock`` holding "pid hostname".
+
+    On POSIX the lock is an flock on that file, which the kernel drops when its process ends (kill -9 included),
+    so a left-over file of a killed trainer never blocks a later run; elsewhere the file is created with O_EXCL
+    and a file whose pid no longer runs on this host is taken over. :meth:`release` deletes the file.
+    """
+
+    def __init__(self, path: Path, fd: int) -> None:
+        """Hold the lock of path through the open file descriptor fd (use :meth:`acquire`)."""
+        self.path = path
+        self._fd: int | None = fd
+
+    @classmethod
+    def acquire(cls, run_dir: str | os.PathLike) -> "RunLock":
+        """Take the lock of an existing run dir; RunDirBusyError (naming the holder's pid) if a live trainer has
+        it."""
+        path = Path(run_dir) / LOCK_NAME
+        while True:
+            if fcntl is None:
+                return cls._acquire_excl(path)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # held by a live process
+                holder = _lock_holder(os.read(fd, 256).decode(errors="replace"))
+                os.close(fd)
+                raise RunDirBusyError(_busy_message(run_dir, holder)) from None
+            try:  # the holder may have released (and deleted) the file between our open and flock: retry
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+            return cls(path, fd)
+
+    @classmethod
+    def _acquire_excl(cls, path: Path) -> "RunLock":
+        """The lock without fcntl: create path exclusively, taking over the file of a process that is gone."""
+        for _ in range(2):
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                text = path.read_text(errors="replace") if path.is_file() else ""
+                parts = text.split()
+                stale = (len(parts) >= 2 and parts[0].isdigit() and parts[1] == socket.gethostname()
+                         and not _pid_alive(int(parts[0])))
+                if not stale:
+                    raise RunDirBusyError(_busy_message(path.parent, _lock_holder(text))) from None
+                path.unlink(missing_ok=True)
+                continue
+            os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+            return cls(path, fd)
+        raise RunDirBusyError(_busy_message(path.parent, "another process"))
+
+    def release(self) -> None:
+        """Delete the lock file and drop the lock (again: nothing)."""
+        if self._fd is None:
+            return
+        fd, self._fd = self._fd, None
+        try:
+            try:
+                if os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    self.path.unlink()
+            except FileNotFoundError:
+                pass
+        finally:
+            os.close(fd)  # drops the flock
+
+    @staticmethod
+    def check(run_dir: str | os.PathLike) -> None:
+        """RunDirBusyError if a live trainer holds run_dir's lock now (reads only; a stale file passes)."""
+        path = Path(run_dir) / LOCK_NAME
+        if not path.is_file():
+            return
+        if fcntl is None:
+            text = path.read_text(errors="replace")
+            parts = text.split()
+            if not (len(parts) >= 2 and parts[0].isdigit() and parts[1] == socket.gethostname()
+                    and not _pid_alive(int(parts[0]))):
+                raise RunDirBusyError(_busy_message(run_dir, _lock_holder(text)))
+            return
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except FileNotFoundError:
+            return
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError:
+                raise RunDirBusyError(_busy_message(run_dir, _lock_holder(os.read(fd, 256).decode(
+                    errors="replace")))) from None
+        finally:
+            os.close(fd)
+
+
+def _busy_message(run_dir: str | os.PathLike, holder: str) -> str:
+    """One line: the run dir is in use by holder."""
+    return (f"--run-dir {run_dir} is in use by another trainer ({holder}, lock file {Path(run_dir) / LOCK_NAME}): "
+            "wait for it to end or stop it, or give another --run-dir")
+
+
 def _write_text_atomic(path: Path, text: str) -> None:
     """Write text to path through a temp file in the same folder and os.replace."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
@@ -211,5 +331,6 @@ def write_run_config(run_dir: str | os.PathLike, payload: dict[str, Any], resume
     return path
 
 
-__all__ = ["INVOCATION_FIELDS", "inherit_settings", "checkpoint_run_dir", "clean_stale_tmp", "truncate_metrics",
-           "resume_record", "write_run_config"]
+__all__ = ["INVOCATION_FIELDS", "LOCK_NAME", "RUN_ENTRIES", "RunDirError", "RunDirBusyError", "RunLock",
+           "check_new_run_dir", "clear_run", "inherit_settings", "checkpoint_run_dir", "clean_stale_tmp",
+           "truncate_metrics", "resume_record", "write_run_config"]

@@ -163,8 +163,10 @@ class Runner:
             f"{cfg.robot}_{cfg.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
         if self._resume_ck is not None and not cfg.run_dir:  # a resume continues in the checkpoint's run dir
             self.run_dir = resume_io.checkpoint_run_dir(cfg.resume, self._resume_ck) or self.run_dir
-        if self.rank == 0 and self._resume_ck is None:  # a new run: never into an earlier run's files (fail fast)
-            resume_io.check_new_run_dir(self.run_dir, overwrite=cfg.overwrite)
+        if self.rank == 0:  # fail fast, before the env: another live trainer's run dir, an earlier run's files
+            resume_io.RunLock.check(self.run_dir)
+            if self._resume_ck is None:  # a new run: never into an earlier run's files
+                resume_io.check_new_run_dir(self.run_dir, overwrite=cfg.overwrite)
         random.seed(seed)
         np.random.seed(seed)
         torch.manual_seed(seed)
@@ -204,6 +206,8 @@ class Runner:
         self._interrupted = False
         self._final_save = False
         self._overwrite_pending = bool(cfg.overwrite) and self._resumed is None
+        self._lock: resume_io.RunLock | None = None
+        """The run dir's lock while learn() runs (rank 0)."""
         """--overwrite: learn() deletes the earlier run's files of the run dir before it writes its own."""
 
     # ------------------------------------------------------------------ buffers
@@ -507,11 +511,16 @@ class Runner:
         cfg = self.cfg
         if self.rank == 0:
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            self._prepare_run_dir()
-            self.logger = TrainLogger(self.run_dir, total_iterations=cfg.total_iterations,
-                                      log_interval=cfg.log_interval, quiet=self.quiet)
-            if cfg.tensorboard:
-                self.logger.open_tensorboard(self.iteration)
+            self._lock = resume_io.RunLock.acquire(self.run_dir)  # one trainer per run dir (RunDirBusyError)
+            try:
+                self._prepare_run_dir()
+                self.logger = TrainLogger(self.run_dir, total_iterations=cfg.total_iterations,
+                                          log_interval=cfg.log_interval, quiet=self.quiet)
+                if cfg.tensorboard:
+                    self.logger.open_tensorboard(self.iteration)
+            except BaseException:
+                self._release_lock()
+                raise
         old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         self._interrupted = False
         for s in old:
@@ -556,7 +565,14 @@ class Runner:
             self._final_save = False
             if self.logger is not None:
                 self.logger.flush()
+            self._release_lock()
         return last
+
+    def _release_lock(self) -> None:
+        """Release the run dir's lock taken by learn() (if held)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def _on_stop_signal(self, signum: int, frame: Any) -> None:
         """SIGINT / SIGTERM during learn(): the first asks to stop at the next iteration boundary (then an exact

@@ -209,3 +209,68 @@ def test_a_real_divergence_exits_non_zero_without_a_checkpoint(tmp_path: Path, c
     assert rc == 1, err[-2000:]
     assert len(lines) == 1 and "diverged at iteration 1" in lines[0] and "loco learner" in lines[0], lines
     assert not (run / "checkpoints").exists()
+
+
+# ------------------------------------------------------------------------------------------ 3. one trainer per run dir
+_HOLD_LOCK = r"""
+import sys, time
+from duetwarp.resume import RunLock
+lock = RunLock.acquire(sys.argv[1])
+print("locked", flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_second_trainer_on_a_run_dir_is_refused_and_a_killed_ones_lock_does_not_block(tmp_path: Path,
+                                                                                        monkeypatch, capsys) -> None:
+    """While another process holds the run dir's lock, a resume and a new run into it are one error line naming
+    that process's pid, before any env is built; after that process is killed with SIGKILL (its run.lock file
+    left behind) a resume runs, and the lock file is gone when it ends. In process: the lock of a running learn()
+    refuses a second runner of the same folder."""
+    run = tmp_path / "run"
+    args = TINY + ["--stage1-iterations", "1", "--stage2-iterations", "1", "--save-interval", "1"]
+    assert run_main(TRAIN.main, args + ["--run-dir", str(run), "--max-iterations", "1"], capsys)[0] == 0
+    assert not (run / "run.lock").exists(), "the lock was not released at the end"
+    latest = str(run / "checkpoints" / "latest.pt")
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(run)], stdout=subprocess.PIPE, text=True,
+                              cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)))
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with monkeypatch.context() as m:
+            m.setattr(R, "DuetEnv", NoEnv)
+            for argv in (["--resume", latest, "--max-iterations", "2", "--no-tensorboard"],
+                         args + ["--run-dir", str(run), "--overwrite"]):
+                rc, lines, err = run_main(TRAIN.main, argv, capsys)
+                assert rc == 2, err[-2000:]
+                assert len(lines) == 1 and f"pid {holder.pid}" in lines[0] and str(run) in lines[0], lines
+        holder.send_signal(9)  # kill -9: no clean-up, the lock file stays
+        holder.wait(timeout=60)
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+            holder.wait()
+    assert (run / "run.lock").read_text().split()[0] == str(holder.pid)
+    rc, _, err = run_main(TRAIN.main, ["--resume", latest, "--max-iterations", "2", "--no-tensorboard"], capsys)
+    assert rc == 0, err[-2000:]
+    assert load_checkpoint(latest)["iteration"] == 2 and not (run / "run.lock").exists()
+    # in process: a runner's learn() holds the lock; another runner of the folder is refused meanwhile
+    from duetwarp.config import TrainConfig
+    from duetwarp.resume import RunDirBusyError
+
+    cfg = dict(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
+               run_dir=str(tmp_path / "b"), stage1_iterations=2, stage2_iterations=0)
+    a = R.Runner(TrainConfig(**cfg), quiet=True)
+    seen = []
+    orig = a.iterate
+
+    def iterate() -> dict:
+        """Runner.iterate that first tries to start a second runner of the same run dir."""
+        if not seen:
+            with pytest.raises(RunDirBusyError, match=f"pid {os.getpid()}"):
+                R.Runner(TrainConfig(**cfg, overwrite=True), quiet=True)
+            seen.append(1)
+        return orig()
+
+    a.iterate = iterate
+    a.learn()
+    assert seen and not (tmp_path / "b" / "run.lock").exists()
