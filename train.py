@@ -13,13 +13,18 @@ def main(argv: list[str] | None = None) -> int:
 
     With --resume (or --init-from), every training setting not given on the command line (robot, variant, env count,
     schedule, PPO settings, seed, ...) is taken from the checkpoint, which is checked before the env is built.
+    Exit codes: 0 done (or stopped by --max-iterations / --max-minutes), 2 bad input (one ``error:`` line before the
+    env is built; also another trainer in the run dir), 1 a diverged run (non-finite losses or parameters) or a CUDA
+    graph capture failure, 130 Ctrl-C / SIGTERM.
     """
     from duetwarp.cli import configure_output, parse_dataclass
     from duetwarp.config import TrainConfig
 
     cfg, given, ns = parse_dataclass(TrainConfig, argv, prog="train.py", description=__doc__, help_notes={
         "resume": "Every training setting not given here (robot, variant, env count, schedule, PPO, seed) comes from "
-                  "the checkpoint; the run continues in the checkpoint's run dir unless --run-dir is given.",
+                  "the checkpoint (never --max-iterations, a cap of one invocation); the run continues in the "
+                  "checkpoint's run dir unless --run-dir is given. A larger --stage2-iterations extends the "
+                  "schedule.",
         "run_dir": "With --resume: the checkpoint's own run dir."})
     configure_output(ns.verbose)
     from duetwarp.cli import CliError, check_output_dir, print_error
@@ -41,16 +46,18 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{flag}: from the checkpoint: " + ", ".join(f"{k.replace('_', '-')} {v}"
                                                                   for k, v in taken.items()), file=sys.stderr)
             cfg.validate()
+            _warn_past_schedule(cfg)
             if cfg.resume:
                 check_resumable(ck, cfg, source)
             if ck["iteration"] >= cfg.total_iterations:
-                raise CliError(f"checkpoint {source} is at iteration {ck['iteration']}, the end of its schedule "
-                               f"({cfg.total_iterations} iterations): nothing to train; pass a larger --max-iterations "
-                               f"or --stage2-iterations to go on")
+                raise CliError(_nothing_to_train(source, int(ck["iteration"]), cfg))
             if cfg.resume:
                 run_dir = run_dir or checkpoint_run_dir(source, ck)
             del ck  # the Runner loads it again; do not hold a second copy of the env state while training
         check_output_dir(run_dir or "runs", "--run-dir")
+        if not source:
+            cfg.validate()
+            _warn_past_schedule(cfg)
         runner = Runner(cfg)
     except (UnknownRobotError, UnknownVariantError, CheckpointError, DeviceUnavailableError, ValueError) as exc:
         return print_error(exc)
@@ -69,6 +76,30 @@ def main(argv: list[str] | None = None) -> int:
     if path is not None:
         print(f"final checkpoint: {path}")
     return 0
+
+
+def _warn_past_schedule(cfg) -> None:
+    """Warn (stderr) that a --max-iterations past the schedule's end does not extend the schedule."""
+    end = cfg.switch_iteration + cfg.stage2_iterations
+    if cfg.max_iterations is not None and cfg.max_iterations > end:
+        print(f"warning: --max-iterations {cfg.max_iterations} is past the end of the schedule (iteration {end}): "
+              f"training stops at iteration {end}; --max-iterations only stops a run early, a larger "
+              "--stage2-iterations trains longer", file=sys.stderr)
+
+
+def _nothing_to_train(source: str, iteration: int, cfg) -> str:
+    """The error of a continuation whose checkpoint is already at the iteration this invocation would stop at,
+    with the advice that lets it go on: a larger --stage2-iterations at the schedule's end, else --max-iterations."""
+    switch, end = cfg.switch_iteration, cfg.switch_iteration + cfg.stage2_iterations
+    if iteration < end:  # stopped by this invocation's --max-iterations, not by the schedule
+        return (f"checkpoint {source} is at iteration {iteration} and --max-iterations {cfg.max_iterations} stops "
+                f"this invocation at iteration {cfg.max_iterations}: nothing to train; give a --max-iterations above "
+                f"{iteration} (the schedule ends at iteration {end}) or leave it out")
+    schedule = (f"--stage1-iterations {cfg.stage1_iterations} + --stage2-iterations {cfg.stage2_iterations}"
+                if cfg.two_stage else f"--stage2-iterations {cfg.stage2_iterations}")
+    return (f"checkpoint {source} is at iteration {iteration}, the end of its schedule ({schedule}): nothing to "
+            f"train; to go on, pass a --stage2-iterations above {iteration - switch} (the schedule then ends at "
+            f"iteration {switch} + --stage2-iterations)")
 
 
 if __name__ == "__main__":

@@ -174,7 +174,10 @@ class TrainConfig:
     tf32: bool = False
     """CUDA only: allow TF32 tensor-core matmuls in the policies (faster learner, lower matmul precision)."""
     max_iterations: Optional[int] = None
-    """Stop after this many iterations in total (default: stage1 + stage2)."""
+    """Cap of this invocation: stop (with a checkpoint) once the run has trained this many iterations in all,
+    earlier invocations included; default: the end of the schedule (stage1 + stage2). It belongs to one invocation
+    only (a resume never takes it from the checkpoint) and never extends the schedule: to train longer, resume with
+    a larger --stage2-iterations."""
 
     @property
     def two_stage(self) -> bool:

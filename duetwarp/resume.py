@@ -23,9 +23,10 @@ from typing import Any, Iterable
 
 INVOCATION_FIELDS: frozenset[str] = frozenset({
     "resume", "run_dir", "device", "cuda_graphs", "tf32", "log_interval", "tensorboard", "max_minutes",
-    "init_from", "init_loco_from", "overwrite"})
-"""TrainConfig fields that belong to one invocation (machine, output, console, wall-clock budget) and are never
-taken from the checkpoint; every other setting is, unless given on the command line."""
+    "init_from", "init_loco_from", "overwrite", "max_iterations"})
+"""TrainConfig fields that belong to one invocation (machine, output, console, wall-clock and iteration caps) and
+are never taken from the checkpoint; every other setting is, unless given on the command line (the schedule
+included: a resume with a larger --stage2-iterations extends the run's schedule)."""
 
 TMP_PATTERN = re.compile(r"^\..+\.tmp(\d+)$")
 """Name of a checkpoint temp file of save_checkpoint_atomic: ``.<name>.tmp<pid>``."""

@@ -274,3 +274,57 @@ def test_a_second_trainer_on_a_run_dir_is_refused_and_a_killed_ones_lock_does_no
     a.iterate = iterate
     a.learn()
     assert seen and not (tmp_path / "b" / "run.lock").exists()
+
+
+# ------------------------------------------------------------------------------------------ 4. --max-iterations
+def test_max_iterations_caps_one_invocation_and_every_advice_works(tmp_path: Path, capsys) -> None:
+    """--max-iterations stops one invocation (a plain resume trains on to the schedule's end; it is not the run's
+    schedule); past the schedule's end it warns that it does not extend it; each 'nothing to train' error gives
+    advice that, followed, trains: a --max-iterations above the checkpoint (or none), a larger
+    --stage2-iterations at the schedule's end, which then is the run's schedule."""
+    run = tmp_path / "run"
+    latest = str(run / "checkpoints" / "latest.pt")
+    args = TINY + ["--stage1-iterations", "1", "--stage2-iterations", "2", "--save-interval", "1"]
+    assert run_main(TRAIN.main, args + ["--run-dir", str(run), "--max-iterations", "2"], capsys)[0] == 0
+    assert load_checkpoint(latest)["iteration"] == 2
+    # a cap at or below the checkpoint: the advice names a larger cap or none
+    rc, lines, _ = run_main(TRAIN.main, ["--resume", latest, "--max-iterations", "2"], capsys)
+    assert rc == 2 and len(lines) == 1 and "nothing to train" in lines[0], lines
+    assert "--max-iterations above 2" in lines[0] and "leave it out" in lines[0], lines
+    rc, _, err = run_main(TRAIN.main, ["--resume", latest], capsys)  # left out: on to the schedule's end
+    assert rc == 0, err[-2000:]
+    assert load_checkpoint(latest)["iteration"] == 3 and _metrics_iterations(run) == [1, 2, 3]
+    # at the schedule's end: the advice is a larger --stage2-iterations (a larger --max-iterations only warns)
+    rc, lines, err = run_main(TRAIN.main, ["--resume", latest, "--max-iterations", "9"], capsys)
+    assert rc == 2 and len(lines) == 1 and "nothing to train" in lines[0], lines
+    assert "--stage2-iterations above 2" in lines[0] and "--max-iterations" not in lines[0], lines
+    assert "warning: --max-iterations 9 is past the end of the schedule (iteration 3)" in err
+    rc, _, err = run_main(TRAIN.main, ["--resume", latest, "--stage2-iterations", "3"], capsys)
+    assert rc == 0, err[-2000:]
+    ck = load_checkpoint(latest)
+    assert ck["iteration"] == 4 and ck["config"]["stage2_iterations"] == 3 and ck["config"]["max_iterations"] is None
+    assert _metrics_iterations(run) == [1, 2, 3, 4]
+    rc, lines, _ = run_main(TRAIN.main, ["--resume", latest], capsys)  # the extended schedule is the run's now
+    assert rc == 2 and "at iteration 4, the end of its schedule" in lines[0] and "above 3" in lines[0], lines
+    # a new run: a cap past the schedule's end warns and trains the schedule
+    rc, _, err = run_main(TRAIN.main, args + ["--run-dir", str(tmp_path / "b"), "--max-iterations", "5"], capsys)
+    assert rc == 0 and "warning: --max-iterations 5 is past the end of the schedule (iteration 3)" in err
+    assert load_checkpoint(tmp_path / "b" / "checkpoints" / "latest.pt")["iteration"] == 3
+
+
+# ------------------------------------------------------------------------------------------ 5. --keep-checkpoints
+def test_keep_checkpoints_prunes_old_model_files_and_never_latest_or_lean(tmp_path: Path, capsys) -> None:
+    """--keep-checkpoints 2 leaves the 2 newest model_*.pt (plus latest.pt and lean.pt, of the last iteration);
+    the default keeps 5; 0 keeps every one; a negative count is one error line."""
+    args = TINY + ["--stage1-iterations", "3", "--stage2-iterations", "4", "--save-interval", "1"]
+    for keep, want in (("2", [6, 7]), (None, [3, 4, 5, 6, 7]), ("0", [1, 2, 3, 4, 5, 6, 7])):
+        run = tmp_path / f"keep{keep}"
+        rc, _, err = run_main(TRAIN.main, args + ["--run-dir", str(run)] + (["--keep-checkpoints", keep] if keep
+                                                                              else []), capsys)
+        assert rc == 0, err[-2000:]
+        assert _models(run) == [f"model_{i:06d}.pt" for i in want], keep
+        for name in ("latest.pt", "lean.pt"):
+            assert load_checkpoint(run / "checkpoints" / name)["iteration"] == 7
+    rc, lines, _ = run_main(TRAIN.main, args + ["--run-dir", str(tmp_path / "bad"), "--keep-checkpoints", "-1"],
+                            capsys)
+    assert rc == 2 and len(lines) == 1 and "--keep-checkpoints" in lines[0], lines

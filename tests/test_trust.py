@@ -185,7 +185,8 @@ def test_resume_takes_the_checkpoints_settings_and_checks_before_the_env(tiny_ru
     with monkeypatch.context() as m:
         m.setattr(R, "DuetEnv", NoEnv)
         for args, needle in ((["--num-envs", "8"], "trained with 4 envs"), (["--robot", "a1_arx5"], "robot 'go1_arx5'"),
-                             (["--variant", "unified"], "variant 'roboduet'"), ([], "nothing to train"),
+                             (["--variant", "unified"], "variant 'roboduet'"),
+                             (["--max-iterations", "2"], "nothing to train"),
                              (["--max-iterations", "5", "--stage2-iterations", "1"], "nothing to train")):
             capsys.readouterr()
             assert TRAIN.main(["--resume", latest, *args]) == 2, args
@@ -200,10 +201,11 @@ def test_resume_takes_the_checkpoints_settings_and_checks_before_the_env(tiny_ru
     cfg = TrainConfig(stage2_iterations=7, device="cpu", tensorboard=False)
     taken = inherit_settings(cfg, ck, given={"stage2_iterations", "device", "tensorboard"})
     assert (cfg.num_envs, cfg.stage1_iterations, cfg.stage2_iterations, cfg.max_iterations, cfg.steps_per_env,
-            cfg.ppo.epochs, cfg.ppo.mini_batches) == (4, 1, 7, 2, 4, 1, 2)
+            cfg.ppo.epochs, cfg.ppo.mini_batches) == (4, 1, 7, None, 4, 1, 2)
     assert cfg.device == "cpu" and cfg.run_dir is None and not cfg.tensorboard
-    assert set(taken) == {"num_envs", "stage1_iterations", "max_iterations", "steps_per_env", "epochs",
-                          "mini_batches", "save_interval"}
+    # --max-iterations caps one invocation (issue 49): the checkpoint's --max-iterations 2 is not taken
+    assert set(taken) == {"num_envs", "stage1_iterations", "steps_per_env", "epochs", "mini_batches",
+                          "save_interval"}
 
 
 # ------------------------------------------------------------------------------------------ 4. temp files, metrics, TB
