@@ -153,6 +153,9 @@ class TrainConfig:
     """Actor-critic settings (flags --normalize-obs, --hidden, --loco-init-std, ...)."""
     save_interval: int = 200
     """Write a checkpoint every this many iterations (and at the end and on Ctrl-C)."""
+    keep_checkpoints: int = 5
+    """Keep only the newest this many checkpoints/model_<iteration>.pt of the run dir (a full checkpoint is about
+    7 MB at the default sizes); latest.pt and lean.pt are always kept. 0 keeps every one."""
     log_interval: int = 1
     """Print one console line every this many iterations."""
     tensorboard: bool = True
@@ -231,6 +234,8 @@ class TrainConfig:
                             (self, "save_interval"), (self, "log_interval")):
             if getattr(owner, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+        if self.keep_checkpoints < 0:
+            raise ValueError("--keep-checkpoints must be >= 0 (0 keeps every checkpoint)")
         if self.max_iterations is not None and self.max_iterations < 1:
             raise ValueError("--max-iterations must be >= 1")
         if self.switch_iteration + self.stage2_iterations < 1:

@@ -268,6 +268,26 @@ def _busy_message(run_dir: str | os.PathLike, holder: str) -> str:
             "wait for it to end or stop it, or give another --run-dir")
 
 
+MODEL_PATTERN = re.compile(r"^model_(\d+)\.pt$")
+"""Name of a periodic checkpoint: ``model_<iteration>.pt``."""
+
+
+def prune_checkpoints(folder: str | os.PathLike, keep: int, iteration: int) -> list[Path]:
+    """Delete all but the newest `keep` model_<i>.pt in folder with i <= iteration (0 = keep all); returns them.
+
+    latest.pt, lean.pt and any other file stay; so do model files past `iteration`, left by a run resumed from
+    an earlier checkpoint (overwritten when training reaches them again)."""
+    folder = Path(folder)
+    if keep <= 0 or not folder.is_dir():
+        return []
+    models = sorted((int(m.group(1)), p) for p in folder.iterdir()
+                    if (m := MODEL_PATTERN.match(p.name)) and p.is_file() and int(m.group(1)) <= iteration)
+    removed = [p for _, p in models[:-keep]]
+    for p in removed:
+        p.unlink(missing_ok=True)
+    return removed
+
+
 def _write_text_atomic(path: Path, text: str) -> None:
     """Write text to path through a temp file in the same folder and os.replace."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
@@ -334,4 +354,4 @@ def write_run_config(run_dir: str | os.PathLike, payload: dict[str, Any], resume
 
 __all__ = ["INVOCATION_FIELDS", "LOCK_NAME", "RUN_ENTRIES", "RunDirError", "RunDirBusyError", "RunLock",
            "check_new_run_dir", "clear_run", "inherit_settings", "checkpoint_run_dir", "clean_stale_tmp",
-           "truncate_metrics", "resume_record", "write_run_config"]
+           "prune_checkpoints", "truncate_metrics", "resume_record", "write_run_config"]

@@ -419,6 +419,8 @@ class Runner:
             save_checkpoint_atomic(path.parent / "latest.pt", payload)
         save_checkpoint_atomic(path.parent / "lean.pt", self.lean_payload())
         self._last_saved = (path.parent / "latest.pt", self.iteration)
+        if resume_io.MODEL_PATTERN.match(path.name):  # --keep-checkpoints: the newest model_*.pt only
+            resume_io.prune_checkpoints(path.parent, self.cfg.keep_checkpoints, self.iteration)
         return path
 
     def load(self, path: str | os.PathLike, ck: dict[str, Any] | None = None) -> None:
