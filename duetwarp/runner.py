@@ -206,9 +206,9 @@ class Runner:
         self._interrupted = False
         self._final_save = False
         self._overwrite_pending = bool(cfg.overwrite) and self._resumed is None
+        """--overwrite: learn() deletes the earlier run's files of the run dir before it writes its own."""
         self._lock: resume_io.RunLock | None = None
         """The run dir's lock while learn() runs (rank 0)."""
-        """--overwrite: learn() deletes the earlier run's files of the run dir before it writes its own."""
 
     # ------------------------------------------------------------------ buffers
     def _alloc_buffers(self) -> None:
