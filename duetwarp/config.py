@@ -133,6 +133,9 @@ class TrainConfig:
     """Output folder (config, checkpoints, TensorBoard); default runs/<robot>_<variant>_<time>."""
     resume: Optional[str] = None
     """Checkpoint to continue from exactly (model, optimizers, normalizers, env state, RNG states)."""
+    overwrite: bool = False
+    """Start a new run in a --run-dir that holds an earlier run: its config.json, metrics.jsonl, checkpoints/ and tb/
+    are deleted first (other files stay). Without it a new run refuses a non-empty run dir. Excludes --resume."""
     init_from: Optional[str] = None
     """Checkpoint (lean.pt or a full one) to continue training from on another machine or env count: policies,
     optimizers, normalizers, schedule position and RNG states are restored, the env restarts from fresh resets
@@ -161,6 +164,9 @@ class TrainConfig:
     """Actor-critic settings (flags --normalize-obs, --hidden, --loco-init-std, ...)."""
     save_interval: int = 200
     """Write a checkpoint every this many iterations (and at the end and on Ctrl-C)."""
+    keep_checkpoints: int = 5
+    """Keep only the newest this many checkpoints/model_<iteration>.pt of the run dir (a full checkpoint is about
+    7 MB at the default sizes); latest.pt and lean.pt are always kept. 0 keeps every one."""
     log_interval: int = 1
     """Print one console line every this many iterations."""
     tensorboard: bool = True
@@ -190,7 +196,10 @@ class TrainConfig:
     tf32: bool = False
     """CUDA only: allow TF32 tensor-core matmuls in the policies (faster learner, lower matmul precision)."""
     max_iterations: Optional[int] = None
-    """Stop after this many iterations in total (default: stage1 + stage2)."""
+    """Cap of this invocation: stop (with a checkpoint) once the run has trained this many iterations in all,
+    earlier invocations included; default: the end of the schedule (stage1 + stage2). It belongs to one invocation
+    only (a resume never takes it from the checkpoint) and never extends the schedule: to train longer, resume with
+    a larger --stage2-iterations."""
 
     @property
     def two_stage(self) -> bool:
@@ -247,6 +256,8 @@ class TrainConfig:
                             (self, "save_interval"), (self, "log_interval")):
             if getattr(owner, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+        if self.keep_checkpoints < 0:
+            raise ValueError("--keep-checkpoints must be >= 0 (0 keeps every checkpoint)")
         if self.max_iterations is not None and self.max_iterations < 1:
             raise ValueError("--max-iterations must be >= 1")
         if self.switch_iteration + self.stage2_iterations < 1:
@@ -255,10 +266,26 @@ class TrainConfig:
             raise ValueError("--num-envs must be >= 1")
         if self.num_envs is not None and self.ppo.mini_batches > self.num_envs * self.steps_per_env:
             raise ValueError("--mini-batches exceeds the number of samples per iteration")
-        if not self.ppo.lr > 0:
-            raise ValueError("--lr must be > 0")
+        ppo = self.ppo
+        for name, ok, rule in (("lr", 0 < ppo.lr < math.inf, "> 0 and finite"),
+                               ("gamma", 0 < ppo.gamma <= 1, "in (0, 1]"), ("lam", 0 <= ppo.lam <= 1, "in [0, 1]"),
+                               ("clip", 0 < ppo.clip < math.inf, "> 0 and finite"),
+                               ("desired_kl", 0 < ppo.desired_kl < math.inf, "> 0 and finite"),
+                               ("max_grad_norm", 0 < ppo.max_grad_norm < math.inf, "> 0 and finite"),
+                               ("entropy_coef", 0 <= ppo.entropy_coef < math.inf, ">= 0 and finite"),
+                               ("arm_entropy_coef", ppo.arm_entropy_coef is None
+                                or 0 <= ppo.arm_entropy_coef < math.inf, ">= 0 and finite")):
+            if not ok:  # NaN fails every comparison
+                raise ValueError(f"--{name.replace('_', '-')} must be {rule} (got {getattr(ppo, name)})")
+        for name in ("hidden", "unified_hidden"):
+            sizes = list(getattr(self.model, name))
+            if not sizes or any(int(h) != h or h < 1 for h in sizes):
+                raise ValueError(f"--{name.replace('_', '-')} must be one or more layer sizes >= 1 (got "
+                                 f"{' '.join(map(str, sizes)) or 'none'})")
         if self.resume and self.init_from:
             raise ValueError("--resume and --init-from exclude each other (exact resume vs continuation)")
+        if self.resume and self.overwrite:
+            raise ValueError("--overwrite starts a new run and --resume continues one: they exclude each other")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError("--max-minutes must be > 0")
         if self.init_loco_from and (self.resume or self.init_from):
@@ -267,10 +294,6 @@ class TrainConfig:
             raise ValueError("--init-loco-from needs the roboduet variant (cooperative and two-stage)")
         if self.model.arm_fk_orientation and not is_cooperative(self.variant):
             raise ValueError("--arm-fk-orientation applies to the cooperative variants (roboduet, cooperated)")
-        if not self.ppo.entropy_coef >= 0:
-            raise ValueError("--entropy-coef must be >= 0")
-        if self.ppo.arm_entropy_coef is not None and not self.ppo.arm_entropy_coef >= 0:
-            raise ValueError("--arm-entropy-coef must be >= 0")
         if self.ppo.arm_entropy_coef is not None and not is_cooperative(self.variant):
             raise ValueError("--arm-entropy-coef applies to the cooperative variants (roboduet, cooperated); the "
                              "unified policy has one learner (--entropy-coef)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import os
 import random
 import signal
@@ -38,6 +39,25 @@ CHECKPOINT_FORMAT = 1
 
 class StopAtBoundary(KeyboardInterrupt):
     """Raised by learn() at an iteration boundary after Ctrl-C / SIGTERM: the checkpoint it writes is exact."""
+
+
+class DivergenceError(RuntimeError):
+    """Training produced non-finite (NaN / inf) losses or parameters; one-line message naming the iteration and the
+    learner (loco, arm or unified). Raised by Runner.iterate after such an update and by Runner.save instead of
+    writing such a checkpoint."""
+
+
+def nonfinite_entry(tree: Any, prefix: str = "") -> str | None:
+    """Key path ("loco.optimizer.state.3.exp_avg") of the first floating tensor with a NaN or inf in a nested
+    dict / list of tensors (a checkpoint's policies), or None if all are finite."""
+    if isinstance(tree, torch.Tensor):
+        return prefix if tree.is_floating_point() and not bool(torch.isfinite(tree).all()) else None
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(tree, (list, tuple)) else ()
+    for key, value in items:
+        found = nonfinite_entry(value, f"{prefix}.{key}" if prefix else str(key))
+        if found is not None:
+            return found
+    return None
 
 
 def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
@@ -102,6 +122,8 @@ class Runner:
                 cfg.num_envs = int(self._resume_ck["num_envs"])
             check_resumable(self._resume_ck, cfg, cfg.resume)
         self._resumed: dict[str, Any] | None = None
+        self._last_saved: tuple[Path, int] | None = None
+        """(latest.pt, its iteration) of this runner's last save, for the divergence message."""
         self.cfg = cfg
         self.quiet = quiet
         if int(os.environ.get("WORLD_SIZE", "1")) > 1:
@@ -139,6 +161,14 @@ class Runner:
             if loco_ck["robot"] != cfg.robot or not is_cooperative(str(loco_ck["variant"])):
                 raise CheckpointError(f"checkpoint {cfg.init_loco_from} is a {loco_ck['variant']} policy for "
                                       f"{loco_ck['robot']}; --init-loco-from needs a cooperative one for {cfg.robot}")
+        self.run_dir = Path(cfg.run_dir) if cfg.run_dir else Path("runs") / (
+            f"{cfg.robot}_{cfg.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
+        if self._resume_ck is not None and not cfg.run_dir:  # a resume continues in the checkpoint's run dir
+            self.run_dir = resume_io.checkpoint_run_dir(cfg.resume, self._resume_ck) or self.run_dir
+        if self.rank == 0:  # fail fast, before the env: another live trainer's run dir, an earlier run's files
+            resume_io.RunLock.check(self.run_dir)
+            if self._resume_ck is None:  # a new run: never into an earlier run's files
+                resume_io.check_new_run_dir(self.run_dir, overwrite=cfg.overwrite)
         random.seed(seed)
         np.random.seed(seed)
         torch.manual_seed(seed)
@@ -166,8 +196,6 @@ class Runner:
         self.alg_init_storage()
         if self.stage == 2:
             self._enter_stage2(blend_done=True)
-        self.run_dir = Path(cfg.run_dir) if cfg.run_dir else Path("runs") / (
-            f"{cfg.robot}_{cfg.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
         self.logger: TrainLogger | None = None
         """Console / metrics.jsonl / TensorBoard output of learn() (rank 0; None before learn())."""
         if cfg.resume:
@@ -180,6 +208,10 @@ class Runner:
         cfg.run_dir = str(self.run_dir)  # checkpoints and config.json name their run dir (resumes continue there)
         self._interrupted = False
         self._final_save = False
+        self._overwrite_pending = bool(cfg.overwrite) and self._resumed is None
+        """--overwrite: learn() deletes the earlier run's files of the run dir before it writes its own."""
+        self._lock: resume_io.RunLock | None = None
+        """The run dir's lock while learn() runs (rank 0)."""
 
     # ------------------------------------------------------------------ buffers
     def _alloc_buffers(self) -> None:
@@ -283,8 +315,10 @@ class Runner:
         sync()
         t1 = time.perf_counter()
         stats = self.alg.update()
+        probes = self._finite_probes()  # on device; read with the reward terms below (no extra host sync)
         sync()
         t2 = time.perf_counter()
+        self._check_losses(stats, self.iteration + 1)
         mean_rew = self._mean_rewards()
         self.iteration += 1
         samples = self.cfg.num_envs * self.cfg.steps_per_env * self.world
@@ -297,10 +331,44 @@ class Runner:
         })
         stats.update(self.env.pop_episode_stats())
         stats.update(self.command_monitor.summary(self.stage))
-        terms = (self.term_acc / self.cfg.steps_per_env).tolist()
+        n_terms = self.term_acc.shape[0]
+        values = torch.cat([self.term_acc / self.cfg.steps_per_env, probes.to(self.term_acc)]).tolist()
+        terms = values[:n_terms]
         self.term_acc.zero_()
+        for (name, _), amax in zip(self._learners(), values[n_terms:]):
+            if not math.isfinite(amax):
+                self._diverged(self.iteration, name, "parameters")
         stats.update({f"term/{n}": v for n, v in zip(TERM_NAMES, terms)})
         return stats
+
+    def _learners(self) -> list[tuple[str, Any]]:
+        """(name, PPO learner) pairs: loco and arm of the cooperative variants, the unified one otherwise."""
+        return [("loco", self.alg.loco), ("arm", self.alg.arm)] if self.cooperative else [("unified", self.alg)]
+
+    def _finite_probes(self) -> torch.Tensor:
+        """Per learner, the largest |value| of its network's floating tensors (weights, std, normalizers): finite
+        exactly when all of them are (NaN propagates through amax). Device tensor [learners], no host sync."""
+        return torch.stack([torch.stack([t.detach().abs().amax() for t in ppo.actor_critic.state_dict().values()
+                                         if t.is_floating_point()]).amax() for _, ppo in self._learners()])
+
+    def _check_losses(self, stats: dict[str, float], iteration: int) -> None:
+        """DivergenceError if an update statistic (losses, kl, lr, std) of a learner is not finite."""
+        for key, value in stats.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                name = key.split("/", 1)[0] if self.cooperative else "unified"
+                self._diverged(iteration, name, f"update statistics ({key} = {value})")
+
+    def _diverged(self, iteration: int, learner: str, what: str) -> None:
+        """Raise the one-line DivergenceError of a non-finite learner state at iteration."""
+        if self._last_saved is not None:
+            kept = f"the last checkpoint is {self._last_saved[0]} (iteration {self._last_saved[1]})"
+        elif self._resumed is not None:
+            kept = f"the last checkpoint is {self._resumed['path']} (iteration {self._resumed['iteration']})"
+        else:
+            kept = "no checkpoint was written"
+        raise DivergenceError(f"training diverged at iteration {iteration}: the {learner} learner's {what} are not "
+                              f"finite (NaN or inf); stopped without saving it, {kept}; a lower --lr or "
+                              "--max-grad-norm may help")
 
     def _mean_rewards(self) -> dict[str, float]:
         """Mean per-step reward of each stream over the last rollout (from the storages)."""
@@ -355,10 +423,18 @@ class Runner:
             return None
         path = Path(path) if path else self.run_dir / "checkpoints" / f"model_{self.iteration:06d}.pt"
         payload = self.checkpoint_payload()
+        bad = nonfinite_entry(payload["policies"])
+        if bad is not None:  # never a NaN checkpoint (periodic, final or Ctrl-C save alike)
+            learner = bad.split(".", 1)[0] if self.cooperative else "unified"
+            raise DivergenceError(f"refusing to write checkpoint {path} of iteration {self.iteration}: the {learner} "
+                                  f"learner's state is not finite (NaN or inf in {bad})")
         save_checkpoint_atomic(path, payload)
         if path.name != "latest.pt":
             save_checkpoint_atomic(path.parent / "latest.pt", payload)
         save_checkpoint_atomic(path.parent / "lean.pt", self.lean_payload())
+        self._last_saved = (path.parent / "latest.pt", self.iteration)
+        if resume_io.MODEL_PATTERN.match(path.name):  # --keep-checkpoints: the newest model_*.pt only
+            resume_io.prune_checkpoints(path.parent, self.cfg.keep_checkpoints, self.iteration)
         return path
 
     def load(self, path: str | os.PathLike, ck: dict[str, Any] | None = None) -> None:
@@ -477,11 +553,16 @@ class Runner:
         cfg = self.cfg
         if self.rank == 0:
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            self._prepare_run_dir()
-            self.logger = TrainLogger(self.run_dir, total_iterations=cfg.total_iterations,
-                                      log_interval=cfg.log_interval, quiet=self.quiet)
-            if cfg.tensorboard:
-                self.logger.open_tensorboard(self.iteration)
+            self._lock = resume_io.RunLock.acquire(self.run_dir)  # one trainer per run dir (RunDirBusyError)
+            try:
+                self._prepare_run_dir()
+                self.logger = TrainLogger(self.run_dir, total_iterations=cfg.total_iterations,
+                                          log_interval=cfg.log_interval, quiet=self.quiet)
+                if cfg.tensorboard:
+                    self.logger.open_tensorboard(self.iteration)
+            except BaseException:
+                self._release_lock()
+                raise
         old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         self._interrupted = False
         for s in old:
@@ -526,7 +607,14 @@ class Runner:
             self._final_save = False
             if self.logger is not None:
                 self.logger.flush()
+            self._release_lock()
         return last
+
+    def _release_lock(self) -> None:
+        """Release the run dir's lock taken by learn() (if held)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def _on_stop_signal(self, signum: int, frame: Any) -> None:
         """SIGINT / SIGTERM during learn(): the first asks to stop at the next iteration boundary (then an exact
@@ -551,8 +639,11 @@ class Runner:
 
     def _prepare_run_dir(self) -> None:
         """Rank 0 at the start of learn(): name the run dir, write config.json (a resume keeps the run's and adds
-        a record), delete stale checkpoint temp files, cut metrics.jsonl to the starting iteration."""
+        a record), delete stale checkpoint temp files, cut metrics.jsonl to the starting iteration; --overwrite
+        deletes the earlier run's files first."""
         cfg = self.cfg
+        cleared = resume_io.clear_run(self.run_dir) if self._overwrite_pending else []
+        self._overwrite_pending = False  # once: a second learn() of this runner continues its own run
         train = dataclasses.asdict(cfg)
         payload = {"train": train, "env": _jsonable(dataclasses.asdict(self.env_cfg)),
                    "meta": policy_meta(cfg.robot, cfg.variant), "device": self.device, "world_size": self.world}
@@ -565,6 +656,8 @@ class Runner:
             start = (f"resuming {self._resumed['path']} at iteration {self.iteration}" if self._resumed
                      else "new run")
             print(f"run dir: {self.run_dir} ({start}, {cfg.total_iterations} iterations in all)", flush=True)
+            if cleared:
+                print(f"--overwrite: deleted the earlier run's {', '.join(p.name for p in cleared)}", file=sys.stderr)
             if stale:
                 print(f"removed {len(stale)} stale checkpoint temp file(s) of a killed run", file=sys.stderr)
             if cut:
