@@ -136,8 +136,8 @@ def _step_commands(env: DuetEnv, steps: int) -> tuple[np.ndarray, np.ndarray]:
     for _ in range(steps):
         wp.launch(K.command_kernel, dim=env.num_envs,
                   inputs=[env.command_params, env.stage_arr, env.reset_env, env.freeze_commands],
-                  outputs=[env.vel_timer, env.ee_timer, env.rng, env.commands, env.ee_target, env.ee_target_6d,
-                           env.ee_target_rpy])
+                  outputs=[env.vel_timer, env.ee_timer, env.ee_hold, env.rng, env.commands, env.ee_target,
+                           env.ee_target_6d, env.ee_target_rpy])
         tg.append(env.ee_target.numpy().copy())
         vc.append(env.commands.numpy()[:, :3].copy())
     return np.stack(tg), np.stack(vc)
@@ -169,6 +169,8 @@ def test_redraw_schedule_over_one_episode(env: DuetEnv) -> None:
     after = tg[t_idx, e_idx]
     assert_independent({"l_before": before[:, 0], "l_after": after[:, 0], "p_after": after[:, 1]})
     assert_uniform(after[:, 0], *env.cfg.ranges.l, "re-drawn l")
+    hold = env.ee_hold.numpy()  # the current target's hold time, as drawn [policy steps]
+    assert hold.min() >= int(lo) and hold.max() < hi and (env.ee_timer.numpy() <= hold).all()
     # velocity: re-drawn every vel_period steps after the reset (step 0), at the same steps in every env
     vchg = np.any(np.diff(np.concatenate([first_v[None], vc]), axis=0) != 0.0, axis=2)  # (steps, N)
     period = env.command_params.vel_period
