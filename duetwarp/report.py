@@ -26,6 +26,8 @@ __all__ = [
     "ablation_table_markdown",
     "transfer_table_markdown",
     "write_json",
+    "write_text_atomic",
+    "workspace_note",
     "baseline_table_markdown",
     "extreme_pose_table_markdown",
     "height_transfer_table_markdown",
@@ -90,6 +92,25 @@ def _ours_cell(metrics: Mapping[str, Any], key: str, scale: float, decimals: int
     return text
 
 
+PAPER_SAMPLES = 200_000
+"""Target samples per mode of the paper's evaluation: a workspace (the convex hull volume of the successful
+targets) grows with the sample count, so ours compares with the paper's only at this count."""
+
+
+def workspace_note(samples: int | None, reference: float | None = None, current: float | None = None) -> str:
+    """Remark beside a workspace figure of `samples` samples per mode ("" at the paper's 200,000 or more, or when
+    unknown): the hull grows with the sample count; with `reference` (our own 200,000-sample workspace of the same
+    checkpoint, m^3) and `current` (this run's, m^3) also the ratio of the two."""
+    if samples is None or samples >= PAPER_SAMPLES:
+        return ""
+    text = f"{samples:,} samples; the hull grows with N: compare at {PAPER_SAMPLES:,}"
+    if reference is not None and math.isfinite(reference) and reference > 0:
+        text += f"; this checkpoint at {PAPER_SAMPLES:,}: {reference / 1e-2:.2f}"
+        if current is not None and math.isfinite(current):
+            text += f", ratio {current / reference:.2f}"
+    return text
+
+
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """Render a GitHub-flavoured markdown table."""
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
@@ -103,6 +124,8 @@ def ablation_table_markdown(
     mode: str | Sequence[str] = MODES,
     paper_variants: Sequence[str] = VARIANTS,
     decimals: int = 2,
+    samples: int | None = None,
+    reference_workspace: Mapping[str, float] | None = None,
 ) -> str:
     """Markdown version of the paper's ablation table with our `variant` column beside the paper's.
 
@@ -110,7 +133,11 @@ def ablation_table_markdown(
     {mode: metrics dict}).  Every row uses the paper's scaling (errors and workspace x10^2 of SI,
     survival in %), so our numbers read like the paper's.  `paper_variants` picks the paper columns
     (all four by default; the paper's column for `variant`, if any, is always included).
+    samples: our samples per mode and seed; below the paper's 200,000 our workspace cells say so (the hull grows
+    with the sample count), and with reference_workspace ({mode: our 200,000-sample workspace of the same
+    checkpoint, m^3}) also give the ratio to it.
     """
+    reference_workspace = reference_workspace or {}
     modes = [mode] if isinstance(mode, str) else list(mode)
     for m in modes:
         if m not in MODES:
@@ -128,7 +155,12 @@ def ablation_table_markdown(
         for m in modes:
             for v in cols:
                 cells.append(format_mean_std(*ABLATION[m][row.key][v], decimals=decimals))
-            cells.append(_ours_cell(ours_by_mode.get(m) or {}, row.key, row.scale, decimals))
+            cell = _ours_cell(ours_by_mode.get(m) or {}, row.key, row.scale, decimals)
+            if row.key == "workspace":
+                note = workspace_note(samples, reference_workspace.get(m),
+                                      as_mean_std((ours_by_mode.get(m) or {}).get("workspace"))[0])
+                cell += f" ({note})" if note else ""
+            cells.append(cell)
         rows.append(cells)
     caption = (
         "Ablation results (scaled by 10⁻²: printed = SI value × 100; survival rate in %, unscaled). "
@@ -140,11 +172,13 @@ def ablation_table_markdown(
 def transfer_table_markdown(
     ours: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
     robots: Sequence[str] = ROBOTS,
+    samples: int | None = None,
 ) -> str:
     """Markdown version of the paper's transfer table (workspace m^3, survival %) with ours beside it.
 
     ours[robot][mode] is a metrics dict with "workspace" (m^3) and "survival" (%), mode in still/move;
-    missing entries print as "–".  Robots not in the paper get "–" in the paper columns.
+    missing entries print as "–".  Robots not in the paper get "–" in the paper columns.  samples (ours per mode
+    and seed) below the paper's 200,000 adds a caption line: our workspaces grow with the sample count.
     """
     ours = ours or {}
     header = ["X+ARX"]
@@ -161,6 +195,9 @@ def transfer_table_markdown(
                 cells.append(_ours_cell(ours.get(robot, {}).get(m) or {}, key, TRANSFER_SCALE[key], decimals))
         rows.append(cells)
     caption = "Workspaces and survival rates of zero-shot policy transfer (policy trained on Go1+ARX5)."
+    note = workspace_note(samples)
+    if note:
+        caption += f" Our workspaces: {note}."
     return caption + "\n\n" + _table(header, rows) + "\n"
 
 
@@ -190,14 +227,20 @@ def write_json(path: str | os.PathLike[str], payload: Any) -> Path:
     numpy scalars/arrays and tuples become plain JSON; NaN/inf become null.  Parent folders are
     created.  Returns the final path.
     """
+    text = json.dumps(_jsonable(payload), indent=2, sort_keys=False, allow_nan=False)
+    return write_text_atomic(path, text + "\n")
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
+    """Atomically write text (UTF-8) at path: temp file in the same folder + fsync + os.replace, so a reader or a
+    run cut short never sees half a file.  Parent folders are created.  Returns the final path."""
     dest = Path(path)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_jsonable(payload), indent=2, sort_keys=False, allow_nan=False)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
     try:
         os.chmod(tmp, 0o644)  # mkstemp creates 0600; give the result ordinary file permissions
         with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, dest)
@@ -258,14 +301,18 @@ def baseline_table_markdown(rows: Mapping[str, Mapping[str, Any]], modes: Sequen
 
 def extreme_pose_table_markdown(results: Mapping[str, Mapping[str, Any]]) -> str:
     """Extreme-pose table: per method (results[method] = run_extreme_poses output) self-collision and IK failure
-    rates (%) beside the paper's, then the per-pose breakdown."""
+    rates (%) beside the paper's, then the per-pose breakdown; the caption names the repetitions run (its "reps")."""
     rows = []
     for method, r in results.items():
         p = PAPER_EXTREME.get(method, {})
         rows.append([method, format_mean_std(p.get("self_collision"), None), format_mean_std(r["self_collision"], None),
                      format_mean_std(p.get("ik_failure"), None), format_mean_std(r.get("ik_failure"), None),
                      format_mean_std(r["success"], None)])
-    md = ["Self-collision and IK failure rate on the five extreme 6D poses (%, 8 repetitions each).", "",
+    reps = sorted({int(r["reps"]) for r in results.values() if "reps" in r})
+    each = (f"{reps[0]} repetitions each" if len(reps) == 1 else
+            "repetitions each: " + ", ".join(f"{m} {r['reps']}" for m, r in results.items() if "reps" in r)
+            if reps else "repetitions each as run")
+    md = [f"Self-collision and IK failure rate on the five extreme 6D poses (%, {each}).", "",
           _table(["Method", "Self-collision (paper)", "Self-collision (ours)", "IK failure (paper)",
                   "IK failure (ours)", "Reached (ours)"], rows), ""]
     per = []

@@ -20,7 +20,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from duetwarp.report import write_json
 from duetwarp.runner import CheckpointError, file_sha256, load_checkpoint, save_checkpoint_atomic
@@ -166,6 +166,30 @@ def read_metadata(policy_path: str | os.PathLike) -> dict[str, Any] | None:
         raise ShipError(f"{mp} describes another file than {policy_path} (SHA-256 differs): re-run "
                         "python -m duetwarp.ship")
     return meta
+
+
+def reference_evaluation(checkpoint_sha256: str | None, metadata_files: Sequence[str | os.PathLike] = (),
+                         samples: int = 200_000) -> dict[str, Any] | None:
+    """The `samples`-sample evaluation a shipped policy's metadata JSON quotes for the checkpoint with this SHA-256
+    (the shipped file's own hash, the hash its evaluation names, or that of the training checkpoint it was cut
+    from: the same weights), taken from the first of metadata_files that has one; None if none does. The result is
+    the metadata's "evaluation" dict (robot, samples, modes {mode: {"workspace": m^3, ...}}) plus "source": the
+    metadata file. Unreadable or foreign files are skipped (this only adds a remark to a table)."""
+    if not checkpoint_sha256:
+        return None
+    for mp in metadata_files:
+        mp = Path(mp)
+        try:
+            meta = json.loads(mp.read_text()) if mp.is_file() else None
+        except (OSError, ValueError):
+            continue
+        ev = meta.get("evaluation") if isinstance(meta, dict) else None
+        if not isinstance(ev, dict) or ev.get("samples") != samples or not isinstance(ev.get("modes"), dict):
+            continue
+        hashes = {meta.get("policy_sha256"), meta.get("source_checkpoint_sha256"), ev.get("checkpoint_sha256")}
+        if checkpoint_sha256 in hashes:
+            return {**ev, "source": str(mp)}
+    return None
 
 
 def describe(meta: dict[str, Any]) -> str:
