@@ -11,7 +11,9 @@ argparse through :class:`Parser`:
 * ``--verbose`` shows Warp's start-up banner and its per-module ``load on device`` timing lines, hidden by
   default (:func:`configure_output`);
 * bad input is answered with one ``error: ...`` line on stderr and exit code 2 before any long work, output
-  paths included (:func:`check_output_dir`, :func:`check_output_file`).
+  paths included (:func:`check_output_dir`, :func:`check_output_file`);
+* a command writing into an output folder (evaluate.py in every mode, ``duetwarp.export``; train.py's run dir)
+  refuses a non-empty one unless ``--overwrite`` is given, so no earlier result is replaced silently.
 """
 
 from __future__ import annotations
@@ -86,19 +88,34 @@ def _probe_writable(folder: Path, flag: str, target: Path) -> None:
         raise CliError(f"{flag} {target}: cannot write in {folder} ({exc.strerror or type(exc).__name__})") from None
 
 
-def check_output_dir(path: str | os.PathLike, flag: str) -> Path:
+def check_output_dir(path: str | os.PathLike, flag: str, overwrite: bool | None = None) -> Path:
     """Check that path is (or can become) a writable folder, without creating anything; CliError if not.
 
     An existing file at path, a file among its ancestors, or a folder without write permission is refused.
+    overwrite False (a command with an ``--overwrite`` flag that was not given) also refuses a folder that exists
+    and is not empty, so an earlier run's outputs are never replaced silently; None skips that check.
     """
     target = Path(path)
     if target.exists() and not target.is_dir():
         raise CliError(f"{flag} {target} is an existing file; it must be a folder (give a new or existing folder)")
+    if overwrite is False and target.is_dir() and not folder_is_empty(target):
+        raise CliError(f"{flag} {target} is not empty (an earlier run's output?); give a new or empty folder, or "
+                       "--overwrite to replace its files")
     base = _nearest_existing(target.absolute())
     if not base.is_dir():
         raise CliError(f"{flag} {target}: {base} is a file, so the folder cannot be created")
     _probe_writable(base, flag, target)
     return target
+
+
+def folder_is_empty(folder: str | os.PathLike) -> bool:
+    """Whether an existing folder holds no entry at all (hidden ones included); an unreadable folder counts as not
+    empty."""
+    try:
+        with os.scandir(folder) as it:
+            return next(it, None) is None
+    except OSError:
+        return False
 
 
 def check_output_file(path: str | os.PathLike, flag: str, suffixes: Sequence[str] = ()) -> Path:
@@ -252,5 +269,5 @@ def build_dataclass(cls: type, values: dict[str, Any]) -> Any:
 
 
 __all__ = ["CliError", "Parser", "EXIT_BAD_INPUT", "add_verbose", "configure_output", "print_error",
-           "check_output_dir", "check_output_file", "field_docs", "flag_name", "add_dataclass_args",
+           "check_output_dir", "check_output_file", "folder_is_empty", "field_docs", "flag_name", "add_dataclass_args",
            "build_dataclass", "parse_dataclass"]

@@ -399,13 +399,17 @@ def require_onnx() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point: export CHECKPOINT into --out; one-line error and exit code 2 on bad input (checkpoint,
-    output folder, missing [export] extra), all checked before the export starts."""
+    output folder, a non-empty one without --overwrite, missing [export] extra), all checked before the export
+    starts."""
     from duetwarp.cli import CliError, Parser, add_verbose, check_output_dir, configure_output, print_error
 
     ap = Parser(prog="python -m duetwarp.export", description=__doc__.split("\n")[0])
     ap.add_argument("checkpoint", help="duetwarp checkpoint (.pt)")
     ap.add_argument("--out", default=None, help="output folder (default: <checkpoint>_export next to it)")
     ap.add_argument("--no-verify", action="store_true", help="skip the TorchScript/ONNX output comparison")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="write into a non-empty --out folder, replacing its policy.ts, policy.onnx and policy.json "
+                         "(refused without it, so an earlier export is never replaced silently)")
     add_verbose(ap)
     args = ap.parse_args(argv)
     configure_output(args.verbose)
@@ -413,7 +417,8 @@ def main(argv: list[str] | None = None) -> int:
         ck = Path(args.checkpoint)
         if not ck.is_file():
             raise CheckpointError(f"checkpoint not found: {ck}")
-        check_output_dir(args.out if args.out is not None else ck.with_name(ck.stem + "_export"), "--out")
+        check_output_dir(args.out if args.out is not None else ck.with_name(ck.stem + "_export"), "--out",
+                         overwrite=args.overwrite)
         require_onnx()
         paths = export(args.checkpoint, args.out, verify=not args.no_verify)
     except (CheckpointError, ExportError, CliError, ValueError) as exc:
