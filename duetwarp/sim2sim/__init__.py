@@ -131,10 +131,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     configure_output(args.verbose)
     try:
+        proto = check_timing(args.hold_s, args.measure_s)
+        fixed_targets(args.targets)  # --targets in range, before the checkpoint is read
         if args.out:
             check_output_file(args.out, "--out")
-        res = compare(args.checkpoint, n_targets=args.targets, policy_file=args.policy_file,
-                      proto=Sim2SimProtocol(hold_s=args.hold_s, measure_s=args.measure_s),
+        res = compare(args.checkpoint, n_targets=args.targets, policy_file=args.policy_file, proto=proto,
                       progress=lambda s: print(s, file=sys.stderr))
     except (CheckpointError, CliError, ValueError) as exc:
         return print_error(exc)
@@ -142,14 +143,37 @@ def main(argv: list[str] | None = None) -> int:
         return print_error(f"{exc} (install the [export] extra: pip install -e '.[export]')")
     print(markdown(res))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(res, indent=1))
+        from duetwarp.report import write_text_atomic
+
+        write_text_atomic(args.out, json.dumps(res, indent=1))
     return 0
+
+
+def check_timing(hold_s: float, measure_s: float) -> Sim2SimProtocol:
+    """The protocol of --hold-s / --measure-s, checked before anything is built: CliError (one line naming the
+    flags) for a non-finite value or a window that does not fit (0 < --measure-s <= --hold-s, --hold-s above the
+    settle time)."""
+    import math
+
+    from duetwarp.cli import CliError
+    from duetwarp.export import POLICY_DT
+
+    for flag, value in (("--hold-s", hold_s), ("--measure-s", measure_s)):
+        if not math.isfinite(value):
+            raise CliError(f"{flag} must be a finite number of seconds, got {value}")
+    proto = Sim2SimProtocol(hold_s=hold_s, measure_s=measure_s)
+    try:
+        proto.steps(POLICY_DT)
+    except ValueError:
+        raise CliError(f"need 0 < --measure-s <= --hold-s and --hold-s above the {proto.settle_s:g} s settle time "
+                       f"(policy steps of {POLICY_DT:g} s), got --hold-s {hold_s:g} --measure-s {measure_s:g}") from None
+    return proto
 
 
 __all__ = ["MujocoReplay", "Sim2SimProtocol", "TARGETS", "fixed_targets", "TARGET_KEYS", "ERROR_KEYS",
            "build_mujoco_model",
            "compare", "run_mujoco", "run_newton", "make_newton_env", "reset_newton", "sim2sim_env_config",
            "copy_newton_state", "newton_qpos", "initial_obs_difference", "policy_from_file", "check_policy_file", "markdown", "main",
+           "check_timing",
            "gait_clock", "quat_wxyz_to_rpy", "euler_zyx_to_mat", "rot_6d", "rot6d_to_mat", "lpy_of_point",
            "included_angles_of", "aggregate", "rot_z", "GAIT_FREQUENCY", "MjIndex", "PolicyFn"]
