@@ -350,7 +350,9 @@ def export(checkpoint: str | Path, out_dir: str | Path | None = None, *, verify:
     meta["files"] = {k: {"name": p.name, "sha256": file_sha256(p)} for k, p in paths.items() if k != "sidecar"}
     if verify:
         meta["verification"] = verify_export(policy, paths["torchscript"], paths["onnx"])
-    paths["sidecar"].write_text(json.dumps(meta, indent=1))
+    from duetwarp.report import write_text_atomic
+
+    write_text_atomic(paths["sidecar"], json.dumps(meta, indent=1))  # a reader never sees half a sidecar
     return paths
 
 
