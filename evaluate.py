@@ -72,6 +72,14 @@ class EvalArgs:
     """extreme_poses: repetitions per pose."""
     trials: int = 15
     """height_transfer: trials per transition."""
+    overwrite: bool = False
+    """Write into a non-empty --out folder: its earlier eval.json, table.md, eval.partial.json and samples_*.npz are
+    deleted when the work starts (other files stay). Without it a non-empty --out is refused, so no earlier
+    evaluation or scenario is replaced silently."""
+
+
+OUTPUT_GLOBS = ("eval.json", "table.md", PARTIAL_NAME, "samples_*.npz")
+"""The files evaluate.py writes in --out (every mode); --overwrite deletes these of an earlier run."""
 
 
 def _progress_printer():
@@ -105,21 +113,113 @@ def parse_args(argv: list[str] | None = None):
     return args, ns
 
 
+def check_values(args: EvalArgs) -> None:
+    """CliError (one line naming the flag) for values no evaluation can run with, before anything is loaded."""
+    from duetwarp.cli import CliError
+
+    if args.samples < 1:
+        raise CliError(f"--samples must be >= 1, got {args.samples}")
+    if args.num_envs is not None and args.num_envs < 1:
+        raise CliError(f"--num-envs must be >= 1, got {args.num_envs}")
+    repeated = sorted({s for s in args.seed if args.seed.count(s) > 1})
+    if repeated:
+        raise CliError(f"--seed {' '.join(map(str, args.seed))} repeats seed {repeated[0]}: give distinct seeds (a mean "
+                       "+- std over a repeated seed is no spread)")
+    if args.scenario != "protocol" and len(args.seed) > 1:
+        raise CliError(f"--seed: --scenario {args.scenario} runs one seed, got {len(args.seed)}")
+
+
+def read_ranges(value: str) -> dict:
+    """--ranges (a JSON object inline or in a file) -> validated evaluation ranges; ValueError naming the file or
+    saying why the text is not one."""
+    import json as _json
+
+    from duetwarp.metrics import EVAL_RANGES, validate_ranges
+
+    path = Path(value)
+    if path.is_file():
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ValueError(f"cannot read {path} ({exc.strerror or type(exc).__name__})") from None
+        where = f"file {path}"
+    elif path.is_dir():
+        raise ValueError(f"{path} is a folder; give a JSON file or an inline JSON object")
+    elif value.lstrip().startswith("{"):
+        text, where = value, "inline JSON"
+    else:
+        raise ValueError(f"no such file {value} (and it is not an inline JSON object such as "
+                         "'{\"l\": [0.3, 0.7]}')")
+    try:
+        override = _json.loads(text)
+    except ValueError as exc:
+        raise ValueError(f"{where} is not valid JSON ({exc})") from None
+    if not isinstance(override, dict):
+        raise ValueError(f"{where} must hold a JSON object")
+    unknown = sorted(set(override) - set(EVAL_RANGES))
+    if unknown:
+        raise ValueError(f"unknown key {unknown[0]!r}; keys: {', '.join(EVAL_RANGES)}")
+    return validate_ranges({**EVAL_RANGES, **override})
+
+
+def clear_outputs(out: Path) -> list[Path]:
+    """--overwrite: delete the files an earlier evaluate.py run left in out (OUTPUT_GLOBS); returns them."""
+    gone = sorted({p for pattern in OUTPUT_GLOBS for p in out.glob(pattern) if p.is_file()})
+    for p in gone:
+        p.unlink()
+    return gone
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Parse arguments, run the protocol and write the report; bad input exits with one line and code 2."""
-    from duetwarp.cli import CliError, check_output_dir, configure_output, print_error
+    """Parse arguments, run the protocol (or a scenario) and write the report; bad input exits with one line and
+    code 2 before the work; Ctrl-C stops with one line and code 130, keeping the finished modes in
+    eval.partial.json."""
+    import time
 
     args, ns = parse_args(argv)
+    started = time.time()
+    try:
+        return _main(args, ns)
+    except KeyboardInterrupt:
+        partial = Path(args.out) / PARTIAL_NAME
+        try:
+            mine = partial.is_file() and partial.stat().st_mtime >= started
+        except OSError:
+            mine = False
+        if mine:
+            import json as _json
+
+            try:
+                done = [f"{r} {m}" if r != "default" else m for r, res in
+                        _json.loads(partial.read_text())["results"].items() for m in res["modes"]]
+            except (OSError, ValueError, KeyError, AttributeError):
+                done = ["?"]
+            print(f"interrupted: the finished modes ({', '.join(done)}) are kept in {partial}", file=sys.stderr)
+        else:
+            print(f"interrupted before a mode finished: nothing written to {args.out}", file=sys.stderr)
+        return 130
+
+
+def _main(args: EvalArgs, ns) -> int:
+    """main() after parsing (Ctrl-C is main's)."""
+    from duetwarp.cli import CliError, check_output_dir, configure_output, print_error
+
     configure_output(ns.verbose)
     from duetwarp.config import VARIANT_LABELS
-    from duetwarp.evaluation import evaluate
+    from duetwarp.evaluation import (CPU_SECONDS_PER_SAMPLE, check_memory, default_num_envs, evaluate,
+                                     format_duration)
     from duetwarp.paper_results import ROBOTS
-    from duetwarp.report import ablation_table_markdown, table_values, transfer_table_markdown, write_json
+    from duetwarp.report import (ablation_table_markdown, table_values, transfer_table_markdown, write_json,
+                                 write_text_atomic)
     from duetwarp.robot_spec import ROBOT_NAMES, UnknownRobotError, get_robot
     from duetwarp.runner import CheckpointError, file_sha256
-    from duetwarp.sim import DeviceUnavailableError
+    from duetwarp.sim import DeviceUnavailableError, resolve_device
 
     ck = None if args.checkpoint is None else Path(args.checkpoint)
+    try:
+        check_values(args)
+    except CliError as exc:
+        return print_error(exc)
     baseline = None
     if args.baseline != "none" or args.scenario != "protocol" or args.loco != "checkpoint":
         from duetwarp.scenarios import baseline_from_args
@@ -131,10 +231,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         if baseline is not None and baseline.loco == "pd_stand" and args.checkpoint in (None, str(DEFAULT_CHECKPOINT)):
             ck = None
-    from duetwarp.ship import ShipError, describe, read_metadata
+    from duetwarp.ship import ShipError, describe, read_metadata, reference_evaluation
 
     try:
-        check_output_dir(args.out, "--out")
+        check_output_dir(args.out, "--out", overwrite=args.overwrite)
         if ck is not None and not ck.is_file():
             raise CheckpointError(f"checkpoint not found: {ck}")
         shipped = None if ck is None else read_metadata(ck)  # a shipped policy's .json must describe this file
@@ -142,37 +242,61 @@ def main(argv: list[str] | None = None) -> int:
         return print_error(exc)
     if shipped is not None:
         print(describe(shipped), file=sys.stderr)
+    out = Path(args.out)
+
+    def start_writing() -> None:
+        """The work starts: with --overwrite, the earlier run's outputs go now (the folder never mixes two runs)."""
+        if args.overwrite and out.is_dir():
+            gone = clear_outputs(out)
+            if gone:
+                print(f"--overwrite: deleted the earlier {', '.join(p.name for p in gone)} in {out}", file=sys.stderr)
+
     if args.scenario != "protocol":
         if args.per_sample:
             print("error: --per-sample applies to the sampled-target protocol, not to --scenario", file=sys.stderr)
             return 2
         from duetwarp.scenarios import scenario_main
 
+        if args.robot is not None:
+            try:
+                get_robot(args.robot)
+            except UnknownRobotError as exc:
+                return print_error(exc)
+        start_writing()
         return scenario_main(args, ck, baseline, _progress_printer())
     modes = ("still", "move") if args.mode == "both" else (args.mode,)
-    import json as _json
-
-    from duetwarp.metrics import EVAL_RANGES, validate_ranges
+    from duetwarp.metrics import EVAL_RANGES
 
     ranges = dict(EVAL_RANGES)
     if args.ranges:
         try:
-            text = Path(args.ranges).read_text() if Path(args.ranges).is_file() else args.ranges
-            override = _json.loads(text)
-            if not isinstance(override, dict):
-                raise ValueError("must be a JSON object")
-            unknown = sorted(set(override) - set(EVAL_RANGES))
-            if unknown:
-                raise ValueError(f"unknown key {unknown[0]!r}; keys: {', '.join(EVAL_RANGES)}")
-            ranges.update(override)
-            ranges = validate_ranges(ranges)
+            ranges = read_ranges(args.ranges)
         except ValueError as exc:
             print(f"error: invalid --ranges: {exc}".replace("\n", " "), file=sys.stderr)
             return 2
     robots = list(ROBOT_NAMES) if args.transfer else [args.robot]
     results = {}
-    out = Path(args.out)
     partial_path = out / PARTIAL_NAME
+    try:
+        for name in robots:
+            if name is not None:
+                get_robot(name)
+        dev = resolve_device(None if args.device == "auto" else args.device)
+        n = args.num_envs or default_num_envs(args.samples, dev)
+        check_memory(args.samples, n, dev, keep_samples=args.per_sample)
+    except (UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
+        return print_error(exc)
+    if dev == "cpu":
+        runs = len(robots) * len(modes) * len(args.seed)
+        batches = runs * -(-args.samples // n)
+        per_batch = n * CPU_SECONDS_PER_SAMPLE
+        parts = ([f"{len(robots)} robots"] if len(robots) > 1 else []) + [
+            f"{len(modes)} mode{'s' if len(modes) > 1 else ''}", f"{len(args.seed)} seed{'s' if len(args.seed) > 1 else ''}",
+            f"{args.samples} samples"]
+        print(f"warning: evaluating on the CPU: {batches} batches of {n} envs ({' x '.join(parts)}), about "
+              f"{format_duration(batches * per_batch)} at ~{per_batch:.1f} s per batch on a typical CPU (the progress "
+              "lines show this machine's pace and ETA); a CUDA device takes minutes, --samples 2000 gives a quick look",
+              file=sys.stderr)
     sha = None if ck is None else file_sha256(ck)
 
     def keep_partial(name: str | None):
@@ -183,14 +307,12 @@ def main(argv: list[str] | None = None) -> int:
                                       "results": done})
         return write
 
+    start_writing()
     try:
-        for name in robots:
-            if name is not None:
-                get_robot(name)
         for name in robots:
             results[name or "default"] = evaluate(
                 None if ck is None else str(ck), robot=name, samples=args.samples, modes=modes,
-                device=None if args.device == "auto" else args.device, num_envs=args.num_envs, seeds=args.seed,
+                device=dev, num_envs=n, seeds=args.seed,
                 ranges=ranges, baseline=baseline, keep_samples=args.per_sample,
                 progress=_progress_printer(), on_mode_done=keep_partial(name))
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
@@ -203,14 +325,28 @@ def main(argv: list[str] | None = None) -> int:
         """Metrics for the tables: (mean, std) with 2+ seeds, the mean alone with one (no spread was measured)."""
         return table_values(metrics, len(args.seed))
 
+    # our own 200,000-sample workspace of this very checkpoint (a shipped policy's metadata quotes it), for the
+    # ratio beside a smaller run's workspace; only where the protocol is the same (policy, ranges, robot)
+    ref = None
+    if baseline is None and not args.ranges and args.samples < 200_000 and ck is not None:
+        ref = reference_evaluation(sha, [ck.with_suffix(".json"), DEFAULT_CHECKPOINT.with_suffix(".json")])
+
+    def ref_workspace(res: dict) -> dict | None:
+        """{mode: reference workspace m^3} for one robot's result, None where the reference is of another robot."""
+        if ref is None or ref.get("robot") != res["robot"]:
+            return None
+        return {m: v["workspace"] for m, v in ref["modes"].items() if isinstance(v, dict) and "workspace" in v}
+
     what = (f"{ck} ({first['variant']}, trained on {first['trained_robot']}, {first['iteration']} iterations)"
             if baseline is None else f"{variant_col} (loco: {baseline.loco}{'' if ck is None else ' of ' + str(ck)})")
     md = [f"# Evaluation of {what}\n",
           f"{args.samples} samples per mode and seed, seeds {args.seed}, device {first['device']}.\n"]
+    if ref is not None and any(ref_workspace(r) for r in results.values()):
+        md.append(f"Workspace ratios are to this checkpoint's own 200,000-sample evaluation ({ref['source']}).\n")
     for name, res in results.items():
         md.append(f"## {res['robot']}\n")
         md.append(ablation_table_markdown({m: flat(res["modes"][m]) for m in modes}, variant=variant_col,
-                                          mode=modes))
+                                          mode=modes, samples=args.samples, reference_workspace=ref_workspace(res)))
     if baseline is not None or first["variant"] == "roboduet":
         from duetwarp.report import baseline_table_markdown
 
@@ -220,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         label = {"go1_arx5": "Go1", "go2_arx5": "Go2", "a1_arx5": "A1"}
         ours = {label[r]: {m: flat(results[r]["modes"][m]) for m in modes} for r in results if r in label}
         md.append("## Zero-shot transfer\n")
-        md.append(transfer_table_markdown(ours, robots=ROBOTS))
+        md.append(transfer_table_markdown(ours, robots=ROBOTS, samples=args.samples))
     text = "\n".join(md)
     payload = {"config": vars(args), "checkpoint_sha256": sha, "results": results}
     if shipped is not None:
@@ -233,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
             for mode, arrays in res.pop("per_sample").items():
                 _np.savez_compressed(out / f"samples_{res['robot']}_{mode}.npz", **arrays)
     write_json(out / "eval.json", payload)
-    (out / "table.md").write_text(text)
+    write_text_atomic(out / "table.md", text)
     partial_path.unlink(missing_ok=True)  # eval.json now holds everything the partial file had
     print(text)
     print(f"wrote {out / 'eval.json'} and {out / 'table.md'}", file=sys.stderr)

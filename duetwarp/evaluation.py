@@ -178,6 +178,86 @@ def load_policy_source(checkpoint: str | None, baseline, robot: str | None) -> t
     return ck, robot or (ck["robot"] if ck is not None else "go1_arx5")
 
 
+def default_num_envs(samples: int, device: str) -> int:
+    """Samples simulated at once when --num-envs is not given: equal batches of at most 16384 (CUDA) / 64 (CPU)
+    envs, so no batch is padded."""
+    cap = 16384 if device.startswith("cuda") else 64
+    return -(-samples // -(-samples // cap))
+
+
+CPU_SECONDS_PER_SAMPLE = 0.117
+"""CPU time of one evaluation sample (8 s of simulated time, 400 policy steps): ~7.5 s per batch of 64 on a typical
+CPU, so the default 2 x 200,000 samples take ~13 h there (a shared 2-core machine measured ~45 s per batch); the
+CPU warning's estimate, the progress lines give the machine's own pace."""
+ENV_BYTES_PER_ENV = 320_000
+"""Memory of one evaluation env: DuetEnv stage 2 after a step, measured on the CPU as the resident-size growth of
+a 520-env env over an 8-env one (~313 kB per env; the Warp arrays of Newton / MuJoCo-Warp, the same on CUDA)."""
+HOST_BYTES_PER_SAMPLE = 1_000
+"""Host memory of one sample of a mode: its targets (152 B), per-batch errors and their concatenation (~240 B),
+the metric temporaries and, at worst, a workspace point as a Python list and JSON text (~600 B)."""
+PER_SAMPLE_BYTES = 500
+"""Extra host memory of one sample with --per-sample (its targets and errors kept for the .npz)."""
+
+
+def available_memory(device: str) -> int | None:
+    """Free memory [bytes] for an evaluation on device: the CUDA device's free memory, or the host's MemAvailable
+    (/proc/meminfo) on the CPU; None where it cannot be read."""
+    if device.startswith("cuda"):
+        try:
+            return int(wp.get_device(device).free_memory) or None
+        except Exception:  # noqa: BLE001  (an estimate only: no figure, no refusal)
+            return None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _gb(n: float) -> str:
+    """Bytes as GB for a message."""
+    return f"{n / 1e9:,.1f} GB"
+
+
+def check_memory(samples: int, num_envs: int, device: str, keep_samples: bool = False,
+                 host_free: int | None = None, device_free: int | None = None) -> None:
+    """ValueError (one line, with the figures, naming --samples / --num-envs) when an evaluation of `samples` per
+    mode in batches of `num_envs` envs would need more memory than is free: the host holds every sample's targets
+    and errors of a mode (HOST_BYTES_PER_SAMPLE), the device (the host on the CPU) the env (ENV_BYTES_PER_ENV).
+    host_free / device_free override the measured free memory (tests)."""
+    host = samples * (HOST_BYTES_PER_SAMPLE + (PER_SAMPLE_BYTES if keep_samples else 0))
+    env = num_envs * ENV_BYTES_PER_ENV
+    cpu = not device.startswith("cuda")
+    host_free = available_memory("cpu") if host_free is None else host_free
+    device_free = (host_free if cpu else available_memory(device)) if device_free is None else device_free
+    if cpu:
+        if host_free is not None and host + env > host_free:
+            what = "--samples (the paper's protocol is 200,000)" if host >= env else "--num-envs (the default is 64)"
+            raise ValueError(f"--samples {samples} with --num-envs {num_envs} needs about {_gb(host + env)} of memory "
+                             f"({HOST_BYTES_PER_SAMPLE} B per sample, {ENV_BYTES_PER_ENV // 1000} kB per env), more "
+                             f"than the {_gb(host_free)} available; use a smaller {what}")
+        return
+    if host_free is not None and host > host_free:
+        raise ValueError(f"--samples {samples} needs about {_gb(host)} of host memory ({HOST_BYTES_PER_SAMPLE} B per "
+                         f"sample), more than the {_gb(host_free)} available; use fewer (the paper's protocol is "
+                         "200,000 samples)")
+    if device_free is not None and env > device_free:
+        raise ValueError(f"--num-envs {num_envs} needs about {_gb(env)} on {device} ({ENV_BYTES_PER_ENV // 1000} kB "
+                         f"per env), more than its {_gb(device_free)} free; use fewer (the default is 16384)")
+
+
+def format_duration(seconds: float) -> str:
+    """A duration for a person: '45 s', '12 min', '3.4 h'."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int = 200_000,
              modes: Sequence[str] = ("still", "move"), device: str | None = None, num_envs: int | None = None,
              seeds: Sequence[int] = (0,), ranges: dict | None = None, proto: EvalProtocol | None = None,
@@ -207,9 +287,10 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     from duetwarp.sim import resolve_device
 
     dev = resolve_device(device)
-    if num_envs is None:  # equal batches of at most 16384 (CUDA) / 64 (CPU) envs: no padded partial batch
-        cap = 16384 if dev.startswith("cuda") else 64
-        num_envs = -(-samples // -(-samples // cap))
+    if num_envs is None:
+        num_envs = default_num_envs(samples, dev)
+    if num_envs < 1:
+        raise ValueError(f"--num-envs must be >= 1, got {num_envs}")
     n = num_envs
     ecfg = EnvConfig(randomize=False, seed=0, push_interval_s=0.0)
     env = DuetEnv(robot, n, device=dev, cfg=ecfg, stage=2)
@@ -230,8 +311,13 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 "workspace_points": dict(points), "elapsed_s": elapsed,
                 "samples_per_s": samples * len(seeds) * len(per_mode) / elapsed}
 
+    total_batches = len(modes) * len(seeds) * int(np.ceil(samples / n))
+    done_batches = 0
     for mode in modes:
         per_seed = []
+        t_mode = time.perf_counter()
+        mode_batches = len(seeds) * int(np.ceil(samples / n))
+        mode_done = 0
         for seed in seeds:
             rng = np.random.default_rng(seed)
             cmds = M.sample_commands(samples, ranges, rng, mode=mode)
@@ -248,10 +334,19 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                     acc.setdefault(k, []).append(val[:m])
                 for k, val in res["flags"].items():
                     flag_acc.setdefault(k, []).append(val[:m])
+                done_batches += 1
+                mode_done += 1
                 if progress:
                     done = int(round(20 * (b + 1) / batches))
+                    per_batch = (time.perf_counter() - t_mode) / mode_done  # this mode's own pace (baselines differ)
+                    mode_left = per_batch * (mode_batches - mode_done)
+                    all_left = per_batch * (total_batches - done_batches)
+                    eta = (f", ETA {format_duration(mode_left)} for this mode"
+                           + (f", {format_duration(all_left)} in all" if all_left > mode_left else "")
+                           if mode_done < mode_batches else
+                           (f", ETA {format_duration(all_left)} in all" if done_batches < total_batches else ""))
                     progress(f"[{robot} {mode} seed {seed}] |{'#' * done}{'.' * (20 - done)}| batch {b + 1}/{batches} "
-                             f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s)", b + 1 == batches)
+                             f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s{eta})", b + 1 == batches)
             cat = {k: np.concatenate(v) for k, v in acc.items()}
             coll, min_h = cat.pop("self_collision"), cat.pop("min_base_height")
             tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)

@@ -284,13 +284,19 @@ def baseline_from_args(args) -> Any:
     return cfg
 
 
+SCENARIO_UNUSED = {"extreme_poses": ("samples", "mode", "transfer", "per_sample", "ranges", "trials"),
+                   "height_transfer": ("samples", "mode", "transfer", "per_sample", "ranges", "reps")}
+"""evaluate.py settings a scenario does not use, left out of its eval.json's config (they would read as run)."""
+
+
 def scenario_main(args, ck_path, baseline, progress) -> int:
     """evaluate.py --scenario: run it, write eval.json + table.md in --output; bad input exits 2 with one line."""
     import sys
     from pathlib import Path
 
     from duetwarp.config import VARIANT_LABELS
-    from duetwarp.report import extreme_pose_table_markdown, height_transfer_table_markdown, write_json
+    from duetwarp.report import (extreme_pose_table_markdown, height_transfer_table_markdown, write_json,
+                                 write_text_atomic)
     from duetwarp.robot_spec import UnknownRobotError
     from duetwarp.runner import CheckpointError, file_sha256
     from duetwarp.sim import DeviceUnavailableError
@@ -311,14 +317,16 @@ def scenario_main(args, ck_path, baseline, progress) -> int:
     text = (f"# {args.scenario} of {method} on {res['robot']} (device {res['device']})\n\n"
             + table({method: res}))
     out = Path(args.out)
-    payload = {"config": vars(args), "checkpoint_sha256": None if ck_path is None else file_sha256(ck_path),
+    unused = SCENARIO_UNUSED.get(args.scenario, ())
+    config = {k: v for k, v in vars(args).items() if k not in unused}  # only what the scenario ran with
+    payload = {"config": config, "checkpoint_sha256": None if ck_path is None else file_sha256(ck_path),
                "results": {method: res}}
     write_json(out / "eval.json", payload)
-    (out / "table.md").write_text(text)
+    write_text_atomic(out / "table.md", text)
     print(text)
     print(f"wrote {out / 'eval.json'} and {out / 'table.md'}", file=sys.stderr)
     return 0
 
 
-__all__ = ["EXTREME_POSES", "baseline_from_args", "run_scenario", "scenario_main", "SCENARIOS", "SURFACE_HEIGHTS", "TRANSITIONS", "run_extreme_poses",
+__all__ = ["EXTREME_POSES", "SCENARIO_UNUSED", "baseline_from_args", "run_scenario", "scenario_main", "SCENARIOS", "SURFACE_HEIGHTS", "TRANSITIONS", "run_extreme_poses",
            "run_height_transfer", "transfer_targets", "xyz_to_lpy"]

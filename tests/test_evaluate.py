@@ -84,9 +84,11 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
                                     str(tiny_checkpoint), "--out", str(tmp_path / "x")]) == 2
 
 
-def test_a_run_cut_short_keeps_its_finished_modes(tiny_checkpoint: Path, tmp_path: Path, monkeypatch) -> None:
-    """Killed in its move mode (the third batch raises), evaluate.py leaves eval.partial.json with the still mode
-    equal to a complete run's still mode and no move mode; a complete run leaves eval.json and no partial file."""
+def test_a_run_cut_short_keeps_its_finished_modes(tiny_checkpoint: Path, tmp_path: Path, monkeypatch,
+                                                  capsys) -> None:
+    """Interrupted in its move mode (Ctrl-C in the third batch), evaluate.py stops with one line and exit code 130
+    and leaves eval.partial.json with the still mode equal to a complete run's still mode and no move mode; a
+    complete run leaves eval.json and no partial file."""
     from duetwarp import evaluation
 
     argv = ["--samples", "6", "--num-envs", "3", "--device", "cpu", "--checkpoint", str(tiny_checkpoint)]
@@ -106,8 +108,12 @@ def test_a_run_cut_short_keeps_its_finished_modes(tiny_checkpoint: Path, tmp_pat
 
     monkeypatch.setattr(evaluation, "run_batch", cut)
     cut_dir = tmp_path / "cut"
-    with pytest.raises(KeyboardInterrupt):
-        script("evaluate").main([*argv, "--out", str(cut_dir)])
+    capsys.readouterr()
+    assert script("evaluate").main([*argv, "--out", str(cut_dir)]) == 130
+    err = capsys.readouterr().err
+    assert [ln for ln in err.splitlines() if ln.startswith("interrupted")] == [
+        f"interrupted: the finished modes (still) are kept in {cut_dir / 'eval.partial.json'}"]
+    assert "Traceback" not in err
     assert not (cut_dir / "eval.json").exists()
     part = json.loads((cut_dir / "eval.partial.json").read_text())
     assert part["partial"] is True and part["checkpoint_sha256"] == json.loads(

@@ -405,7 +405,7 @@ def test_sim2sim_refuses_an_export_of_another_checkpoint(tiny_run: Path, tmp_pat
 
 
 # ------------------------------------------------------------------------------------------ 9. bad values
-def test_bad_values_are_one_line_errors(monkeypatch, capsys) -> None:
+def test_bad_values_are_one_line_errors(tmp_path: Path, monkeypatch, capsys) -> None:
     """--max-iterations -1 / 0, a schedule of 0 iterations, --device tpu (train and evaluate), --seed without a
     value: one error line that names the flag, exit code 2, nothing trained or evaluated."""
     import duetwarp.evaluation
@@ -422,6 +422,7 @@ def test_bad_values_are_one_line_errors(monkeypatch, capsys) -> None:
         lines = _error_lines(capsys.readouterr().err)
         assert len(lines) == 1 and needle in lines[0], (argv, lines)
     ck = str(REPO / "checkpoints" / "training" / "lean.pt")
+    monkeypatch.chdir(tmp_path)  # the default --out eval_out/ here: a user's own (non-empty) one is refused first
     assert EVALUATE.main(["--checkpoint", ck, "--device", "tpu", "--samples", "4"]) == 2
     assert "unknown device 'tpu'" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
