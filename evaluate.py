@@ -220,17 +220,15 @@ def _main(args: EvalArgs, ns) -> int:
         check_values(args)
     except CliError as exc:
         return print_error(exc)
-    baseline = None
-    if args.baseline != "none" or args.scenario != "protocol" or args.loco != "checkpoint":
-        from duetwarp.scenarios import baseline_from_args
+    from duetwarp.scenarios import baseline_from_args
 
-        try:
-            baseline = baseline_from_args(args)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        if baseline is not None and baseline.loco == "pd_stand" and args.checkpoint in (None, str(DEFAULT_CHECKPOINT)):
-            ck = None
+    try:
+        baseline = baseline_from_args(args)  # also refuses baseline-only flags without --baseline
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if baseline is not None and baseline.loco == "pd_stand" and args.checkpoint in (None, str(DEFAULT_CHECKPOINT)):
+        ck = None
     from duetwarp.ship import ShipError, describe, read_metadata, reference_evaluation
 
     try:

@@ -102,7 +102,7 @@ class BaselineConfig:
         for name in ("ik_max_distance", "ik_max_angle"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise BaselineError(f"{name} must be a positive finite number, got {v}")
+                raise BaselineError(f"--{name.replace('_', '-')} must be a positive finite number, got {v}")
 
 
 def thresholds_from_results(path: str | Path, mode: str = "still") -> tuple[float, float]:

@@ -263,11 +263,19 @@ def baseline_from_args(args) -> Any:
     """evaluate.py arguments -> a validated BaselineConfig (None for --baseline none); ValueError with one line."""
     from duetwarp.baselines import BaselineConfig, thresholds_from_results
 
-    if getattr(args, "reps", 1) < 1 or getattr(args, "trials", 1) < 1:
-        raise ValueError("--reps and --trials must be >= 1")
+    for flag, value in (("--reps", getattr(args, "reps", 1)), ("--trials", getattr(args, "trials", 1))):
+        if value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
     if args.baseline == "none":
         if args.loco != "checkpoint":
             raise ValueError("--loco pd_stand only applies to --baseline fb_ik / afb_id")
+        unused = [flag for flag, given in (("--ik-thresholds", args.ik_thresholds is not None),
+                                           ("--ik-max-distance", args.ik_max_distance is not None),
+                                           ("--ik-max-angle", args.ik_max_angle is not None),
+                                           ("--no-fb-gravity-comp", not args.fb_gravity_comp)) if given]
+        if unused:
+            raise ValueError(f"{unused[0]} only applies to --baseline fb_ik / afb_id (the checkpoint's policy needs "
+                             "no IK)")
         return None
     cfg = BaselineConfig(kind=args.baseline, loco=args.loco, gravity_comp=args.fb_gravity_comp)
     d, z, src = cfg.ik_max_distance, cfg.ik_max_angle, cfg.threshold_source

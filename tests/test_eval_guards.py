@@ -221,18 +221,23 @@ def test_small_sample_workspace_says_so_and_gives_the_ratio_to_our_200k_figure(t
     (["--seed", "0", "0"], ["--seed 0 0 repeats seed 0"]),
     (["--seed", "1", "2", "--scenario", "height_transfer"], ["--seed", "one seed"]),
     (["--ranges", "no_such_ranges.json"], ["invalid --ranges", "no such file no_such_ranges.json"]),
+    (["--baseline", "fb_ik", "--ik-max-distance", "nan"], ["--ik-max-distance must be a positive finite number"]),
+    (["--ik-max-distance", "0.05"], ["--ik-max-distance only applies to --baseline"]),
+    (["--no-fb-gravity-comp"], ["--no-fb-gravity-comp only applies to --baseline"]),
+    (["--reps", "0", "--scenario", "extreme_poses"], ["--reps must be >= 1, got 0"]),
 ])
 def test_evaluate_bad_sizes_and_values_are_one_line_before_the_env(args: list[str], needles: list[str],
                                                                    tmp_path: Path, monkeypatch, capsys) -> None:
     """Huge --samples / --num-envs (the memory estimate with its figure), non-positive sizes, a repeated seed, a
-    --ranges file that does not exist: one error line naming the flag (not the Python field), exit 2, no env."""
+    --ranges file that does not exist, a bad or unused baseline setting: one error line naming the flag (not the
+    Python field: ik_max_distance, num_envs), exit 2, no env."""
     monkeypatch.setattr(EV, "DuetEnv", NoEnv)
     monkeypatch.setattr(duetwarp.env, "DuetEnv", NoEnv)
     rc, lines, err = run_main(EVALUATE.main, ["--checkpoint", str(LEAN), "--device", "cpu", "--out",
                                               str(tmp_path / "ev"), *args], capsys)
     assert rc == 2, err[-2000:]
     assert len(lines) == 1 and all(n in lines[0] for n in needles), lines
-    assert "num_envs" not in lines[0]
+    assert "num_envs" not in lines[0] and "ik_max" not in lines[0]
     assert not (tmp_path / "ev").exists()
 
 
