@@ -35,6 +35,7 @@ Newton's interactive GL viewer (``ViewerGL``) needs pyglet and imgui_bundle, whi
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -327,6 +328,12 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
         raise ValueError(f"--num-envs must be >= 1, got {num_envs}")
     if record is not None and Path(record).suffix not in (".usd", ".usda", ".usdc"):
         raise ValueError(f"--record must end in .usd, .usda or .usdc, got {record}")
+    if duration is not None and not (math.isfinite(float(duration)) and float(duration) > 0):
+        raise ValueError(f"--duration must be a finite number of seconds > 0, got {duration}")
+    if not math.isfinite(float(spacing)):
+        raise ValueError(f"--spacing must be a finite distance in m, got {spacing}")
+    if png_frames < 1:
+        raise ValueError(f"--png-frames must be >= 1, got {png_frames}")
     ck = load_checkpoint(checkpoint)
     robot = robot or ck["robot"]
     get_robot(robot)  # unknown name: one-line KeyError before anything heavy

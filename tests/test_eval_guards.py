@@ -301,3 +301,22 @@ def test_scenario_records_only_its_settings_and_the_reps_it_ran(tmp_path: Path, 
     assert "2 repetitions each" in (out / "table.md").read_text()
     md = extreme_pose_table_markdown({"A": {"reps": 3, "poses": [], "self_collision": 0.0, "success": 0.0}})
     assert "3 repetitions each" in md and "8 repetitions" not in md
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--duration", "nan"], "--duration must be a finite number of seconds > 0, got nan"),
+    (["--duration", "-1"], "--duration must be a finite number of seconds > 0"),
+    (["--spacing", "inf"], "--spacing must be a finite distance"),
+    (["--png-frames", "0"], "--png-frames must be >= 1"),
+])
+def test_play_bad_values_are_one_line_before_the_env(args: list[str], needle: str, monkeypatch, capsys) -> None:
+    """play.py --duration nan ('cannot convert float NaN to integer' after the env was built before), a negative
+    duration, an infinite spacing, no PNG frame: one error line naming the flag, before any env."""
+    from duetwarp.record import main as play_main
+
+    monkeypatch.setattr(duetwarp.env, "DuetEnv", NoEnv)
+    traj = REPO / "examples" / "trajectories" / "reach_high.json"
+    rc, lines, err = run_main(play_main, ["--checkpoint", str(LEAN), "--trajectory", str(traj), "--device", "cpu",
+                                          *args], capsys)
+    assert rc == 2, err[-2000:]
+    assert len(lines) == 1 and needle in lines[0], lines
