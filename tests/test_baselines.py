@@ -174,7 +174,7 @@ def test_scenarios_end_to_end_cli(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--baseline", "fb_ik", "--loco", "pd_stand", "--ik-max-distance", "-1"], "ik_max_distance must be"),
+    (["--baseline", "fb_ik", "--loco", "pd_stand", "--ik-max-distance", "-1"], "--ik-max-distance must be"),
     (["--baseline", "fb_ik", "--loco", "pd_stand", "--ik-thresholds", "/nonexistent.json"], "not found"),
     (["--loco", "pd_stand"], "--loco pd_stand only applies"),
 ])
