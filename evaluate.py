@@ -291,10 +291,10 @@ def _main(args: EvalArgs, ns) -> int:
         parts = ([f"{len(robots)} robots"] if len(robots) > 1 else []) + [
             f"{len(modes)} mode{'s' if len(modes) > 1 else ''}", f"{len(args.seed)} seed{'s' if len(args.seed) > 1 else ''}",
             f"{args.samples} samples"]
+        hint = "; a CUDA device takes minutes, --samples 2000 gives a quick look" if batches * per_batch > 600 else ""
         print(f"warning: evaluating on the CPU: {batches} batches of {n} envs ({' x '.join(parts)}), about "
               f"{format_duration(batches * per_batch)} at ~{per_batch:.1f} s per batch on a typical CPU (the progress "
-              "lines show this machine's pace and ETA); a CUDA device takes minutes, --samples 2000 gives a quick look",
-              file=sys.stderr)
+              f"lines show this machine's pace and ETA){hint}", file=sys.stderr)
     sha = None if ck is None else file_sha256(ck)
 
     def keep_partial(name: str | None):

@@ -95,7 +95,7 @@ def test_cpu_evaluation_warns_with_an_estimate_shows_an_eta_and_stops_on_ctrl_c(
         EVALUATE.main(["--device", "cpu", "--checkpoint", str(LEAN), "--out", str(tmp_path / "long")])
     err = capsys.readouterr().err
     warn = next(ln for ln in err.splitlines() if ln.startswith("warning: evaluating on the CPU"))
-    assert "6250 batches of 64 envs" in warn and "13.0 h at ~7.5 s per batch" in warn, warn
+    assert "6250 batches of 64 envs" in warn and "13.0 h at ~7.5 s per batch" in warn and "CUDA" in warn, warn
 
 
 def test_ctrl_c_before_a_mode_finished_writes_nothing(tmp_path: Path, monkeypatch, capsys) -> None:
