@@ -263,11 +263,19 @@ def baseline_from_args(args) -> Any:
     """evaluate.py arguments -> a validated BaselineConfig (None for --baseline none); ValueError with one line."""
     from duetwarp.baselines import BaselineConfig, thresholds_from_results
 
-    if getattr(args, "reps", 1) < 1 or getattr(args, "trials", 1) < 1:
-        raise ValueError("--reps and --trials must be >= 1")
+    for flag, value in (("--reps", getattr(args, "reps", 1)), ("--trials", getattr(args, "trials", 1))):
+        if value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
     if args.baseline == "none":
         if args.loco != "checkpoint":
             raise ValueError("--loco pd_stand only applies to --baseline fb_ik / afb_id")
+        unused = [flag for flag, given in (("--ik-thresholds", args.ik_thresholds is not None),
+                                           ("--ik-max-distance", args.ik_max_distance is not None),
+                                           ("--ik-max-angle", args.ik_max_angle is not None),
+                                           ("--no-fb-gravity-comp", not args.fb_gravity_comp)) if given]
+        if unused:
+            raise ValueError(f"{unused[0]} only applies to --baseline fb_ik / afb_id (the checkpoint's policy needs "
+                             "no IK)")
         return None
     cfg = BaselineConfig(kind=args.baseline, loco=args.loco, gravity_comp=args.fb_gravity_comp)
     d, z, src = cfg.ik_max_distance, cfg.ik_max_angle, cfg.threshold_source
@@ -284,13 +292,19 @@ def baseline_from_args(args) -> Any:
     return cfg
 
 
+SCENARIO_UNUSED = {"extreme_poses": ("samples", "mode", "transfer", "per_sample", "ranges", "trials"),
+                   "height_transfer": ("samples", "mode", "transfer", "per_sample", "ranges", "reps")}
+"""evaluate.py settings a scenario does not use, left out of its eval.json's config (they would read as run)."""
+
+
 def scenario_main(args, ck_path, baseline, progress) -> int:
     """evaluate.py --scenario: run it, write eval.json + table.md in --output; bad input exits 2 with one line."""
     import sys
     from pathlib import Path
 
     from duetwarp.config import VARIANT_LABELS
-    from duetwarp.report import extreme_pose_table_markdown, height_transfer_table_markdown, write_json
+    from duetwarp.report import (extreme_pose_table_markdown, height_transfer_table_markdown, write_json,
+                                 write_text_atomic)
     from duetwarp.robot_spec import UnknownRobotError
     from duetwarp.runner import CheckpointError, file_sha256
     from duetwarp.sim import DeviceUnavailableError
@@ -311,14 +325,16 @@ def scenario_main(args, ck_path, baseline, progress) -> int:
     text = (f"# {args.scenario} of {method} on {res['robot']} (device {res['device']})\n\n"
             + table({method: res}))
     out = Path(args.out)
-    payload = {"config": vars(args), "checkpoint_sha256": None if ck_path is None else file_sha256(ck_path),
+    unused = SCENARIO_UNUSED.get(args.scenario, ())
+    config = {k: v for k, v in vars(args).items() if k not in unused}  # only what the scenario ran with
+    payload = {"config": config, "checkpoint_sha256": None if ck_path is None else file_sha256(ck_path),
                "results": {method: res}}
     write_json(out / "eval.json", payload)
-    (out / "table.md").write_text(text)
+    write_text_atomic(out / "table.md", text)
     print(text)
     print(f"wrote {out / 'eval.json'} and {out / 'table.md'}", file=sys.stderr)
     return 0
 
 
-__all__ = ["EXTREME_POSES", "baseline_from_args", "run_scenario", "scenario_main", "SCENARIOS", "SURFACE_HEIGHTS", "TRANSITIONS", "run_extreme_poses",
+__all__ = ["EXTREME_POSES", "SCENARIO_UNUSED", "baseline_from_args", "run_scenario", "scenario_main", "SCENARIOS", "SURFACE_HEIGHTS", "TRANSITIONS", "run_extreme_poses",
            "run_height_transfer", "transfer_targets", "xyz_to_lpy"]
