@@ -339,6 +339,23 @@ def height_transfer_table_markdown(results: Mapping[str, Mapping[str, Any]]) -> 
         cells += [f"{p}/15" for p in paper] if paper else [_DASH] * 4
         cells += [f"{ours[t]['success']}/{ours[t]['trials']}" if t in ours else _DASH for t in trans]
         cells += [f"{sum(paper)}/60" if paper else _DASH, f"{r['success']}/{r['total']}"]
+        relaxed = r.get("relaxed_success")
+        cells.append(_DASH if relaxed is None else f"{relaxed}/{r['total']}")
         rows.append(cells)
-    return ("Height-transfer task: successful pick-and-place trials per change in height (cm); the paper's counts are "
-            "real-world VR-teleoperated trials, ours are simulated scripted trials.\n\n" + _table(header, rows) + "\n")
+    thr = next((r["relaxed_threshold"] for r in results.values() if "relaxed_threshold" in r), None)
+    relaxed_note = (f" \"Avg (ours, relaxed)\" counts a hold at D <= {100 * thr['D_m']:.0f} cm and theta <= "
+                    f"{math.degrees(thr['theta_rad']):.0f} deg (our stated looser bar, not a paper figure)."
+                    if thr else "")
+    text = ("Height-transfer task: successful pick-and-place trials per change in height (cm) at D <= 3 cm and "
+            "theta <= 5 deg per hold. The paper's counts are real-world VR-teleoperated grasp successes, which no "
+            "fixed pose threshold reproduces; ours are simulated scripted trials on fixed targets (0 and 20 cm point "
+            "straight down, beyond the +-60 deg pitch the arm is trained on; the 100 cm target lies at l = 0.87 m, "
+            "beyond the 0.70 m range)." + relaxed_note + "\n\n" + _table(header + ["Avg (ours, relaxed)"], rows) + "\n")
+    holds = [(m, row) for m, r in results.items() for row in r["transitions"] if "pick_D" in row]
+    if holds:
+        hrows = [[m, row["transition"], f"{row['pick_D']:.3f}", f"{math.degrees(row['pick_theta']):.1f}",
+                  f"{row['place_D']:.3f}", f"{math.degrees(row['place_theta']):.1f}"] for m, row in holds]
+        text += ("\nHold-level errors (mean over the trials of the hold-averaged errors):\n\n"
+                 + _table(["Method", "transition (cm)", "pick D (m)", "pick theta (deg)", "place D (m)",
+                           "place theta (deg)"], hrows) + "\n")
+    return text

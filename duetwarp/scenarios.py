@@ -51,6 +51,12 @@ TRANSITIONS: tuple[tuple[int, int], ...] = ((0, 1), (1, 2), (2, 3), (3, 0))
 """Transitions as (from, to) indices into SURFACE_HEIGHTS."""
 OBJECT_HEIGHT = 0.05
 """EE point target above the surface top [m] (object centre)."""
+RELAXED_DISTANCE = 0.05
+"""Relaxed success threshold of a height-transfer hold on D [m] (the relaxed column; strict: 0.03)."""
+RELAXED_ANGLE = math.radians(30.0)
+"""Relaxed success threshold of a height-transfer hold on theta [rad] (strict: 5 deg). The paper's 39/60 is a
+teleoperated real-robot grasp success, which no fixed pose threshold reproduces; 5 cm / 30 deg is our stated looser
+bar (an object's half width, a grasp approached off-axis), reported beside the strict one, not a paper figure."""
 SURFACE_PITCH: tuple[float, ...] = (math.pi / 2, math.pi / 2, math.pi / 4, 0.0)
 """EE pitch per surface [rad] (pi/2 = pointing down, 0 = horizontal)."""
 
@@ -198,7 +204,8 @@ def run_height_transfer(env, policy: Callable, *, trials: int = 15, seed: int = 
     for a, b in TRANSITIONS:
         pick_t = transfer_targets(SURFACE_HEIGHTS[a], SURFACE_PITCH[a], trials, rng, env.cfg.ee_frame_height)
         place_t = transfer_targets(SURFACE_HEIGHTS[b], SURFACE_PITCH[b], trials, rng, env.cfg.ee_frame_height)
-        acc = {"success": [], "pick": [], "place": [], "collided": [], "fell": []}
+        acc = {"success": [], "pick": [], "place": [], "collided": [], "fell": [], "relaxed": []}
+        holds = {"pick_D": [], "pick_theta": [], "place_D": [], "place_theta": []}
         for lo in range(0, trials, n):
             idx = np.arange(lo, lo + n) % trials
             m = min(n, trials - lo)
@@ -217,17 +224,26 @@ def run_height_transfer(env, policy: Callable, *, trials: int = 15, seed: int = 
             coll = ph.collided.cpu().numpy()
             fell = ph.ended.cpu().numpy()
             succ = pick_ok & place_ok & ~coll & ~fell
+            relaxed = (M.success_mask(e1["D"], e1["theta"], RELAXED_DISTANCE, RELAXED_ANGLE)
+                       & M.success_mask(e2["D"], e2["theta"], RELAXED_DISTANCE, RELAXED_ANGLE) & ~coll & ~fell)
             for k, val in (("success", succ), ("pick", pick_ok), ("place", place_ok), ("collided", coll),
-                           ("fell", fell)):
+                           ("fell", fell), ("relaxed", relaxed)):
                 acc[k].append(val[:m])
+            for k, val in (("pick_D", e1["D"]), ("pick_theta", e1["theta"]), ("place_D", e2["D"]),
+                           ("place_theta", e2["theta"])):
+                holds[k].append(np.asarray(val, np.float64)[:m])
         cnt = {k: int(np.concatenate(v).sum()) for k, v in acc.items()}
+        hold = {k: float(np.concatenate(v).mean()) for k, v in holds.items()}
         h0, h1 = (int(round(100 * SURFACE_HEIGHTS[i])) for i in (a, b))
-        rows.append({"transition": f"{h0}->{h1}", "trials": trials, **cnt})
+        rows.append({"transition": f"{h0}->{h1}", "trials": trials, **cnt, **hold,
+                     "pick_height_cm": h0, "place_height_cm": h1})
         if progress:
             progress(f"[height transfer] {h0}->{h1} cm: {cnt['success']}/{trials} "
                      f"({time.perf_counter() - t0:.0f} s)", (a, b) == TRANSITIONS[-1])
     return {"scenario": "height_transfer", "trials": trials, "seed": seed, "transitions": rows,
             "success": sum(r["success"] for r in rows), "total": trials * len(TRANSITIONS),
+            "relaxed_success": sum(r["relaxed"] for r in rows),
+            "relaxed_threshold": {"D_m": RELAXED_DISTANCE, "theta_rad": RELAXED_ANGLE},
             "elapsed_s": time.perf_counter() - t0}
 
 
