@@ -613,3 +613,22 @@ def test_solver_iterations_statistics_and_a_cpu_batch(tmp_path: Path, capsys) ->
     assert si.main(["--checkpoint", str(tmp_path / "none.pt")]) == 2
     assert si.main(["--out", str(tmp_path)]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_recipe_reward_factors_weigh_one_rollout_both_ways() -> None:
+    """benchmarks/recipe_reward_factors.py: per term, the factor exp(w v) under each recipe's weights from one
+    rollout; a term without weight in a recipe has none, the shared terms agree, and the L1 guidance term exists in
+    the paper recipe only, the original's arm smoothness terms in the original only."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rrf", REPO / "benchmarks" / "recipe_reward_factors.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.measure(str(REPO / "checkpoints" / "training" / "lean.pt"), envs=4, steps=4, warmup=2)
+    t = res["terms"]
+    assert t["arm_guidance"]["original_arm"] is None and 0.0 < t["arm_guidance"]["paper_arm"] <= 1.0
+    assert t["arm_action_smoothness_1"]["paper_arm"] is None and 0.0 < t["arm_action_smoothness_1"]["original_arm"] < 1.0
+    assert t["collision"]["paper_arm"] == t["collision"]["original_arm"]
+    assert t["tracking_lin_vel"]["paper_arm"] is None  # positive term, and not in the arm's reward
+    for key in ("all_negative_paper_arm", "all_negative_original_arm"):
+        assert 0.0 < res[key] <= 1.0
