@@ -13,6 +13,7 @@ import torch
 import warp as wp
 
 from duetwarp import metrics as M
+from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig
 from duetwarp.policy_io import CheckpointError, PolicyAdapter  # noqa: F401  (CheckpointError: old import path)
@@ -140,11 +141,10 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
             collided |= coll > 0
         if reach <= t < reach + meas:
             k = t - reach
-            win_vel[k, :, 0:2] = base[:, 6:8]
-            win_vel[k, :, 2] = base[:, 11]
+            win_vel[k] = base[:, BASE_VEL_COLS]
             win_ee[k] = ee_state
         if t >= reach + meas:
-            min_h = torch.minimum(min_h, base[:, 2])
+            min_h = torch.minimum(min_h, base[:, BASE_COL["z"]])
     min_h = torch.where(ended, torch.zeros_like(min_h), min_h)
     targets = (torch.as_tensor(a, dtype=torch.float64, device=dev) for a in (vel, lpy, M.quat_to_matrix(cmds["quat"])))
     errs = window_errors(win_vel, win_ee, *targets)

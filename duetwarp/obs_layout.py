@@ -147,3 +147,12 @@ def layout_as_dict(layout: tuple[ObsBlock, ...]) -> list[dict]:
     """JSON-friendly form of a layout."""
     return [{"name": b.name, "size": b.size, "scale": list(b.scale) if isinstance(b.scale, tuple) else b.scale,
              "unit": b.unit} for b in layout]
+
+
+BASE_COL: dict[str, int] = column_index(BASE_STATE_COLUMNS)
+"""Column of ``base_state`` by name, for Python readers of the buffer (the kernels use the same table)."""
+EE_COL: dict[str, int] = column_index(EE_STATE_COLUMNS)
+"""Column of ``ee_state`` by name."""
+BASE_VEL_COLS: list[int] = [BASE_COL["vx_b"], BASE_COL["vy_b"], BASE_COL["wz_b"]]
+"""``base_state`` columns of the achieved v_x, v_y [m/s] and omega_z [rad/s] (trunk frame) that velocity tracking
+compares with the commands."""

@@ -43,6 +43,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from duetwarp.obs_layout import BASE_COL, EE_COL
+
 from duetwarp.scripted import FRAME_HEIGHT, Trajectory, TrajectoryError, load_trajectory
 
 STRIP_SIZE: tuple[int, int] = (320, 240)
@@ -385,9 +387,10 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
         """Log frame k (state after k steps) to every output."""
         nonlocal renderer
         base = env.base_state.numpy()
-        ee_lpy[k] = env.ee_state.numpy()[:, :3]
-        base_pos[k] = base[:, :3]
-        targets = ee_target_world(base[:, :2], base[:, 5], np.tile(ee_cmd[k], (num_envs, 1)))
+        ee_lpy[k] = env.ee_state.numpy()[:, [EE_COL["l"], EE_COL["p"], EE_COL["y"]]]
+        base_pos[k] = base[:, [BASE_COL["x"], BASE_COL["y"], BASE_COL["z"]]]
+        targets = ee_target_world(base[:, [BASE_COL["x"], BASE_COL["y"]]], base[:, BASE_COL["yaw"]],
+                                  np.tile(ee_cmd[k], (num_envs, 1)))
         if rec:
             rec.log(k, env.sim.state_0, targets)
         if k in strip_at:

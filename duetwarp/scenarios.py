@@ -32,6 +32,7 @@ import warp as wp
 
 from duetwarp import metrics as M
 from duetwarp.evaluation import EvalProtocol, window_errors
+from duetwarp.obs_layout import BASE_VEL_COLS
 
 SCENARIOS: tuple[str, ...] = ("extreme_poses", "height_transfer")
 """Names accepted by --scenario."""
@@ -132,8 +133,7 @@ class _Phases:
             self.collided |= self.coll > 0
             k = t - (steps - w)
             if w and k >= 0:
-                win_vel[k, :, 0:2] = self.base[:, 6:8]
-                win_vel[k, :, 2] = self.base[:, 11]
+                win_vel[k] = self.base[:, BASE_VEL_COLS]
                 win_ee[k] = self.ee
         if not w:
             return None

@@ -12,6 +12,7 @@ import torch
 from duetwarp.config import is_cooperative
 from duetwarp.env_config import EnvConfig
 from duetwarp.export import policies_from_checkpoint
+from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS
 from duetwarp.policy_io import act_deterministic
 from duetwarp.sim2sim.mujoco_side import MujocoReplay
 from duetwarp.sim2sim.protocol import Sim2SimProtocol, record_steps, rot6d_to_mat, summarize_run
@@ -92,8 +93,8 @@ def run_newton(env: Any, ck: dict[str, Any], targets: list[tuple[str, np.ndarray
         for _ in range(total):
             act_deterministic(alg, coop, v)
             env.step()
-            hist["h"].append(base[:, 2].numpy().copy())
-            hist["vel"].append(torch.stack([base[:, 6], base[:, 7], base[:, 11]], 1).numpy().copy())
+            hist["h"].append(base[:, BASE_COL["z"]].numpy().copy())
+            hist["vel"].append(base[:, BASE_VEL_COLS].numpy().copy())
             hist["ee"].append(ee.numpy().copy())
             hist["done"].append(v.dones.numpy().copy())
     h, vel, eest, done = (np.asarray(hist[k], np.float64) for k in ("h", "vel", "ee", "done"))
