@@ -256,3 +256,34 @@ def test_fk_position_equals_the_simulated_ee_point(robot: str) -> None:
     np.testing.assert_allclose(out[:, 10:].numpy(), want, atol=5e-5)
     # the orientation part is unchanged by the position option
     torch.testing.assert_close(out[:, :10], ArmOrientationFK(robot, with_error=True)(v.arm_obs.clone()))
+
+
+def test_original_recipe_inputs_export_and_reload(tmp_path: Path) -> None:
+    """A policy with the original recipe's inputs (arm: FK orientation + position; loco: the EE target) saves,
+    reloads and exports (DeployPolicy, TorchScript, ONNX) to the in-process policies' leg and arm actions."""
+    from duetwarp.policy_io import loco_input
+
+    cfg = TrainConfig(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
+                      stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,
+                      model=ModelConfig(arm_fk_orientation=True, arm_fk_position=True, loco_ee_target=True))
+    r = Runner(cfg, quiet=True)
+    assert r.alg.arm.actor_critic.actor[0].in_features == DuetEnv.ARM_OBS_DIM + 9
+    assert r.alg.loco.actor_critic.actor[0].in_features == DuetEnv.LOCO_OBS_DIM + 9
+    r.iterate()
+    path = r.save(tmp_path / "orig.pt")
+    lo, ao = r.views.loco_obs.clone(), r.views.arm_obs.clone()
+    with torch.no_grad():
+        legs = r.alg.loco.act_inference(loco_input(lo, ao, True))
+        arm = r.alg.arm.act_inference(ao)
+        back = load_policies(load_checkpoint(path))
+        torch.testing.assert_close(back.loco.act_inference(loco_input(lo, ao, True)), legs)
+        torch.testing.assert_close(back.arm.act_inference(ao), arm)
+        deploy, _ = E.load_deploy_policy(path)
+        out = deploy(lo, ao)
+        torch.testing.assert_close(out[3], legs, atol=1e-5, rtol=0)
+        torch.testing.assert_close(out[4], arm, atol=1e-5, rtol=0)
+    paths = E.export(path, tmp_path / "exp", verify=True)
+    for key in ("onnx", "torchscript"):
+        (res,) = E.run_exported(paths[key], lo, ao).values()
+        torch.testing.assert_close(res[3], legs, atol=1e-4, rtol=0)
+        torch.testing.assert_close(res[4], arm, atol=1e-4, rtol=0)
