@@ -178,12 +178,6 @@ def apply_env_overrides(env_cfg: Any, overrides: dict[str, Any]) -> Any:
     return dataclasses.replace(env_cfg, **flat) if flat else env_cfg
 
 
-def describe(recipe: str) -> list[dict[str, Any]]:
-    """JSON-ready table of a recipe's switches (name, doc, settings), for run configs and docs."""
-    return [{"name": s.name, "doc": s.doc, "reward_weights": dict(s.reward_weights), "model": dict(s.model),
-             "env": {k: list(v) if isinstance(v, tuple) else v for k, v in s.env}} for s in RECIPES[recipe]]
-
-
 __all__ = ["ORIGINAL_SWITCHES", "RECIPES", "RECIPE_NAMES", "RecipeSwitch", "UnknownRecipeError", "apply_env_overrides",
-           "apply_recipe", "describe", "env_overrides", "recipe_switches"]
+           "apply_recipe", "env_overrides", "recipe_switches"]
 
