@@ -156,3 +156,17 @@ EE_COL: dict[str, int] = column_index(EE_STATE_COLUMNS)
 BASE_VEL_COLS: list[int] = [BASE_COL["vx_b"], BASE_COL["vy_b"], BASE_COL["wz_b"]]
 """``base_state`` columns of the achieved v_x, v_y [m/s] and omega_z [rad/s] (trunk frame) that velocity tracking
 compares with the commands."""
+
+
+LOCO_OBS_DIM: int = layout_size(LOCO_OBS_LAYOUT)
+"""Width of the loco observation (47)."""
+ARM_OBS_DIM: int = layout_size(ARM_OBS_LAYOUT)
+"""Width of the arm observation (31)."""
+PRIV_OBS_DIM: int = layout_size(PRIV_OBS_LAYOUT)
+"""Width of the privileged critic block (24)."""
+LEG_ACTION_DIM: int = 12
+"""Loco policy actions: one per leg joint, FR FL RR RL x hip thigh calf [-] (= kernels.env_kernels.LEG_ACTION_DIM)."""
+ARM_JOINT_ACTIONS: int = 6
+"""Arm joint actions at the start of the arm action vector (= kernels.env_kernels.ARM_JOINT_COUNT)."""
+ARM_ACTION_DIM: int = ARM_JOINT_ACTIONS + 2
+"""Arm policy actions: 6 joints, then the 2 guidance actions (pitch, roll) [-]."""

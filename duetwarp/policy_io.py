@@ -14,16 +14,13 @@ from typing import Any
 import torch
 
 from duetwarp.config import ModelConfig, TrainConfig, check_variant, flat_settings, is_cooperative
-from duetwarp.env import DuetEnv
-from duetwarp.kernels.env_kernels import ARM_JOINT_COUNT
-from duetwarp.obs_layout import (ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS, PRIV_OBS_LAYOUT, layout_as_dict,
-                                 loco_target_columns)
+from duetwarp import obs_layout as sizes
+from duetwarp.obs_layout import (ARM_JOINT_ACTIONS, ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS, PRIV_OBS_LAYOUT,
+                                 layout_as_dict, loco_target_columns)
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
 from duetwarp.ppo.arm_fk import ArmOrientationFK, feature_dim
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 
-ARM_JOINT_ACTIONS = ARM_JOINT_COUNT
-"""Arm joint actions at the start of the arm action buffer (the rest are the guidance pitch/roll)."""
 
 
 LOCO_TARGET_START, LOCO_TARGET_STOP = loco_target_columns()
@@ -40,10 +37,10 @@ def loco_target_dim(model: ModelConfig) -> int:
 def loco_sees_target(loco: torch.nn.Module) -> bool:
     """Whether a loco ActorCritic was built with the EE-target input (from its actor input width)."""
     n = int(loco.num_actor_obs)
-    if n not in (DuetEnv.LOCO_OBS_DIM, DuetEnv.LOCO_OBS_DIM + LOCO_TARGET_DIM):
-        raise CheckpointError(f"loco policy has {n} inputs; this code knows {DuetEnv.LOCO_OBS_DIM} or "
-                              f"{DuetEnv.LOCO_OBS_DIM + LOCO_TARGET_DIM} (with the EE target)")
-    return n != DuetEnv.LOCO_OBS_DIM
+    if n not in (sizes.LOCO_OBS_DIM, sizes.LOCO_OBS_DIM + LOCO_TARGET_DIM):
+        raise CheckpointError(f"loco policy has {n} inputs; this code knows {sizes.LOCO_OBS_DIM} or "
+                              f"{sizes.LOCO_OBS_DIM + LOCO_TARGET_DIM} (with the EE target)")
+    return n != sizes.LOCO_OBS_DIM
 
 
 def loco_input(loco_obs: torch.Tensor, arm_obs: torch.Tensor, with_target: bool) -> torch.Tensor:
@@ -87,17 +84,17 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
     kw = dict(lr=ppo.lr, clip=ppo.clip, entropy_coef=ppo.entropy_coef, epochs=ppo.epochs,
               mini_batches=ppo.mini_batches, gamma=ppo.gamma, lam=ppo.lam, max_grad_norm=ppo.max_grad_norm,
               desired_kl=ppo.desired_kl, seed=cfg.seed, cuda_graph=cfg.cuda_graphs)
-    P = DuetEnv.PRIV_OBS_DIM
+    P = sizes.PRIV_OBS_DIM
     if is_cooperative(variant):
         T = loco_target_dim(model)
-        loco = ActorCritic(DuetEnv.LOCO_OBS_DIM + T, DuetEnv.LOCO_OBS_DIM + P + T, DuetEnv.LEG_ACTION_DIM,
+        loco = ActorCritic(sizes.LOCO_OBS_DIM + T, sizes.LOCO_OBS_DIM + P + T, sizes.LEG_ACTION_DIM,
                            hidden=model.hidden, init_std=model.loco_init_std,
                            normalize_obs=model.normalize_obs).to(device)
         extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
                             position=model.arm_fk_position)
         fk = ArmOrientationFK(cfg.robot, with_error=model.arm_orientation_error,
                               with_position=model.arm_fk_position) if extra else None
-        arm = ActorCritic(DuetEnv.ARM_OBS_DIM, DuetEnv.ARM_OBS_DIM + P, DuetEnv.ARM_ACTION_DIM,
+        arm = ActorCritic(sizes.ARM_OBS_DIM, sizes.ARM_OBS_DIM + P, sizes.ARM_ACTION_DIM,
                           hidden=model.hidden, init_std=model.arm_init_std, tanh_last=model.arm_tanh_outputs,
                           normalize_obs=model.normalize_obs, actor_features=fk, actor_feature_dim=extra).to(device)
         arm_entropy = ppo.entropy_coef if ppo.arm_entropy_coef is None else ppo.arm_entropy_coef
@@ -106,8 +103,8 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
                               loco_active=True, arm_active=False)
     if model.arm_fk_orientation or model.loco_ee_target:
         raise ValueError("--arm-fk-orientation and --loco-ee-target apply to the cooperative variants (roboduet, cooperated)")
-    obs = DuetEnv.LOCO_OBS_DIM + DuetEnv.ARM_OBS_DIM
-    unified = UnifiedActorCritic(obs, obs + P, num_leg_actions=DuetEnv.LEG_ACTION_DIM,
+    obs = sizes.LOCO_OBS_DIM + sizes.ARM_OBS_DIM
+    unified = UnifiedActorCritic(obs, obs + P, num_leg_actions=sizes.LEG_ACTION_DIM,
                                  num_arm_actions=ARM_JOINT_ACTIONS, hidden=model.unified_hidden,
                                  init_std=model.unified_init_std, normalize_obs=model.normalize_obs).to(device)
     return PPO(unified, **kw)
@@ -121,12 +118,12 @@ def policy_meta(robot: str, variant: str) -> dict[str, Any]:
         "loco_obs": layout_as_dict(LOCO_OBS_LAYOUT),
         "arm_obs": layout_as_dict(ARM_OBS_LAYOUT),
         "priv_obs": layout_as_dict(PRIV_OBS_LAYOUT),
-        "loco_obs_dim": DuetEnv.LOCO_OBS_DIM,
+        "loco_obs_dim": sizes.LOCO_OBS_DIM,
         "loco_target_blocks": list(LOCO_TARGET_BLOCKS),
-        "arm_obs_dim": DuetEnv.ARM_OBS_DIM,
-        "priv_obs_dim": DuetEnv.PRIV_OBS_DIM,
-        "leg_action_dim": DuetEnv.LEG_ACTION_DIM,
-        "arm_action_dim": DuetEnv.ARM_ACTION_DIM,
+        "arm_obs_dim": sizes.ARM_OBS_DIM,
+        "priv_obs_dim": sizes.PRIV_OBS_DIM,
+        "leg_action_dim": sizes.LEG_ACTION_DIM,
+        "arm_action_dim": sizes.ARM_ACTION_DIM,
     }
 
 
@@ -144,8 +141,8 @@ def load_policies(ck: dict[str, Any], device: torch.device | str = "cpu", robot:
     the robot the policy will drive: its arm chain feeds the forward-kinematics actor input, if the model has one."""
     variant = check_variant(str(ck.get("variant")))
     meta = ck.get("meta", {})
-    for key, want in (("loco_obs_dim", DuetEnv.LOCO_OBS_DIM), ("arm_obs_dim", DuetEnv.ARM_OBS_DIM),
-                      ("leg_action_dim", DuetEnv.LEG_ACTION_DIM), ("arm_action_dim", DuetEnv.ARM_ACTION_DIM)):
+    for key, want in (("loco_obs_dim", sizes.LOCO_OBS_DIM), ("arm_obs_dim", sizes.ARM_OBS_DIM),
+                      ("leg_action_dim", sizes.LEG_ACTION_DIM), ("arm_action_dim", sizes.ARM_ACTION_DIM)):
         if meta.get(key, want) != want:
             raise CheckpointError(f"checkpoint has {key}={meta.get(key)}, this code uses {want}")
     tcfg = TrainConfig(variant=variant, robot=str(robot or ck.get("robot", TrainConfig.robot)), cuda_graphs=False,
@@ -175,7 +172,7 @@ def write_cooperative_actions(views: Any, leg: torch.Tensor, arm: torch.Tensor |
 
 def write_unified_actions(views: Any, actions: torch.Tensor) -> None:
     """Copy a unified actor's actions (12 leg ++ 6 arm joints) into the env's action views; guidance stays 0."""
-    L = DuetEnv.LEG_ACTION_DIM
+    L = sizes.LEG_ACTION_DIM
     views.leg_actions.copy_(actions[:, :L])
     views.arm_actions[:, :ARM_JOINT_ACTIONS].copy_(actions[:, L:])
     views.arm_actions[:, ARM_JOINT_ACTIONS:].zero_()

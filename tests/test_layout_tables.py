@@ -256,3 +256,22 @@ def test_layout_helpers() -> None:
         block_slots((ObsBlock("a", 1, 1.0, ""), ObsBlock("a", 2, 1.0, "")))
     with pytest.raises(ValueError, match="2 scales for 3"):
         block_slots((ObsBlock("a", 3, (1.0, 2.0), ""),))
+
+
+def test_policy_io_loads_without_the_simulator() -> None:
+    """duetwarp.policy_io (checkpoint weights <-> policies, used by ship, export and the native-MuJoCo replay) takes
+    its sizes from the tables (obs_layout), which equal the env's and the kernels': importing it loads neither Warp
+    nor Newton."""
+    import subprocess
+    import sys
+
+    code = ("import sys, duetwarp.policy_io; "
+            "print(int('warp' in sys.modules), int('newton' in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["0", "0"]
+    from duetwarp import obs_layout as o
+    from duetwarp.kernels import env_kernels as K
+
+    for name in ("LOCO_OBS_DIM", "ARM_OBS_DIM", "PRIV_OBS_DIM", "LEG_ACTION_DIM", "ARM_ACTION_DIM"):
+        assert getattr(o, name) == getattr(DuetEnv, name) == getattr(K, name), name
+    assert o.ARM_JOINT_ACTIONS == K.ARM_JOINT_COUNT
