@@ -187,13 +187,16 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, *, aliases: d
     under their own names (``--lr``, not ``--ppo-lr``); the returned dict is flat, keyed by those names.
     Supported field types: bool (``--x`` / ``--no-x``), int, float, str, Literal[...] (choices), list[int|float|str]
     (one or more values), each possibly Optional. defaults overrides field defaults, required names fields that
-    must be given, help_notes appends text to a field's help.
+    must be given, help_notes appends text to a field's help. A field with ``metadata={"cli": False}`` gets no flag
+    (and keeps its default).
     """
     aliases, defaults, help_notes = aliases or {}, defaults or {}, help_notes or {}
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
     out: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
+        if f.metadata.get("cli") is False:  # set by the command itself (e.g. TrainConfig.preset_version), no flag
+            continue
         tp = _unwrap_optional(hints[f.name])
         if dataclasses.is_dataclass(tp):  # a nested section: its fields become flags of their own names
             out.update(add_dataclass_args(parser, tp, aliases=aliases, defaults=defaults, required=required,

@@ -189,6 +189,14 @@ class TrainConfig:
     recipe_without: list[str] = field(default_factory=list)
     """Switches of --recipe to leave out (names in duetwarp.recipes, e.g. loco_sees_target), for A/Bs of the recipe
     one element at a time."""
+    preset: Optional[str] = None
+    """Named preset of these settings (duetwarp/presets/NAME.json, e.g. shipped_roboduet, paper, original; python
+    -m duetwarp.presets lists them): its settings replace the defaults, flags given on the command line win, and
+    the recipe fills only what neither names (docs/CONVENTIONS.md, "Presets"). --config FILE does the same from a
+    JSON file of that form. The run's config (and every checkpoint) stores the name and preset_version; a new run
+    only: excludes --resume and --init-from, which keep the checkpoint's settings."""
+    preset_version: Optional[int] = field(default=None, metadata={"cli": False})
+    """Version of the preset the run started from (its file's preset_version), set by train.py; no flag."""
     cuda_graphs: bool = True
     """CUDA only (ignored on the CPU and, for the update, under torchrun): replay policy sampling and the whole
     PPO update (all minibatch steps, with a capturable fused Adam) as CUDA graphs instead of eager launches;
