@@ -1,5 +1,8 @@
 """Train RoboDuet policies: `python train.py --robot go1_arx5 [--variant roboduet] [--num-envs N] ...`.
 
+Named settings: `python train.py --preset shipped_roboduet` (duetwarp/presets/; `python -m duetwarp.presets` lists
+them) or `--config FILE` (a JSON file of the same form); flags given here win over the preset.
+
 Multi-GPU: `torchrun --nproc_per_node=2 train.py ...` (one env copy per rank, gradients all-reduced).
 """
 
@@ -19,13 +22,15 @@ def main(argv: list[str] | None = None) -> int:
     """
     from duetwarp.cli import configure_output, parse_dataclass
     from duetwarp.config import TrainConfig
+    from duetwarp.presets import preset_names
 
     cfg, given, ns = parse_dataclass(TrainConfig, argv, prog="train.py", description=__doc__, help_notes={
         "resume": "Every training setting not given here (robot, variant, env count, schedule, PPO, seed) comes from "
                   "the checkpoint (never --max-iterations, a cap of one invocation); the run continues in the "
                   "checkpoint's run dir unless --run-dir is given. A larger --stage2-iterations extends the "
                   "schedule.",
-        "run_dir": "With --resume: the checkpoint's own run dir."})
+        "run_dir": "With --resume: the checkpoint's own run dir.",
+        "preset": f"Shipped: {', '.join(preset_names())}."}, extra=_add_config_flag)
     configure_output(ns.verbose)
     from duetwarp.cli import CliError, check_output_dir, print_error
     from duetwarp.config import UnknownVariantError
@@ -36,6 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     from duetwarp.sim import DeviceUnavailableError
 
     try:
+        preset_note = None
+        if cfg.preset is not None or ns.config is not None:  # before the recipe, which keeps what the preset named
+            preset_note, applied = _apply_preset(cfg, given, ns.config)
+            given = set(given) | applied
         run_dir = cfg.run_dir
         source = cfg.resume or cfg.init_from  # a continuation keeps the run's settings too unless given
         if source:
@@ -65,6 +74,8 @@ def main(argv: list[str] | None = None) -> int:
         if not source:
             cfg.validate()
             _warn_past_schedule(cfg)
+        if preset_note:
+            print(preset_note, file=sys.stderr)
         runner = Runner(cfg)
     except (UnknownRobotError, UnknownVariantError, CheckpointError, DeviceUnavailableError, ValueError) as exc:
         return print_error(exc)
@@ -83,6 +94,36 @@ def main(argv: list[str] | None = None) -> int:
     if path is not None:
         print(f"final checkpoint: {path}")
     return 0
+
+
+def _add_config_flag(parser) -> None:
+    """train.py --config FILE (a settings file of the presets' form; not a TrainConfig field)."""
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="JSON file of train.py settings in the presets' form (duetwarp/presets/*.json: TrainConfig "
+                             "leaf names such as num_envs, lr, arm_fk_orientation; preset_version and doc optional), "
+                             "applied like --preset: flags given here win. Excludes --preset, --resume and --init-from.")
+
+
+def _apply_preset(cfg, given, config_file):
+    """Apply --preset NAME or --config FILE to a new run's cfg under the flags given; returns (the console line that
+    names it and what it set, the setting names it set: they count as given for the recipe). One-line errors."""
+    from duetwarp.cli import CliError
+    from duetwarp.presets import apply_preset, load_config_file, load_preset
+
+    flag = f"--preset {cfg.preset}" if cfg.preset is not None else f"--config {config_file}"
+    if cfg.preset is not None and config_file is not None:
+        raise CliError("--preset and --config exclude each other (copy the preset's file, duetwarp/presets/"
+                       f"{cfg.preset}.json, edit it and give it with --config)")
+    if cfg.resume or cfg.init_from:
+        raise CliError(f"{flag} sets a new run's settings and {'--resume' if cfg.resume else '--init-from'} keeps "
+                       "its checkpoint's: leave the preset out (give flags to change settings)")
+    preset = load_preset(cfg.preset) if cfg.preset is not None else load_config_file(config_file)
+    applied = apply_preset(cfg, preset, set(given))
+    name = f"preset {preset.name} (version {preset.version})" if preset.name else preset.source
+    shown = ", ".join(f"{k.replace('_', '-')} {v}" for k, v in preset.settings.items() if k in applied)
+    kept = sorted("--" + k.replace("_", "-") for k in set(preset.settings) - applied)
+    note = f"{name}: {shown or 'nothing'}" + (f"; given here instead: {', '.join(kept)}" if kept else "")
+    return note, applied
 
 
 def _warn_past_schedule(cfg) -> None:

@@ -159,8 +159,9 @@ def check_settings(settings: dict[str, Any], source: str) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in settings.items():
         if key in NOT_IN_PRESETS:
-            raise PresetError(f"{source}: {key!r} is not a setting a preset can hold (a preset starts a new run; "
-                              "its name and version come from the file)")
+            why = ("a preset starts a new run; --resume / --init-from continue one with its checkpoint's settings"
+                   if key in ("resume", "init_from") else "its name is the file's and its version is preset_version")
+            raise PresetError(f"{source}: {key!r} is not a setting a preset can hold ({why})")
         if key not in types_:
             near = difflib.get_close_matches(key, [k for k in types_ if k not in NOT_IN_PRESETS], n=1)
             hint = f" (did you mean {near[0]}?)" if near else ""
