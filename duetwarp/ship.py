@@ -6,8 +6,10 @@
 
 writes ``go1_arx5_roboduet.pt`` (the policies' weights and normalizers, the run's settings and layout, the
 schedule position; no optimizer or RNG state, so it cannot be trained on: continue from the run's lean.pt) and
-``go1_arx5_roboduet.json`` beside it: robot, variant, schedule, iterations, env-steps, training minutes per
-device, git commit, the evaluation summary and the SHA-256 of the .pt it describes. Both files are written
+``go1_arx5_roboduet.json`` beside it: robot, variant, the settings preset the run started from (``preset``,
+``preset_version``, when its config has one: ``train.py --preset NAME`` retrains those settings), schedule,
+iterations, env-steps, training minutes per device, git commit, the evaluation summary and the SHA-256 of the .pt
+it describes. Both files are written
 atomically; evaluate.py uses the shipped policy when no --checkpoint is given and names it from the JSON.
 """
 
@@ -135,6 +137,7 @@ def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: st
         "policy_sha256": file_sha256(out),
         "robot": ck["robot"],
         "variant": ck["variant"],
+        **({"preset": cfg["preset"], "preset_version": cfg.get("preset_version")} if cfg.get("preset") else {}),
         "num_envs": ck.get("num_envs"),
         "schedule": {**sched, "total_iterations": total},
         "iteration": int(ck["iteration"]),
