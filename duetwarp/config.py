@@ -7,6 +7,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+CUDA_DEFAULT_ENVS: int = 4096
+"""Parallel envs of a run on CUDA when --num-envs is not given (the shipped policy's count)."""
+CPU_DEFAULT_ENVS: int = 64
+"""Parallel envs of a run on the CPU when --num-envs is not given (for trying things out)."""
+
 VARIANTS: tuple[str, ...] = ("roboduet", "cooperated", "two_stage", "unified")
 """Training variants of the paper's ablation: cooperative (two policies) or unified (one actor with two
 heads), with or without the two-stage schedule."""

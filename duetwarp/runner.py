@@ -20,7 +20,7 @@ import warp as wp
 
 from duetwarp import resume as resume_io
 from duetwarp.command_stats import CommandMonitor
-from duetwarp.config import TrainConfig, check_variant, is_cooperative
+from duetwarp.config import CPU_DEFAULT_ENVS, CUDA_DEFAULT_ENVS, TrainConfig, check_variant, is_cooperative
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig
 from duetwarp.logger import TrainLogger
@@ -141,7 +141,7 @@ class Runner:
         elif cfg.tf32 and not quiet and dist_utils.rank() == 0:
             print("warning: --tf32 only applies on CUDA; ignored on the CPU", file=sys.stderr)
         if cfg.num_envs is None:
-            cfg.num_envs = 4096 if device.startswith("cuda") else 64
+            cfg.num_envs = CUDA_DEFAULT_ENVS if device.startswith("cuda") else CPU_DEFAULT_ENVS
             if device == "cpu" and self.rank == 0 and not quiet:
                 print("warning: no CUDA device; training on the CPU with 64 envs (slow, for trying things out)",
                       file=sys.stderr)

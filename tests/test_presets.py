@@ -102,7 +102,7 @@ def test_command_line_overrides_a_preset(monkeypatch) -> None:
     assert cfg.num_envs == 8 and cfg.stage1_iterations == 3 and not cfg.cuda_graphs
     assert cfg.stage2_iterations == 40_000 and cfg.model.arm_fk_orientation and cfg.preset == "shipped_roboduet"
     cfg = _resolved(["--preset", "shipped_roboduet", "--device", "cpu", "--no-arm-fk-orientation"], monkeypatch)
-    assert not cfg.model.arm_fk_orientation and cfg.num_envs == 4096
+    assert not cfg.model.arm_fk_orientation and cfg.num_envs is None
 
 
 def test_a_presets_model_flag_wins_over_its_recipe_switch(tmp_path: Path, monkeypatch) -> None:
@@ -223,7 +223,10 @@ def test_shipped_roboduet_is_the_shipped_policys_settings() -> None:
     assert meta is not None and meta["preset"] == "shipped_roboduet"
     cfg = resolve_preset(meta["preset"])
     assert meta["preset_version"] == cfg.preset_version
-    assert (cfg.robot, cfg.variant, cfg.num_envs) == (meta["robot"], meta["variant"], meta["num_envs"])
+    from duetwarp.config import CUDA_DEFAULT_ENVS
+
+    assert cfg.num_envs is None and meta["num_envs"] == CUDA_DEFAULT_ENVS  # the device default: 4096 on CUDA
+    assert (cfg.robot, cfg.variant) == (meta["robot"], meta["variant"])
     for key, value in meta["schedule"].items():
         want = cfg.switch_iteration + cfg.stage2_iterations if key == "total_iterations" else getattr(cfg, key)
         assert want == value, key
@@ -233,6 +236,7 @@ def test_shipped_roboduet_is_the_shipped_policys_settings() -> None:
     assert stored["model"] == {k: ours[k] for k in stored["model"]}  # the model flags
     for key, value in flat_settings(stored).items():
         if key not in INVOCATION_FIELDS:
-            assert ours[key] == value, key
+            want = CUDA_DEFAULT_ENVS if key == "num_envs" and ours[key] is None else ours[key]
+            assert want == value, key
     for key in ("cuda_graphs", "tf32"):
         assert ours[key] == stored[key], key
