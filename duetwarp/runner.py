@@ -37,6 +37,27 @@ from duetwarp.sim import resolve_device
 CHECKPOINT_FORMAT = 1
 
 
+ROLLOUT_FLOATS_PER_STEP = 450
+"""float32 numbers the two learners store per env and step of a rollout: both actors' and critics' inputs (loco
+56 + 80, arm 40 + 79 at most), actions, their means and stds (3 x 20), log-probs, values, returns, advantages and
+rewards (~20), and the update's minibatch copies of about half of it."""
+
+
+def check_train_memory(num_envs: int, steps_per_env: int, device: str, *, free: int | None = None) -> None:
+    """ValueError (one line with the figures, naming --num-envs) when the env (evaluation.ENV_BYTES_PER_ENV per env)
+    and the rollout storage (ROLLOUT_FLOATS_PER_STEP float32 per env and step) would need more than the free memory
+    of the device (the host's MemAvailable on the CPU); free overrides the measured figure (tests). An estimate: no
+    figure, no refusal."""
+    from duetwarp.evaluation import ENV_BYTES_PER_ENV, available_memory
+
+    need = num_envs * (ENV_BYTES_PER_ENV + 4 * ROLLOUT_FLOATS_PER_STEP * steps_per_env)
+    free = available_memory(device) if free is None else free
+    if free is not None and need > free:
+        raise ValueError(f"--num-envs {num_envs} needs about {need / 1e9:,.1f} GB on {device} (the env "
+                         f"~{ENV_BYTES_PER_ENV // 1000} kB and the rollout ~{4 * ROLLOUT_FLOATS_PER_STEP * steps_per_env // 1000}"
+                         f" kB per env), more than its {free / 1e9:,.1f} GB free; use fewer envs")
+
+
 class StopAtBoundary(KeyboardInterrupt):
     """Raised by learn() at an iteration boundary after Ctrl-C / SIGTERM: the checkpoint it writes is exact."""
 
@@ -145,6 +166,7 @@ class Runner:
             if device == "cpu" and self.rank == 0 and not quiet:
                 print("warning: no CUDA device; training on the CPU with 64 envs (slow, for trying things out)",
                       file=sys.stderr)
+        check_train_memory(cfg.num_envs, cfg.steps_per_env, device)  # before anything large is allocated
         seed = cfg.seed + 1000 * self.rank
         init_ck = None
         if cfg.init_from:  # read and check before the env is built (fail fast)

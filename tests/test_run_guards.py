@@ -328,3 +328,19 @@ def test_keep_checkpoints_prunes_old_model_files_and_never_latest_or_lean(tmp_pa
     rc, lines, _ = run_main(TRAIN.main, args + ["--run-dir", str(tmp_path / "bad"), "--keep-checkpoints", "-1"],
                             capsys)
     assert rc == 2 and len(lines) == 1 and "--keep-checkpoints" in lines[0], lines
+
+
+def test_huge_env_count_is_refused_with_the_figure(capsys) -> None:
+    """train.py --num-envs beyond the free memory: one error line with the estimate, before the env is built; the
+    estimate itself scales with the env count and the rollout length."""
+    import train
+    from duetwarp.runner import check_train_memory
+
+    with pytest.raises(ValueError, match=r"--num-envs 1000 needs about 0\.\d GB on cpu"):
+        check_train_memory(1000, 24, "cpu", free=10_000_000)
+    check_train_memory(10, 24, "cpu", free=10_000_000)  # 10 envs fit in 10 MB
+    t0 = time.perf_counter()
+    assert train.main(["--device", "cpu", "--num-envs", "100000000", "--max-iterations", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --num-envs 100000000 needs about") and "GB" in err[0]
+    assert time.perf_counter() - t0 < 20
