@@ -93,8 +93,42 @@ def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
                               f"pass --num-envs {ck['num_envs']} (or leave it out) to resume it exactly")
 
 
-def save_checkpoint_atomic(path: str | os.PathLike, payload: dict[str, Any]) -> Path:
-    """torch.save to a temp file in the same folder, fsync, then os.replace (never a partial file)."""
+CONTENT_HASH_KEY = "content_sha256"
+"""Key of a training checkpoint's content hash (content_hash), checked by load_checkpoint."""
+
+
+def content_hash(payload: Any) -> str:
+    """SHA-256 over a checkpoint payload's tensors and arrays in a fixed order: each one's key path, dtype, shape and
+    bytes (dict keys sorted). A block of a tensor's bytes damaged on disk, which torch.load does not notice, changes
+    it; plain metadata (settings, counters) is left out, so a file whose metadata a driver edits still loads."""
+    h = hashlib.sha256()
+
+    def walk(x: Any, where: str) -> None:
+        if isinstance(x, dict):
+            for k in sorted(x, key=str):
+                if k != CONTENT_HASH_KEY:
+                    walk(x[k], f"{where}/{k}")
+        elif isinstance(x, (list, tuple)):
+            for i, v in enumerate(x):
+                walk(v, f"{where}[{i}]")
+        elif isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            h.update(f"{where}:{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        elif isinstance(x, np.ndarray) and x.dtype != object:
+            a = np.ascontiguousarray(x)
+            h.update(f"{where}:{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+
+    walk(payload, "")
+    return h.hexdigest()
+
+
+def save_checkpoint_atomic(path: str | os.PathLike, payload: dict[str, Any], *, with_hash: bool = False) -> Path:
+    """torch.save to a temp file in the same folder, fsync, then os.replace (never a partial file); with_hash the
+    payload carries its content_hash, so load_checkpoint can tell a file damaged on disk."""
+    if with_hash:
+        payload = {**payload, CONTENT_HASH_KEY: content_hash(payload)}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
@@ -117,6 +151,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {path} is corrupt or not a duetwarp checkpoint ({type(exc).__name__})") from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT or "policies" not in ck:
         raise CheckpointError(f"checkpoint {path} is not a duetwarp checkpoint (format {CHECKPOINT_FORMAT})")
+    stored = ck.get(CONTENT_HASH_KEY)
+    if stored is not None and content_hash(ck) != stored:
+        raise CheckpointError(f"checkpoint {path} is damaged: its contents do not match the hash stored when it was "
+                              "written (a disk or copy error); use another checkpoint of the run")
     return ck
 
 
@@ -450,10 +488,11 @@ class Runner:
             learner = bad.split(".", 1)[0] if self.cooperative else "unified"
             raise DivergenceError(f"refusing to write checkpoint {path} of iteration {self.iteration}: the {learner} "
                                   f"learner's state is not finite (NaN or inf in {bad})")
+        payload[CONTENT_HASH_KEY] = content_hash(payload)  # once for both copies (load_checkpoint checks it)
         save_checkpoint_atomic(path, payload)
         if path.name != "latest.pt":
             save_checkpoint_atomic(path.parent / "latest.pt", payload)
-        save_checkpoint_atomic(path.parent / "lean.pt", self.lean_payload())
+        save_checkpoint_atomic(path.parent / "lean.pt", self.lean_payload(), with_hash=True)
         self._last_saved = (path.parent / "latest.pt", self.iteration)
         if resume_io.MODEL_PATTERN.match(path.name):  # --keep-checkpoints: the newest model_*.pt only
             resume_io.prune_checkpoints(path.parent, self.cfg.keep_checkpoints, self.iteration)

@@ -344,3 +344,34 @@ def test_huge_env_count_is_refused_with_the_figure(capsys) -> None:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --num-envs 100000000 needs about") and "GB" in err[0]
     assert time.perf_counter() - t0 < 20
+
+
+def test_a_damaged_checkpoint_is_refused(tmp_path: Path) -> None:
+    """A training checkpoint with 4 KB zeroed inside its tensor data loads as damaged (its content hash), both the
+    full and the lean one; an intact one loads, and so does an older file without a hash."""
+    from duetwarp.runner import CONTENT_HASH_KEY, CheckpointError, load_checkpoint, save_checkpoint_atomic
+
+    import train
+
+    run = tmp_path / "run"
+    assert train.main(["--device", "cpu", "--num-envs", "4", "--stage1-iterations", "1", "--stage2-iterations", "0",
+                       "--steps-per-env", "4", "--run-dir", str(run), "--no-tensorboard"]) == 0
+    for name in ("latest.pt", "lean.pt"):
+        path = run / "checkpoints" / name
+        ck = load_checkpoint(path)
+        assert CONTENT_HASH_KEY in ck
+        data = bytearray(path.read_bytes())
+        # zero 4 KB inside the largest stored tensor record (zip member data, not the archive's metadata)
+        import zipfile
+
+        with zipfile.ZipFile(path) as z:
+            info = max(z.infolist(), key=lambda i: i.file_size)
+        start = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.file_size // 2 - 2048
+        data[start:start + 4096] = bytes(4096)
+        bad = tmp_path / f"bad_{name}"
+        bad.write_bytes(bytes(data))
+        with pytest.raises(CheckpointError, match="damaged"):
+            load_checkpoint(bad)
+        old = {k: v for k, v in ck.items() if k != CONTENT_HASH_KEY}  # a file of older code: no hash, loads
+        save_checkpoint_atomic(tmp_path / f"old_{name}", old)
+        assert CONTENT_HASH_KEY not in load_checkpoint(tmp_path / f"old_{name}")

@@ -387,6 +387,7 @@ def test_sim2sim_refuses_an_export_of_another_checkpoint(tiny_run: Path, tmp_pat
     w = payload["policies"]["loco"]["model"]
     first = next(k for k, v in w.items() if v.is_floating_point())
     w[first] = w[first] + 0.01
+    payload.pop("content_sha256", None)  # another checkpoint (edited weights would be refused as damaged)
     torch.save(payload, other)
     monkeypatch.setattr(S, "make_newton_env", _fail)
     monkeypatch.setattr(S, "MujocoReplay", _fail)
