@@ -198,7 +198,11 @@ def main() -> None:
                          "PD targets (20 and 10 solver iterations)")
     ap.add_argument("--tf32", action="store_true", help="with --cuda-graphs: also measure it with TF32 matmuls")
     ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")
+    ap.add_argument("--verbose", action="store_true", help="show Warp's banner and per-module load lines")
     a = ap.parse_args()
+    from duetwarp.cli import configure_output
+
+    configure_output(a.verbose)  # Warp's per-module "load on device" lines only with --verbose (as train.py)
     import newton
 
     dev = a.device or ("cuda:0" if wp.get_cuda_device_count() else "cpu")
