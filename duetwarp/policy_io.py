@@ -18,7 +18,7 @@ from duetwarp import obs_layout as sizes
 from duetwarp.obs_layout import (ARM_JOINT_ACTIONS, ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS, PRIV_OBS_LAYOUT,
                                  layout_as_dict, loco_target_columns)
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
-from duetwarp.ppo.arm_fk import ArmOrientationFK, feature_dim
+from duetwarp.ppo.arm_fk import ArmOrientationFK, feature_dim, widen_learner_state
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 
 
@@ -61,8 +61,6 @@ def widen_loco_state(state: dict[str, Any], loco: torch.nn.Module) -> dict[str, 
     LOCO_TARGET_DIM zero-weighted input columns at their ends, where the runner appends the target, so actions and
     values equal the original's until training moves them (ppo/arm_fk.widen_learner_state; Adam moments as there).
     CheckpointError for a policy with observation normalizers (no statistics for the new inputs)."""
-    from duetwarp.ppo.arm_fk import widen_learner_state
-
     if getattr(loco, "normalize_obs", False):
         raise CheckpointError("--loco-ee-target cannot widen a loco policy trained with --normalize-obs (its "
                               "normalizer has no statistics for the new inputs)")
