@@ -49,6 +49,11 @@ class EvalArgs:
     per_sample: bool = False
     """Also write samples_<robot>_<mode>.npz (first seed): every target and its per-sample errors, self-collision,
     lowest base height during the push and success, for analyses beyond the table."""
+    env_defaults: bool = False
+    """Build the env from this version's EnvConfig defaults (and the run's recipe) instead of the env config stored
+    in the checkpoint (what it trained with: action scales and clips, control, observations); either way the
+    evaluation's own settings (no randomization, no pushes: duetwarp.env_config.EVALUATION_PROTOCOL) go over it.
+    Checkpoints written before 2026-12-24 store none and use the defaults, with a warning."""
     ranges: Optional[str] = None
     """JSON object (inline or a file path) overriding evaluation ranges, e.g. '{"l": [0.3, 0.7]}';
     keys vx vy wz l p y alpha beta gamma, values [low, high] in m/s, rad/s, m, rad."""
@@ -212,7 +217,7 @@ def _main(args: EvalArgs, ns) -> int:
     from duetwarp.report import (ablation_table_markdown, table_values, transfer_table_markdown, write_json,
                                  write_text_atomic)
     from duetwarp.robot_spec import ROBOT_NAMES, UnknownRobotError, get_robot
-    from duetwarp.runner import CheckpointError, file_sha256
+    from duetwarp.checkpoint import CheckpointError, file_sha256
     from duetwarp.sim import DeviceUnavailableError, resolve_device
 
     ck = None if args.checkpoint is None else Path(args.checkpoint)
@@ -311,7 +316,7 @@ def _main(args: EvalArgs, ns) -> int:
             results[name or "default"] = evaluate(
                 None if ck is None else str(ck), robot=name, samples=args.samples, modes=modes,
                 device=dev, num_envs=n, seeds=args.seed,
-                ranges=ranges, baseline=baseline, keep_samples=args.per_sample,
+                ranges=ranges, baseline=baseline, keep_samples=args.per_sample, env_defaults=args.env_defaults,
                 progress=_progress_printer(), on_mode_done=keep_partial(name))
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

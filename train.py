@@ -37,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     from duetwarp.ppo import GraphCaptureError
     from duetwarp.resume import RunDirBusyError, checkpoint_run_dir, inherit_settings
     from duetwarp.robot_spec import UnknownRobotError
-    from duetwarp.runner import CheckpointError, DivergenceError, Runner, check_resumable, load_checkpoint
+    from duetwarp.checkpoint import CheckpointError, load_checkpoint
+    from duetwarp.runner import DivergenceError, Runner
     from duetwarp.sim import DeviceUnavailableError
 
     try:
@@ -47,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
             given = set(given) | applied
         run_dir = cfg.run_dir
         source = cfg.resume or cfg.init_from  # a continuation keeps the run's settings too unless given
+        ck = None
         if source:
             flag = "resume" if cfg.resume else "init-from"
             ck = load_checkpoint(source)
@@ -56,13 +58,10 @@ def main(argv: list[str] | None = None) -> int:
                                                                   for k, v in taken.items()), file=sys.stderr)
             cfg.validate()
             _warn_past_schedule(cfg)
-            if cfg.resume:
-                check_resumable(ck, cfg, source)
             if ck["iteration"] >= cfg.total_iterations:
                 raise CliError(_nothing_to_train(source, int(ck["iteration"]), cfg))
             if cfg.resume:
                 run_dir = run_dir or checkpoint_run_dir(source, ck)
-            del ck  # the Runner loads it again; do not hold a second copy of the env state while training
         if not cfg.resume and (not cfg.init_from or {"recipe", "recipe_without"} & set(given)):
             from duetwarp.recipes import apply_recipe
 
@@ -76,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
             _warn_past_schedule(cfg)
         if preset_note:
             print(preset_note, file=sys.stderr)
-        runner = Runner(cfg)
+        runner = Runner(cfg, checkpoint=ck)  # read once: the Runner checks it and drops it after restoring
+        del ck  # no second copy of a full checkpoint's env state while training
     except (UnknownRobotError, UnknownVariantError, CheckpointError, DeviceUnavailableError, ValueError) as exc:
         return print_error(exc)
     try:

@@ -297,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         from duetwarp.evaluation import PolicyAdapter
-        from duetwarp.runner import load_checkpoint
+        from duetwarp.checkpoint import load_checkpoint
         from duetwarp.sim import resolve_device
 
         ck = load_checkpoint(args.checkpoint)

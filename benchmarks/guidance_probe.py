@@ -37,7 +37,7 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     from duetwarp.obs_layout import BASE_STATE_COLUMNS, COMMAND_COLUMNS
     from duetwarp.config import is_cooperative
     from duetwarp.policy_io import act_deterministic, load_policies
-    from duetwarp.runner import load_checkpoint
+    from duetwarp.checkpoint import load_checkpoint
 
     ck = load_checkpoint(checkpoint)
     if not is_cooperative(str(ck.get("variant"))):

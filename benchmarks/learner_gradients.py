@@ -319,7 +319,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Measure and write learner_gradients.{md,json}."""
     args = parse(argv)
-    from duetwarp.runner import CheckpointError
+    from duetwarp.checkpoint import CheckpointError
 
     try:
         result = measure(args)

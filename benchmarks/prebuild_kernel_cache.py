@@ -64,7 +64,7 @@ LEAN = REPO / "checkpoints" / "training" / "lean.pt"
 
 def workload_commands(tmp: str, lean: Path = LEAN) -> list[list[str]]:
     """WORKLOADS with {tmp} and {next_iteration} filled in from the lean checkpoint (CheckpointError if unreadable)."""
-    from duetwarp.runner import load_checkpoint
+    from duetwarp.checkpoint import load_checkpoint
 
     iteration = int(load_checkpoint(lean)["iteration"])
     return [[w.format(tmp=tmp, next_iteration=iteration + 1) for w in work] for work in WORKLOADS]

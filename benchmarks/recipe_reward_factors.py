@@ -32,7 +32,7 @@ def measure(checkpoint: str, *, envs: int = 128, steps: int = 300, warmup: int =
     from duetwarp.policy_io import load_policies, loco_input, loco_sees_target, write_cooperative_actions
     from duetwarp.recipes import apply_recipe
     from duetwarp.rewards import TERM_NAMES, stage_weights
-    from duetwarp.runner import load_checkpoint
+    from duetwarp.checkpoint import load_checkpoint
 
     ck = load_checkpoint(checkpoint)
     alg = load_policies(ck, "cpu")

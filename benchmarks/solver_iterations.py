@@ -51,7 +51,7 @@ def run(checkpoint: str, *, baseline: str = "none", mode: str = "move", num_envs
     from duetwarp.baselines import BaselineConfig, thresholds_from_results
     from duetwarp.env import DuetEnv
     from duetwarp.env_config import EnvConfig
-    from duetwarp.runner import load_checkpoint
+    from duetwarp.checkpoint import load_checkpoint
 
     if num_envs < 1 or batches < 1:
         raise ValueError("--num-envs and --batches must be >= 1")
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     from duetwarp.baselines import BaselineError
     from duetwarp.cli import CliError, check_output_file
-    from duetwarp.runner import CheckpointError
+    from duetwarp.checkpoint import CheckpointError
 
     try:
         if not Path(a.checkpoint).is_file():

@@ -77,7 +77,7 @@ cp "$RUN/checkpoints/lean.pt" "$OUT/lean.pt"
 cp "$RUN/metrics.jsonl" "$OUT/metrics.jsonl"
 python3 - <<'PY'
 import json, os, torch
-ck = torch.load(os.environ["OUT"] + "/lean.pt", map_location="cpu", weights_only=False)
+ck = torch.load(os.environ["OUT"] + "/lean.pt", map_location="cpu", weights_only=True)  # format 2: plain data
 dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
 p = {k: ck[k] for k in ("iteration", "stage", "env_steps", "train_seconds", "num_envs")}
 json.dump({**p, "device": dev}, open(os.environ["OUT"] + "/progress.json", "w"), indent=1); print("progress", p)

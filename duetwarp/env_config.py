@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from duetwarp.metrics import TRAIN_RANGES
 from duetwarp.sim import SimConfig
@@ -219,3 +221,25 @@ class EnvConfig:
         if not (math.isfinite(self.reverse_pitch) and math.isfinite(self.reverse_pitch_dz)
                 and 0.0 <= self.reverse_pitch_hold_share <= 1.0):
             raise ValueError("reverse_pitch and reverse_pitch_dz must be finite, reverse_pitch_hold_share in [0, 1]")
+
+
+EVALUATION_PROTOCOL: dict[str, Any] = {
+    "randomize": False,
+    "push_interval_s": 0.0,
+    "reverse_pitch_termination": False,
+    "random_initial_episode_step": False,
+    "init_arm_joint_scale": (1.0, 1.0),
+    "stage2_reward_weights": (),
+}
+"""Settings that evaluation, the scenarios, play and sim2sim set over the env config a checkpoint trained with
+(checkpoint.env_config_from_checkpoint): nominal dynamics (no domain randomization, no pushes), no training-only
+episode endings or phases, the arm reset at its default pose, the reward table's own weights. Everything else —
+actions and their scales and clips, observations, control and physics, the terminal height — stays what the policy
+trained with. The evaluation's targets and velocity commands come from its own protocol (duetwarp.metrics)."""
+
+
+def evaluation_env_config(trained: EnvConfig | None = None, *, seed: int = 0, **extra: Any) -> EnvConfig:
+    """The env config of an evaluation, scenario or replay: a checkpoint's trained config (None: today's defaults)
+    with EVALUATION_PROTOCOL, the seed and any extra settings (e.g. episode_length_s) over it."""
+    return dataclasses.replace(trained if trained is not None else EnvConfig(), **{**EVALUATION_PROTOCOL, "seed": seed,
+                                                                                  **extra})

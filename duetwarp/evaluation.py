@@ -15,9 +15,9 @@ import warp as wp
 from duetwarp import metrics as M
 from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS
 from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
+from duetwarp.env_config import EnvConfig, evaluation_env_config  # noqa: F401  (EnvConfig: old import path)
 from duetwarp.policy_io import CheckpointError, PolicyAdapter  # noqa: F401  (CheckpointError: old import path)
-from duetwarp.runner import load_checkpoint
+from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -167,6 +167,14 @@ def build_policy(env: DuetEnv, ck: dict | None, baseline=None) -> Callable:
     return ModelBasedPolicy(env, baseline, actor)
 
 
+def env_config_source(ck: dict | None, env_defaults: bool) -> str:
+    """Where an evaluation's env config came from, for its report: "checkpoint" (the config it trained with),
+    "defaults" (--env-defaults or a model-based baseline without a checkpoint) or "defaults (checkpoint has none)"."""
+    if ck is None or env_defaults:
+        return "defaults"
+    return "checkpoint" if ck.get("env_config") is not None else "defaults (checkpoint has none)"
+
+
 def load_policy_source(checkpoint: str | None, baseline, robot: str | None) -> tuple[dict | None, str]:
     """(checkpoint dict or None, robot to run) for an evaluation or scenario; validates the baseline and refuses a
     missing checkpoint unless the baseline's legs are the PD stance (ValueError, one line)."""
@@ -262,12 +270,15 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
              modes: Sequence[str] = ("still", "move"), device: str | None = None, num_envs: int | None = None,
              seeds: Sequence[int] = (0,), ranges: dict | None = None, proto: EvalProtocol | None = None,
              progress: Callable[[str, bool], None] | None = None, baseline=None,
-             keep_samples: bool = False,
+             keep_samples: bool = False, env_defaults: bool = False,
              on_mode_done: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run the protocol for every mode and seed; returns {'modes': {mode: metrics (mean, std)}, ...}.
 
     on_mode_done: called after each mode (all its seeds) with the result so far, the same dict as the return but
     holding only the finished modes (no 'per_sample'), so a caller can keep them if a later mode never finishes.
+
+    env_defaults: build the env from today's EnvConfig defaults (and the run's recipe) instead of the env config the
+    checkpoint trained with (``--env-defaults``); either way duetwarp.env_config.EVALUATION_PROTOCOL is set over it.
 
     keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
@@ -292,7 +303,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     if num_envs < 1:
         raise ValueError(f"--num-envs must be >= 1, got {num_envs}")
     n = num_envs
-    ecfg = EnvConfig(randomize=False, seed=0, push_interval_s=0.0)
+    trained = env_config_from_checkpoint(ck, source=checkpoint, env_defaults=env_defaults) if ck is not None else None
+    ecfg = evaluation_env_config(trained, seed=0)
     env = DuetEnv(robot, n, device=dev, cfg=ecfg, stage=2)
     policy = build_policy(env, ck, baseline)
     t0 = time.perf_counter()
@@ -308,6 +320,7 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 "baseline": policy.describe() if baseline is not None else None,
                 "samples": samples, "seeds": list(seeds), "num_envs": n, "device": wp.get_device(dev).name,
                 "protocol": dataclasses.asdict(proto), "ranges": ranges, "modes": dict(per_mode),
+                "env_config_source": env_config_source(ck, env_defaults),
                 "workspace_points": dict(points), "elapsed_s": elapsed,
                 "samples_per_s": samples * len(seeds) * len(per_mode) / elapsed}
 

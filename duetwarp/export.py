@@ -40,7 +40,7 @@ from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 from duetwarp.robot_spec import RobotSpec, get_robot
 from duetwarp.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointError, load_policies,
                                 loco_sees_target, model_config_from_checkpoint)
-from duetwarp.runner import file_sha256, load_checkpoint
+from duetwarp.checkpoint import env_config_from_checkpoint, env_config_to_dict, file_sha256, load_checkpoint
 
 INPUT_NAMES: tuple[str, ...] = ("loco_obs", "arm_obs")
 """Names of the exported module's inputs (ONNX input names, sidecar keys)."""
@@ -235,7 +235,10 @@ def policies_from_checkpoint(ck: dict[str, Any]) -> Any:
 
 
 def deploy_policy_from_checkpoint(ck: dict[str, Any], env_cfg: EnvConfig | None = None) -> DeployPolicy:
-    """DeployPolicy (float32, CPU, eval) of a loaded checkpoint dict."""
+    """DeployPolicy (float32, CPU, eval) of a loaded checkpoint dict; its action constants from env_cfg, else from
+    the env config the checkpoint trained with (checkpoint.env_config_from_checkpoint)."""
+    if env_cfg is None:
+        env_cfg = env_config_from_checkpoint(ck)
     alg = policies_from_checkpoint(ck)
     spec = get_robot(str(ck["robot"]))
     if is_cooperative(ck["variant"]):
@@ -256,8 +259,11 @@ def load_deploy_policy(path: str | Path, env_cfg: EnvConfig | None = None) -> tu
 # ----------------------------------------------------------------------------------------------
 def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg: EnvConfig | None = None
             ) -> dict[str, Any]:
-    """JSON-ready description of the exported module (joints, gains, limits, scales, layouts, wiring)."""
-    cfg = env_cfg or EnvConfig()
+    """JSON-ready description of the exported module (joints, gains, limits, scales, layouts, wiring); the env
+    settings from env_cfg, else from the env config the checkpoint trained with."""
+    source = "given" if env_cfg is not None else (
+        "checkpoint" if ck.get("env_config") is not None else "defaults (checkpoint has none)")
+    cfg = env_cfg if env_cfg is not None else env_config_from_checkpoint(ck, quiet=True)
     leg_scale = [cfg.leg_action_scale * (cfg.hip_scale_reduction if j % 3 == 0 else 1.0) for j in range(12)]
     cooperative = is_cooperative(ck["variant"])
     return {
@@ -268,7 +274,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
         "iteration": int(ck.get("iteration", -1)),
         "stage": int(ck.get("stage", -1)),
         "checkpoint_sha256": checkpoint_sha256,
-        "policy_dt_s": POLICY_DT,
+        "policy_dt_s": cfg.policy_dt,
         "sim": {"dt_s": cfg.sim.dt, "decimation": cfg.sim.decimation, "integrator": "implicitfast",
                 "cone": cfg.sim.cone, "friction": cfg.sim.ground_friction},
         "inputs": {
@@ -325,16 +331,22 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
             "pd_law": "tau = kp * (q_target - q) - kd * qd, clipped to +-effort_limit",
         },
         "ee": {"body": spec.ee_body, "offset_m": list(spec.ee_offset), "frame_height_m": cfg.ee_frame_height},
-        "env_config": "duetwarp.env_config.EnvConfig defaults at export time (checkpoints store no env config)",
+        "env_config_source": source,
+        "env_config": env_config_to_dict(cfg),
     }
 
 
 def export(checkpoint: str | Path, out_dir: str | Path | None = None, *, verify: bool = True,
-           env_cfg: EnvConfig | None = None) -> dict[str, Path]:
-    """Write policy.ts, policy.onnx and policy.json for a checkpoint; returns {'torchscript','onnx','sidecar'} paths."""
+           env_cfg: EnvConfig | None = None, env_defaults: bool = False) -> dict[str, Path]:
+    """Write policy.ts, policy.onnx and policy.json for a checkpoint; returns {'torchscript','onnx','sidecar'} paths.
+    The action constants come from env_cfg, else the checkpoint's trained env config (env_defaults: this version's
+    EnvConfig defaults and the run's recipe)."""
     checkpoint = Path(checkpoint)
     require_onnx()
-    policy, ck = load_deploy_policy(checkpoint, env_cfg)
+    ck = load_checkpoint(checkpoint)
+    if env_cfg is None:
+        env_cfg = env_config_from_checkpoint(ck, source=checkpoint, env_defaults=env_defaults)
+    policy = deploy_policy_from_checkpoint(ck, env_cfg)
     spec = get_robot(str(ck["robot"]))
     out = Path(out_dir) if out_dir is not None else checkpoint.with_name(checkpoint.stem + "_export")
     out.mkdir(parents=True, exist_ok=True)
@@ -347,6 +359,8 @@ def export(checkpoint: str | Path, out_dir: str | Path | None = None, *, verify:
         torch.onnx.export(policy, example, str(paths["onnx"]), dynamo=False, opset_version=17,
                           input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES), dynamic_axes=axes)
     meta = sidecar(ck, spec, file_sha256(checkpoint), env_cfg)
+    meta["env_config_source"] = "defaults" if env_defaults else ("checkpoint" if ck.get("env_config") is not None
+                                                                 else "defaults (checkpoint has none)")
     meta["files"] = {k: {"name": p.name, "sha256": file_sha256(p)} for k, p in paths.items() if k != "sidecar"}
     if verify:
         meta["verification"] = verify_export(policy, paths["torchscript"], paths["onnx"])
@@ -412,6 +426,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overwrite", action="store_true",
                     help="write into a non-empty --out folder, replacing its policy.ts, policy.onnx and policy.json "
                          "(refused without it, so an earlier export is never replaced silently)")
+    ap.add_argument("--env-defaults", action="store_true",
+                    help="take the action scales and clips from this version's EnvConfig defaults, not from the env "
+                         "config stored in the checkpoint")
     add_verbose(ap)
     args = ap.parse_args(argv)
     configure_output(args.verbose)
@@ -422,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
         check_output_dir(args.out if args.out is not None else ck.with_name(ck.stem + "_export"), "--out",
                          overwrite=args.overwrite)
         require_onnx()
-        paths = export(args.checkpoint, args.out, verify=not args.no_verify)
+        paths = export(args.checkpoint, args.out, verify=not args.no_verify, env_defaults=args.env_defaults)
     except (CheckpointError, ExportError, CliError, ValueError) as exc:
         return print_error(exc)
     meta = json.loads(paths["sidecar"].read_text())

@@ -13,6 +13,7 @@ from typing import Any
 
 import torch
 
+from duetwarp.checkpoint import CheckpointError
 from duetwarp.config import ModelConfig, TrainConfig, check_variant, flat_settings, is_cooperative
 from duetwarp import obs_layout as sizes
 from duetwarp.obs_layout import (ARM_JOINT_ACTIONS, ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS, PRIV_OBS_LAYOUT,
@@ -49,10 +50,6 @@ def loco_input(loco_obs: torch.Tensor, arm_obs: torch.Tensor, with_target: bool)
     if not with_target:
         return loco_obs
     return torch.cat([loco_obs, arm_obs[:, LOCO_TARGET_START:LOCO_TARGET_STOP]], dim=1)
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint is missing, corrupt, or belongs to another robot/variant/size (one-line message)."""
 
 
 def widen_loco_state(state: dict[str, Any], loco: torch.nn.Module) -> dict[str, Any]:

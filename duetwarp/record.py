@@ -311,16 +311,17 @@ class PlayResult:
 def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: str | Path | None = None, *,
          num_envs: int = 4, device: str | None = None, robot: str | None = None, png: str | Path | None = None,
          png_frames: int = 4, png_renderer: str = "camera", duration: float | None = None, spacing: float = 1.5,
-         seed: int = 0, progress: Callable[[str], None] | None = None) -> PlayResult:
-    """Run the checkpoint's policies on the trajectory's commands (same for all envs) and record frames."""
+         seed: int = 0, progress: Callable[[str], None] | None = None, env_defaults: bool = False) -> PlayResult:
+    """Run the checkpoint's policies on the trajectory's commands (same for all envs) and record frames. The env is
+    the checkpoint's trained env config (env_defaults: today's defaults) under env_config.EVALUATION_PROTOCOL."""
     import torch
     import warp as wp
 
     from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
+    from duetwarp.env_config import evaluation_env_config
     from duetwarp.policy_io import PolicyAdapter
     from duetwarp.robot_spec import get_robot
-    from duetwarp.runner import load_checkpoint
+    from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
     from duetwarp.sim import resolve_device
 
     traj = trajectory if isinstance(trajectory, Trajectory) else load_trajectory(trajectory)
@@ -344,7 +345,8 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
     if end <= 0:
         raise ValueError(f"nothing to play: the trajectory lasts {traj.duration:g} s; pass a duration > 0")
     warnings = traj.outside_training()
-    cfg = EnvConfig(randomize=False, push_interval_s=0.0, seed=seed, episode_length_s=max(20.0, end + 1.0))
+    trained = env_config_from_checkpoint(ck, source=checkpoint, env_defaults=env_defaults)
+    cfg = evaluation_env_config(trained, seed=seed, episode_length_s=max(20.0, end + 1.0))
     if progress:
         progress(f"building {num_envs} {robot} envs on {dev} ...")
     env = DuetEnv(robot, num_envs, device=dev, cfg=cfg, stage=2)
@@ -451,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="seconds to play (default: the trajectory's)")
     p.add_argument("--spacing", type=float, default=1.5, help="distance between envs in the USD [m]")
     p.add_argument("--seed", type=int, default=0, help="env seed (initial joint noise)")
+    p.add_argument("--env-defaults", action="store_true",
+                   help="build the env from this version's EnvConfig defaults, not the checkpoint's stored config")
     add_verbose(p)
     return p
 
@@ -461,7 +465,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     configure_output(args.verbose)
-    from duetwarp.runner import CheckpointError
+    from duetwarp.checkpoint import CheckpointError
     from duetwarp.sim import DeviceUnavailableError
 
     try:
@@ -477,7 +481,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = play(args.checkpoint, traj, args.record, num_envs=args.num_envs,
                    device=None if args.device == "auto" else args.device,
                    robot=args.robot, png=args.png, png_frames=args.png_frames, png_renderer=args.png_renderer,
-                   duration=args.duration, spacing=args.spacing, seed=args.seed,
+                   duration=args.duration, spacing=args.spacing, seed=args.seed, env_defaults=args.env_defaults,
                    progress=lambda s: print(s, file=sys.stderr))
     except (TrajectoryError, CheckpointError, DeviceUnavailableError, CliError, ValueError, KeyError) as exc:
         return print_error(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)

@@ -29,7 +29,7 @@ are never taken from the checkpoint; every other setting is, unless given on the
 included: a resume with a larger --stage2-iterations extends the run's schedule)."""
 
 TMP_PATTERN = re.compile(r"^\..+\.tmp(\d+)$")
-"""Name of a checkpoint temp file of save_checkpoint_atomic: ``.<name>.tmp<pid>``."""
+"""Name of a checkpoint temp file of checkpoint.write_atomic: ``.<name>.tmp<pid>``."""
 
 LOCK_NAME = "run.lock"
 """Lock file of a run dir while a trainer writes into it (:class:`RunLock`)."""
@@ -134,7 +134,7 @@ def _pid_alive(pid: int) -> bool:
 def clean_stale_tmp(folder: str | os.PathLike) -> list[Path]:
     """Delete checkpoint temp files ``.<name>.tmp<pid>`` in folder whose writer process is gone; returns them.
 
-    A kill -9 during save_checkpoint_atomic leaves such a file behind (the checkpoint itself is never partial).
+    A kill -9 during checkpoint.write_atomic leaves such a file behind (the checkpoint itself is never partial).
     """
     folder = Path(folder)
     removed: list[Path] = []

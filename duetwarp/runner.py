@@ -4,7 +4,6 @@ schedule, logging (through duetwarp.logger), atomic checkpoints and exact resume
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 import os
 import random
@@ -24,7 +23,9 @@ from duetwarp.config import CPU_DEFAULT_ENVS, CUDA_DEFAULT_ENVS, TrainConfig, ch
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig
 from duetwarp.logger import TrainLogger
-from duetwarp.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointError, build_policies,
+from duetwarp.checkpoint import (CHECKPOINT_FORMAT, CheckpointError, encode_checkpoint, env_config_to_dict,
+                                 load_checkpoint, require_kind, write_atomic)
+from duetwarp.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, build_policies,
                                 loco_target_dim, model_config_from_checkpoint, policy_meta, widen_loco_state,
                                 write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
@@ -34,7 +35,6 @@ from duetwarp.rewards import TERM_NAMES, blended_weights
 from duetwarp.robot_spec import get_robot
 from duetwarp.sim import resolve_device
 
-CHECKPOINT_FORMAT = 1
 
 
 ROLLOUT_FLOATS_PER_STEP = 450
@@ -83,9 +83,7 @@ def nonfinite_entry(tree: Any, prefix: str = "") -> str | None:
 
 def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
     """CheckpointError unless a loaded checkpoint is a full one matching cfg's robot, variant and env count."""
-    if ck.get("lean"):
-        raise CheckpointError(f"checkpoint {path} is lean (no env state): continue it with --init-from, "
-                              "or --resume the full latest.pt beside it")
+    require_kind(ck, path, ("full",), "--resume")
     _check_same_policy(ck, cfg, path)
     _check_fk_input(ck, cfg, path, resume=True)
     if cfg.num_envs is not None and ck["num_envs"] != cfg.num_envs:
@@ -93,89 +91,22 @@ def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
                               f"pass --num-envs {ck['num_envs']} (or leave it out) to resume it exactly")
 
 
-CONTENT_HASH_KEY = "content_sha256"
-"""Key of a training checkpoint's content hash (content_hash), checked by load_checkpoint."""
-
-
-def content_hash(payload: Any) -> str:
-    """SHA-256 over a checkpoint payload's tensors and arrays in a fixed order: each one's key path, dtype, shape and
-    bytes (dict keys sorted). A block of a tensor's bytes damaged on disk, which torch.load does not notice, changes
-    it; plain metadata (settings, counters) is left out, so a file whose metadata a driver edits still loads."""
-    h = hashlib.sha256()
-
-    def walk(x: Any, where: str) -> None:
-        if isinstance(x, dict):
-            for k in sorted(x, key=str):
-                if k != CONTENT_HASH_KEY:
-                    walk(x[k], f"{where}/{k}")
-        elif isinstance(x, (list, tuple)):
-            for i, v in enumerate(x):
-                walk(v, f"{where}[{i}]")
-        elif isinstance(x, torch.Tensor):
-            t = x.detach().cpu().contiguous()
-            h.update(f"{where}:{t.dtype}{tuple(t.shape)}".encode())
-            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-        elif isinstance(x, np.ndarray) and x.dtype != object:
-            a = np.ascontiguousarray(x)
-            h.update(f"{where}:{a.dtype}{a.shape}".encode())
-            h.update(a.tobytes())
-
-    walk(payload, "")
-    return h.hexdigest()
-
-
-def save_checkpoint_atomic(path: str | os.PathLike, payload: dict[str, Any], *, with_hash: bool = False) -> Path:
-    """torch.save to a temp file in the same folder, fsync, then os.replace (never a partial file); with_hash the
-    payload carries its content_hash, so load_checkpoint can tell a file damaged on disk."""
-    if with_hash:
-        payload = {**payload, CONTENT_HASH_KEY: content_hash(payload)}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return path
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Load a checkpoint on the CPU; missing or unreadable files raise CheckpointError with one line."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint not found: {path}")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # corrupt/truncated file or not a torch file
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a duetwarp checkpoint ({type(exc).__name__})") from None
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT or "policies" not in ck:
-        raise CheckpointError(f"checkpoint {path} is not a duetwarp checkpoint (format {CHECKPOINT_FORMAT})")
-    stored = ck.get(CONTENT_HASH_KEY)
-    if stored is not None and content_hash(ck) != stored:
-        raise CheckpointError(f"checkpoint {path} is damaged: its contents do not match the hash stored when it was "
-                              "written (a disk or copy error); use another checkpoint of the run")
-    return ck
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """SHA-256 of a file (checkpoint identity in evaluation reports)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 class Runner:
     """Owns the env and the learner(s); ``learn()`` runs the two-stage schedule."""
 
-    def __init__(self, cfg: TrainConfig, *, env_cfg: EnvConfig | None = None, quiet: bool = False) -> None:
-        """Validate the config, pick the device, build env and policies, and resume if asked."""
+    def __init__(self, cfg: TrainConfig, *, env_cfg: EnvConfig | None = None, quiet: bool = False,
+                 checkpoint: dict[str, Any] | None = None) -> None:
+        """Validate the config, pick the device, build env and policies, and resume if asked. checkpoint: cfg.resume's
+        or cfg.init_from's file already read with load_checkpoint (train.py reads it once for the settings it
+        inherits), so it is not read again."""
         cfg.validate()
         check_variant(cfg.variant)
         get_robot(cfg.robot)  # clean error for an unknown robot before anything heavy
-        self._resume_ck = load_checkpoint(cfg.resume) if cfg.resume else None  # checked before the env is built
+        given_ck = checkpoint
+        if cfg.resume:  # read and checked before the env is built
+            self._resume_ck = given_ck if given_ck is not None else load_checkpoint(cfg.resume)
+        else:
+            self._resume_ck = None
         if self._resume_ck is not None:
             if cfg.num_envs is None:
                 cfg.num_envs = int(self._resume_ck["num_envs"])
@@ -208,10 +139,8 @@ class Runner:
         seed = cfg.seed + 1000 * self.rank
         init_ck = None
         if cfg.init_from:  # read and check before the env is built (fail fast)
-            init_ck = load_checkpoint(cfg.init_from)
-            if init_ck.get("policy_only"):
-                raise CheckpointError(f"checkpoint {cfg.init_from} is a shipped policy (weights only, no optimizer "
-                                      "state): continue training from its run's lean.pt (checkpoints/training/lean.pt)")
+            init_ck = given_ck if given_ck is not None else load_checkpoint(cfg.init_from)
+            require_kind(init_ck, cfg.init_from, ("full", "lean"), "--init-from")
             _check_same_policy(init_ck, cfg, cfg.init_from)
             _check_fk_input(init_ck, cfg, cfg.init_from)
             seed = continuation_seed(seed, int(init_ck["iteration"]))
@@ -447,7 +376,6 @@ class Runner:
     def checkpoint_payload(self) -> dict[str, Any]:
         """Everything needed to continue exactly: the lean payload plus the env state."""
         payload = self.lean_payload()
-        del payload["lean"]
         payload["env_state"] = self.env.get_state()
         return payload
 
@@ -462,7 +390,6 @@ class Runner:
         evaluate.py, export and sim2sim read it like a full checkpoint."""
         return {
             "format": CHECKPOINT_FORMAT,
-            "lean": True,
             "robot": self.cfg.robot,
             "variant": self.cfg.variant,
             "num_envs": self.cfg.num_envs,
@@ -470,6 +397,7 @@ class Runner:
             "iteration": self.iteration,
             "stage": self.stage,
             "config": dataclasses.asdict(self.cfg),
+            "env_config": env_config_to_dict(self.env_cfg),
             "meta": policy_meta(self.cfg.robot, self.cfg.variant),
             "policies": self.alg.state_dict(),
             "rng": self._rng_states(),
@@ -488,11 +416,11 @@ class Runner:
             learner = bad.split(".", 1)[0] if self.cooperative else "unified"
             raise DivergenceError(f"refusing to write checkpoint {path} of iteration {self.iteration}: the {learner} "
                                   f"learner's state is not finite (NaN or inf in {bad})")
-        payload[CONTENT_HASH_KEY] = content_hash(payload)  # once for both copies (load_checkpoint checks it)
-        save_checkpoint_atomic(path, payload)
+        encoded = encode_checkpoint(payload, "full")  # once for both copies (load_checkpoint checks its hash)
+        write_atomic(path, encoded)
         if path.name != "latest.pt":
-            save_checkpoint_atomic(path.parent / "latest.pt", payload)
-        save_checkpoint_atomic(path.parent / "lean.pt", self.lean_payload(), with_hash=True)
+            write_atomic(path.parent / "latest.pt", encoded)
+        write_atomic(path.parent / "lean.pt", encode_checkpoint(self.lean_payload(), "lean"))
         self._last_saved = (path.parent / "latest.pt", self.iteration)
         if resume_io.MODEL_PATTERN.match(path.name):  # --keep-checkpoints: the newest model_*.pt only
             resume_io.prune_checkpoints(path.parent, self.cfg.keep_checkpoints, self.iteration)
@@ -501,8 +429,9 @@ class Runner:
     def load(self, path: str | os.PathLike, ck: dict[str, Any] | None = None) -> None:
         """Resume from a checkpoint (ck: it, already loaded) of the same robot, variant and env count (else
         CheckpointError); without a --run-dir the run continues in the checkpoint's own run dir."""
-        ck = load_checkpoint(path) if ck is None else ck
-        check_resumable(ck, self.cfg, path)
+        if ck is None:  # a checkpoint handed in was checked by __init__ already
+            ck = load_checkpoint(path)
+            check_resumable(ck, self.cfg, path)
         self._restore_learner(ck)
         if ck.get("world_size", 1) == self.world:
             self.env.set_state(ck["env_state"])

@@ -249,12 +249,14 @@ def run_height_transfer(env, policy: Callable, *, trials: int = 15, seed: int = 
 
 def run_scenario(name: str, checkpoint: str | None, *, baseline=None, robot: str | None = None,
                  device: str | None = None, num_envs: int | None = None, reps: int = 8, trials: int = 15, seed: int = 0,
-                 progress: Callable[[str, bool], None] | None = None) -> dict[str, Any]:
-    """Build the evaluation env (no randomization, stage 2) and the policy (checkpoint or baseline) and run one
-    scenario; returns its result dict with the method, robot and device recorded."""
+                 progress: Callable[[str, bool], None] | None = None, env_defaults: bool = False) -> dict[str, Any]:
+    """Build the evaluation env (the checkpoint's trained env config, or today's defaults with env_defaults, under
+    env_config.EVALUATION_PROTOCOL; stage 2) and the policy (checkpoint or baseline) and run one scenario; returns its
+    result dict with the method, robot and device recorded."""
     from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.evaluation import build_policy, load_policy_source
+    from duetwarp.checkpoint import env_config_from_checkpoint
+    from duetwarp.env_config import evaluation_env_config
+    from duetwarp.evaluation import build_policy, env_config_source, load_policy_source
     from duetwarp.sim import resolve_device
 
     if name not in SCENARIOS:
@@ -263,7 +265,8 @@ def run_scenario(name: str, checkpoint: str | None, *, baseline=None, robot: str
     dev = resolve_device(device)
     total = len(EXTREME_POSES) * reps if name == "extreme_poses" else trials
     n = num_envs or min(total, 16384 if dev.startswith("cuda") else 64)
-    env = DuetEnv(robot, n, device=dev, cfg=EnvConfig(randomize=False, seed=seed, push_interval_s=0.0), stage=2)
+    trained = env_config_from_checkpoint(ck, source=checkpoint, env_defaults=env_defaults) if ck is not None else None
+    env = DuetEnv(robot, n, device=dev, cfg=evaluation_env_config(trained, seed=seed), stage=2)
     policy = build_policy(env, ck, baseline)
     if name == "extreme_poses":
         res = run_extreme_poses(env, policy, reps=reps, progress=progress)
@@ -271,7 +274,8 @@ def run_scenario(name: str, checkpoint: str | None, *, baseline=None, robot: str
         res = run_height_transfer(env, policy, trials=trials, seed=seed, progress=progress)
     res.update(robot=robot, device=wp.get_device(dev).name, num_envs=n,
                variant=ck["variant"] if ck else None, iteration=ck["iteration"] if ck else None,
-               baseline=policy.describe() if baseline is not None else None)
+               baseline=policy.describe() if baseline is not None else None,
+               env_config_source=env_config_source(ck, env_defaults))
     return res
 
 
@@ -322,7 +326,7 @@ def scenario_main(args, ck_path, baseline, progress) -> int:
     from duetwarp.report import (extreme_pose_table_markdown, height_transfer_table_markdown, write_json,
                                  write_text_atomic)
     from duetwarp.robot_spec import UnknownRobotError
-    from duetwarp.runner import CheckpointError, file_sha256
+    from duetwarp.checkpoint import CheckpointError, file_sha256
     from duetwarp.sim import DeviceUnavailableError
 
     if ck_path is not None and not Path(ck_path).is_file():
@@ -332,7 +336,7 @@ def scenario_main(args, ck_path, baseline, progress) -> int:
         res = run_scenario(args.scenario, None if ck_path is None else str(ck_path), baseline=baseline,
                            robot=args.robot, device=None if args.device == "auto" else args.device,
                            num_envs=args.num_envs, reps=args.reps, trials=args.trials, seed=args.seed[0],
-                           progress=progress)
+                           progress=progress, env_defaults=getattr(args, "env_defaults", False))
     except (CheckpointError, UnknownRobotError, DeviceUnavailableError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

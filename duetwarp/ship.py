@@ -25,15 +25,16 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from duetwarp.report import write_json
-from duetwarp.runner import CheckpointError, file_sha256, load_checkpoint, save_checkpoint_atomic
+from duetwarp.checkpoint import (CheckpointError, env_config_from_checkpoint, env_config_to_dict, file_sha256,
+                                 load_checkpoint, save_checkpoint)
 
 SHIP_FORMAT = 1
 """Version of the metadata JSON layout."""
 SUMMARY_METRICS: tuple[str, ...] = ("D", "zeta", "survival", "workspace", "vx", "vy", "wz", "success", "solvability",
                                      "self_collision")
 """Evaluation metrics copied into the metadata per mode (m, rad, %, m^3, m/s, m/s, rad/s, then three %)."""
-KEPT_KEYS: tuple[str, ...] = ("format", "robot", "variant", "num_envs", "world_size", "iteration", "stage", "config",
-                              "meta", "env_steps", "train_seconds")
+KEPT_KEYS: tuple[str, ...] = ("robot", "variant", "num_envs", "world_size", "iteration", "stage", "config",
+                              "env_config", "meta", "env_steps", "train_seconds")
 """Checkpoint entries a shipped policy keeps besides the model weights."""
 
 
@@ -46,9 +47,11 @@ def metadata_path(policy_path: str | os.PathLike) -> Path:
     return Path(policy_path).with_suffix(".json")
 
 
-def policy_only(ck: dict[str, Any]) -> dict[str, Any]:
-    """Weights-only copy of a train.py checkpoint (full or lean): each policy's model state dict (normalizers
-    included) and the run's settings, layout and schedule position; optimizers, lr, RNG and env state dropped."""
+def policy_only(ck: dict[str, Any], source: str | os.PathLike = "checkpoint") -> dict[str, Any]:
+    """Weights-only payload of a train.py checkpoint (full or lean): each policy's model state dict (normalizers
+    included), the run's settings, env config, layout and schedule position; optimizers, lr, RNG and env state
+    dropped. A checkpoint without an env config (format 1) gets the one env_config_from_checkpoint rebuilds (with
+    its warning). Write it with checkpoint.save_checkpoint(path, payload, "weights")."""
     missing = [k for k in ("robot", "variant", "iteration", "policies") if k not in ck]
     if missing:
         raise ShipError(f"checkpoint lacks {', '.join(missing)}")
@@ -58,7 +61,9 @@ def policy_only(ck: dict[str, Any]) -> dict[str, Any]:
     else:
         policies = {name: {"model": p["model"]} if isinstance(p, dict) else p for name, p in pol.items()}
     out = {k: ck[k] for k in KEPT_KEYS if k in ck}
-    out.update({"lean": True, "policy_only": True, "policies": policies})
+    if "env_config" not in out:
+        out["env_config"] = env_config_to_dict(env_config_from_checkpoint(ck, source=source))
+    out["policies"] = policies
     return out
 
 
@@ -126,7 +131,7 @@ def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: st
         raise ShipError(f"{chunks}: chunk minutes sum to {sum(minutes.values()):.2f}, the checkpoint has "
                         f"{ck.get('train_seconds', 0.0) / 60.0:.2f}")
     out = Path(out)
-    save_checkpoint_atomic(out, policy_only(ck))
+    save_checkpoint(out, policy_only(ck, src), "weights")
     cfg = ck.get("config") or {}
     sched = {k: cfg.get(k) for k in ("stage1_iterations", "stage2_iterations", "blend_iterations", "steps_per_env",
                                      "cuda_graphs", "tf32")}

@@ -142,7 +142,7 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
     every other weight and the optimizer moments of the old columns carry over unchanged, the new columns' second
     moments are their row's mean, training then moves the new columns, the saved run reloads as an FK policy, and
     continuing an FK checkpoint without the flag is a one-line CheckpointError."""
-    from duetwarp.runner import CheckpointError
+    from duetwarp.checkpoint import CheckpointError
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False,
                 variant="cooperated")
@@ -193,7 +193,7 @@ def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path:
     first layer gets 4 zero columns after the 6 FK ones (same actions at the start, old columns unchanged), training
     moves them, and leaving the error input out when continuing such a checkpoint, or adding it on an exact
     --resume, is a one-line CheckpointError."""
-    from duetwarp.runner import CheckpointError
+    from duetwarp.checkpoint import CheckpointError
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
     fk = ModelConfig(arm_fk_orientation=True)

@@ -508,7 +508,9 @@ def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:
     import math
 
     from duetwarp.config import TrainConfig
-    from duetwarp.runner import CHECKPOINT_FORMAT, build_policies, policy_meta, save_checkpoint_atomic
+    from duetwarp.checkpoint import CHECKPOINT_FORMAT, env_config_to_dict, save_checkpoint
+    from duetwarp.env_config import EnvConfig
+    from duetwarp.policy_io import build_policies, policy_meta
 
     cfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")
     alg = build_policies("roboduet", torch.device("cpu"), cfg)
@@ -519,8 +521,8 @@ def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:
         alg.arm.actor_critic.actor[-1].bias[6] = math.atanh(guide_pitch_raw)
     payload = {"format": CHECKPOINT_FORMAT, "robot": "go1_arx5", "variant": "roboduet", "num_envs": 1, "world_size": 1,
                "iteration": 1, "stage": 2, "config": dataclasses.asdict(cfg), "meta": policy_meta("go1_arx5", "roboduet"),
-               "policies": alg.state_dict(), "rng": {}}
-    return save_checkpoint_atomic(tmp_path / f"guide_{guide_pitch_raw}.pt", payload)
+               "policies": alg.state_dict(), "rng": {}, "env_config": env_config_to_dict(EnvConfig())}
+    return save_checkpoint(tmp_path / f"guide_{guide_pitch_raw}.pt", payload, "lean")
 
 
 def test_guidance_probe_reports_the_clipped_command_and_the_target_heights(tmp_path: Path, capsys) -> None:

@@ -211,7 +211,7 @@ def test_zero_shot_transfer_and_size_mismatch(tiny_checkpoint: Path, tmp_path: P
     """A Go1-trained checkpoint evaluates on Go2 (transfer table row); a checkpoint of other sizes fails clearly."""
     from duetwarp.evaluation import evaluate
     from duetwarp.report import transfer_table_markdown
-    from duetwarp.runner import CheckpointError, load_checkpoint, save_checkpoint_atomic
+    from duetwarp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
     proto = EvalProtocol(reach_s=0.4, measure_s=0.2, push_s=0.2)
     res = evaluate(str(tiny_checkpoint), robot="go2_arx5", samples=8, modes=("still",), device="cpu", num_envs=8,
@@ -221,6 +221,6 @@ def test_zero_shot_transfer_and_size_mismatch(tiny_checkpoint: Path, tmp_path: P
     assert "Go2" in md and "0.8552" in md  # the paper's Go2 still workspace beside ours
     ck = load_checkpoint(tiny_checkpoint)
     ck["meta"]["loco_obs_dim"] = 59
-    bad = save_checkpoint_atomic(tmp_path / "bad_dims.pt", ck)
+    bad = save_checkpoint(tmp_path / "bad_dims.pt", ck, ck["kind"])
     with pytest.raises(CheckpointError, match="loco_obs_dim=59"):
         evaluate(str(bad), samples=4, modes=("still",), device="cpu", num_envs=4, proto=proto, progress=None)

@@ -14,8 +14,10 @@ from duetwarp import export as E
 from duetwarp.config import TrainConfig
 from duetwarp.env_config import EnvConfig
 from duetwarp.robot_spec import get_robot
-from duetwarp.runner import (CHECKPOINT_FORMAT, CheckpointError, build_policies, file_sha256, policy_meta,
-                             save_checkpoint_atomic)
+from duetwarp.checkpoint import (CHECKPOINT_FORMAT, CheckpointError, env_config_to_dict, file_sha256,
+                                 save_checkpoint)
+from duetwarp.env_config import EnvConfig
+from duetwarp.policy_io import build_policies, policy_meta
 
 SPEC = get_robot("go1_arx5")
 ATOL = 1e-5
@@ -43,8 +45,8 @@ def _make_checkpoint(tmp: Path, variant: str, *, normalize: bool, seed: int = 0,
                 m.update_normalizers(x, torch.randn(500, m.num_critic_obs))
     payload = {"format": CHECKPOINT_FORMAT, "robot": SPEC.name, "variant": variant, "num_envs": 1, "world_size": 1,
                "iteration": 7, "stage": 2, "config": dataclasses.asdict(cfg), "meta": policy_meta(SPEC.name, variant),
-               "policies": alg.state_dict(), "rng": {}}
-    path = save_checkpoint_atomic(tmp / f"{variant}{'_sat' if saturate else ''}.pt", payload)
+               "policies": alg.state_dict(), "rng": {}, "env_config": env_config_to_dict(EnvConfig())}
+    path = save_checkpoint(tmp / f"{variant}{'_sat' if saturate else ''}.pt", payload, "lean")
     alg.eval_mode()
     return path, alg
 

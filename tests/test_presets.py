@@ -176,7 +176,7 @@ def test_a_run_records_its_preset(tmp_path: Path) -> None:
     """train.py --preset NAME (one CPU iteration, 4 envs) stores the preset's name and version in config.json and
     the checkpoint's config; --resume keeps them."""
     from duetwarp.presets import load_preset
-    from duetwarp.runner import load_checkpoint
+    from duetwarp.checkpoint import load_checkpoint
 
     train = _train()
     run = tmp_path / "run"

@@ -18,7 +18,7 @@ import torch
 
 import duetwarp.runner as R
 from cli_harness import run_main, script
-from duetwarp.runner import load_checkpoint
+from duetwarp.checkpoint import load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = ["--device", "cpu", "--num-envs", "4", "--steps-per-env", "4", "--mini-batches", "2", "--epochs", "1",
@@ -349,7 +349,7 @@ def test_huge_env_count_is_refused_with_the_figure(capsys) -> None:
 def test_a_damaged_checkpoint_is_refused(tmp_path: Path) -> None:
     """A training checkpoint with 4 KB zeroed inside its tensor data loads as damaged (its content hash), both the
     full and the lean one; an intact one loads, and so does an older file without a hash."""
-    from duetwarp.runner import CONTENT_HASH_KEY, CheckpointError, load_checkpoint, save_checkpoint_atomic
+    from duetwarp.checkpoint import CONTENT_HASH_KEY, CheckpointError, load_checkpoint, save_checkpoint
 
     import train
 
@@ -360,6 +360,10 @@ def test_a_damaged_checkpoint_is_refused(tmp_path: Path) -> None:
         path = run / "checkpoints" / name
         ck = load_checkpoint(path)
         assert CONTENT_HASH_KEY in ck
+        # the on-disk format: readable without any allowlist (no code can run), its kind and env config stored
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+        assert raw["kind"] == ck["kind"] == ("full" if name == "latest.pt" else "lean")
+        assert raw["env_config"]["leg_action_scale"] == 0.25 and ("env_state" in raw) == (name == "latest.pt")
         data = bytearray(path.read_bytes())
         # zero 4 KB inside the largest stored tensor record (zip member data, not the archive's metadata)
         import zipfile
@@ -373,5 +377,5 @@ def test_a_damaged_checkpoint_is_refused(tmp_path: Path) -> None:
         with pytest.raises(CheckpointError, match="damaged"):
             load_checkpoint(bad)
         old = {k: v for k, v in ck.items() if k != CONTENT_HASH_KEY}  # a file of older code: no hash, loads
-        save_checkpoint_atomic(tmp_path / f"old_{name}", old)
+        save_checkpoint(tmp_path / f"old_{name}", old, old["kind"], with_hash=False)
         assert CONTENT_HASH_KEY not in load_checkpoint(tmp_path / f"old_{name}")

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from duetwarp import sim2sim as S
 from duetwarp.env import DuetEnv
 from duetwarp.export import DeployPolicy, deploy_policy_from_checkpoint, policies_from_checkpoint
-from duetwarp.runner import load_checkpoint
+from duetwarp.checkpoint import load_checkpoint
 
 CKPT = Path(__file__).resolve().parents[1] / "checkpoints" / "training" / "lean.pt"
 

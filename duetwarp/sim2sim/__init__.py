@@ -37,7 +37,7 @@ import numpy as np
 
 from duetwarp.export import deploy_policy_from_checkpoint
 from duetwarp.robot_spec import get_robot
-from duetwarp.runner import CheckpointError, file_sha256, load_checkpoint
+from duetwarp.checkpoint import CheckpointError, env_config_from_checkpoint, file_sha256, load_checkpoint
 from duetwarp.sim2sim.mujoco_side import (MjIndex, MujocoReplay, build_mujoco_model, check_policy_file,  # noqa: F401
                                           policy_from_file, run_mujoco)
 from duetwarp.sim2sim.newton_side import (copy_newton_state, initial_obs_difference, make_newton_env,  # noqa: F401
@@ -55,7 +55,7 @@ def compare(checkpoint: str | Path, *, n_targets: int | None = 6, proto: Sim2Sim
     if policy_file:
         check_policy_file(policy_file, checkpoint)
     spec = get_robot(str(ck["robot"]))
-    cfg = sim2sim_env_config()
+    cfg = sim2sim_env_config(env_config_from_checkpoint(ck, source=checkpoint))
     targets = fixed_targets(n_targets)
     policy: PolicyFn = policy_from_file(policy_file) if policy_file else deploy_policy_from_checkpoint(ck, cfg)
     t0 = time.perf_counter()

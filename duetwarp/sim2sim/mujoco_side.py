@@ -18,7 +18,7 @@ import torch
 from duetwarp.env_config import EnvConfig
 from duetwarp.export import OUTPUT_NAMES
 from duetwarp.robot_spec import RobotSpec
-from duetwarp.runner import CheckpointError, file_sha256
+from duetwarp.checkpoint import CheckpointError, file_sha256
 from duetwarp.sim2sim.protocol import (GAIT_FREQUENCY, PolicyFn, Sim2SimProtocol, euler_zyx_to_mat, gait_clock,
                                        lpy_of_point, quat_wxyz_to_rpy, record_steps, rot_6d, rot_z, summarize_run)
 

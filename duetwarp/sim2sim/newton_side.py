@@ -60,10 +60,13 @@ def make_newton_env(robot: str, n: int, cfg: EnvConfig | None = None) -> Any:
     return DuetEnv(robot, n, device="cpu", cfg=cfg, stage=2)
 
 
-def sim2sim_env_config() -> EnvConfig:
-    """EnvConfig with every reset randomization off (joints at default, zero base velocity and motor offset)."""
-    return EnvConfig(randomize=False, seed=0, push_interval_s=0.0, init_joint_scale=(1.0, 1.0), init_base_vel=0.0,
-                     motor_offset_range=(0.0, 0.0))
+def sim2sim_env_config(trained: EnvConfig | None = None) -> EnvConfig:
+    """The env config a checkpoint trained with (None: today's defaults) under env_config.EVALUATION_PROTOCOL, with
+    every reset randomization off too (joints at default, zero base velocity and motor offset)."""
+    from duetwarp.env_config import evaluation_env_config
+
+    return evaluation_env_config(trained, seed=0, init_joint_scale=(1.0, 1.0), init_base_vel=0.0,
+                                 motor_offset_range=(0.0, 0.0))
 
 
 def reset_newton(env: Any, targets: list[tuple[str, np.ndarray]]) -> None:
