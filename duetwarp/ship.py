@@ -69,7 +69,10 @@ def policy_only(ck: dict[str, Any], source: str | os.PathLike = "checkpoint") ->
 
 def training_minutes_by_device(chunks_root: str | os.PathLike) -> dict[str, float]:
     """Training wall minutes per GPU name from a chunk folder's chunkNN/progress.json files (cumulative
-    train_seconds and the device of each chunk; a chunk's minutes are its increase over the previous one)."""
+    train_seconds and the device of each chunk; a chunk's minutes are its increase over the previous one).
+
+    The layout is the one lab/device/train_chunk.sh writes and lab/device/land_chunk.sh lands (lab/device/README.md);
+    the reader stays here because the installed library never imports the lab."""
     root = Path(chunks_root)
     files = sorted(root.glob("chunk*/progress.json"))
     if not files:
@@ -221,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", required=True, help="train.py checkpoint (lean or full) to ship")
     ap.add_argument("--out", required=True, help="shipped policy path (.pt); the .json goes beside it")
     ap.add_argument("--eval", dest="eval_json", help="evaluate.py eval.json of this checkpoint")
-    ap.add_argument("--chunks", help="folder of chunkNN/progress.json (training minutes per device)")
+    ap.add_argument("--chunks", help="folder of chunkNN/progress.json, as lab/device/land_chunk.sh lands them "
+                    "(training minutes per device)")
     ap.add_argument("--note", default="", help="free text stored in the metadata")
     a = ap.parse_args(argv)
     if Path(a.out).suffix != ".pt":

@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def script(name: str, folder: Path = REPO):
-    """Import <folder>/<name>.py (train.py, evaluate.py, benchmarks/...) as a module."""
+    """Import <folder>/<name>.py (train.py, evaluate.py, benchmarks/..., lab/...) as a module."""
     spec = importlib.util.spec_from_file_location(f"_{name}_script", folder / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # dataclasses and inspect.getsource look the module up

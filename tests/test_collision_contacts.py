@@ -1,5 +1,5 @@
 """The `collision` reward term: zero for a robot standing on its feet at any training friction, and it
-counts the trunk/leg/arm shapes of a robot lying on the ground (benchmarks/contact_histogram.py measures
+counts the trunk/leg/arm shapes of a robot lying on the ground (lab/analysis/contact_histogram.py measures
 the per-shape histogram; docs/CONVENTIONS.md, "Friction cone")."""
 
 from __future__ import annotations
@@ -71,14 +71,14 @@ def test_robot_lying_on_its_side_counts_contacts() -> None:
 
 
 def test_contact_histogram_script_accounts_for_every_penalized_contact(tmp_path) -> None:
-    """benchmarks/contact_histogram.py on the old pyramidal cone: its per-contact ground/self sums add up to the
+    """lab/analysis/contact_histogram.py on the old pyramidal cone: its per-contact ground/self sums add up to the
     sensor's total force, its penalized count equals the reward term on every env-step, and the shapes it
     blames are calf capsules against the ground (the 2026-12-16 finding)."""
     import importlib.util
     import json
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "contact_histogram.py"
+    path = Path(__file__).resolve().parents[1] / "lab" / "analysis" / "contact_histogram.py"
     spec = importlib.util.spec_from_file_location("contact_histogram", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

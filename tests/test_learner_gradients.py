@@ -1,4 +1,4 @@
-"""benchmarks/learner_gradients.py: the surrogate's log-std gradient against the Gaussian policy-gradient formula, the
+"""lab/analysis/learner_gradients.py: the surrogate's log-std gradient against the Gaussian policy-gradient formula, the
 gradient noise scale against synthetic gradients of known mean and covariance, and one tiny CPU measurement on the
 committed lean checkpoint."""
 
@@ -15,7 +15,7 @@ from cli_harness import REPO, script
 from duetwarp.ppo.models import ActorCritic
 from duetwarp.ppo.storage import MiniBatch
 
-SG = script("learner_gradients", REPO / "benchmarks")
+SG = script("learner_gradients", REPO / "lab" / "analysis")
 LEAN = REPO / "checkpoints" / "training" / "lean.pt"
 
 

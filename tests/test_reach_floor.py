@@ -1,4 +1,4 @@
-"""benchmarks/reach_floor.py: the kinematic IK floor on D and zeta, checked against numpy forward kinematics."""
+"""lab/analysis/reach_floor.py: the kinematic IK floor on D and zeta, checked against numpy forward kinematics."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from duetwarp.env_config import EnvConfig
 from duetwarp.ik import arm_mjcf_path, ik_joint_limits, numpy_arm_fk
 from duetwarp.robot_spec import get_robot
 
-RF = script("reach_floor", REPO / "benchmarks")
+RF = script("reach_floor", REPO / "lab" / "analysis")
 SPEC = get_robot("go1_arx5")
 
 

@@ -1,7 +1,7 @@
-"""Robot files and registry: compile in MuJoCo and Newton, match the shared robot facts, FK, masses.
+"""Robot files and registry: compile in MuJoCo and Newton, match the robot facts, FK, masses.
 
-References are independent of robots/generate.py: numbers are read again from
-../shared/robot_facts/*.json and kinematics is recomputed here with a small numpy chain of transforms.
+References are independent of robots/generate.py: numbers are read again from robots/facts/*.json (the
+repository's copy of the shared robot facts) and kinematics is recomputed here with a small numpy chain of transforms.
 All on CPU.
 """
 
@@ -20,7 +20,7 @@ from duetwarp.robot_spec import DEFAULT_ROBOT, ROBOT_NAMES, RobotSpec, UnknownRo
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS_DIR = REPO / "robots"
-FACTS_DIR = REPO.parent / "shared" / "robot_facts"
+FACTS_DIR = REPO / "robots" / "facts"
 QUAD_STEM = {"go1_arx5": "go1", "go2_arx5": "go2", "a1_arx5": "a1"}
 MOUNT_KEY = {"go1_arx5": "go1_roboduet", "go2_arx5": "go2_roboduet", "a1_arx5": "a1_roboduet"}
 LEGS = ("FR", "FL", "RR", "RL")
@@ -36,9 +36,8 @@ ARM_JOINTS = {
     "zarx_j8": "arm_finger_right_joint",
 }
 
-needs_facts = pytest.mark.skipif(
-    not FACTS_DIR.is_dir(), reason=f"shared robot facts not found at {FACTS_DIR} (expected ../shared next to the repo)"
-)
+SHARED_FACTS_DIR = REPO.parent / "shared" / "robot_facts"
+"""The project's shared robot facts, where a checkout has them beside it (robots/facts/ is their committed copy)."""
 
 
 # ------------------------------------------------------------------------------------------------
@@ -286,7 +285,6 @@ def test_arm_only_file_compiles() -> None:
     np.testing.assert_allclose(d.site("ee").xpos + mount, fd.site("ee").xpos, atol=1e-12)
 
 
-@needs_facts
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_masses_match_facts(name: str) -> None:
     """Per-body masses equal the facts (rotors/feet/imu/head lumped into parents, camera into link6).
@@ -311,7 +309,6 @@ def test_masses_match_facts(name: str) -> None:
     assert arm == pytest.approx(arx["totals"]["arm_mass"]["roboduet_model_plus_sim_camera"], abs=1e-5)
 
 
-@needs_facts
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_composite_com_and_inertia_match_facts(name: str) -> None:
     """Whole-robot COM and inertia about it (trunk frame, zero pose) equal a numpy sum over facts links.
@@ -345,7 +342,6 @@ def test_composite_com_and_inertia_match_facts(name: str) -> None:
     np.testing.assert_allclose(mj_inertia, inertia, atol=1e-9)
 
 
-@needs_facts
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_joint_limits_match_facts(name: str) -> None:
     """Leg limits/efforts = unitree_ros URDF (facts kinematic_tree); arm = RoboDuet URDF (limits.roboduet_urdf)."""
@@ -378,7 +374,6 @@ def test_joint_limits_match_facts(name: str) -> None:
     assert (spec.gripper_kp, spec.gripper_kd) == (float(gains["Kp"]["j7"]), float(gains["Kd"]["j7"]))
 
 
-@needs_facts
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_fk_matches_numpy_chain(name: str) -> None:
     """EE site and foot sites from MuJoCo equal a numpy chain of the facts' joint origins/axes (trunk at identity).
@@ -407,7 +402,6 @@ def test_fk_matches_numpy_chain(name: str) -> None:
             np.testing.assert_allclose(d.site(f"{leg}_foot_site").xpos, rf @ foot_offsets[leg] + pf, atol=1e-8)
 
 
-@needs_facts
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_fk_matches_facts_checks(name: str) -> None:
     """EE and feet agree with the facts' own FK tables (rounded to 4 decimals -> tolerance 6e-5 m).
@@ -490,7 +484,6 @@ def test_collision_filtering() -> None:
     assert frozenset(("arm_link6_collision", "trunk_collision")) in hits
 
 
-@needs_facts
 def test_go2_platform_heavier_than_go1() -> None:
     """Go2+ARX5 minus Go1+ARX5 mass is the paper's 2.7 kg within 0.35 kg.
 
@@ -508,7 +501,17 @@ def test_go2_platform_heavier_than_go1() -> None:
     assert get_robot("go2_arx5").total_mass - get_robot("go1_arx5").total_mass == pytest.approx(diff, abs=1e-9)
 
 
-@needs_facts
+def test_robot_facts_are_committed_and_match_the_shared_copy() -> None:
+    """robots/facts/ holds the four facts files and their README (so a plain clone generates and checks its robot
+    files), and where the shared facts sit beside the checkout they are byte-identical to them."""
+    names = sorted(p.name for p in FACTS_DIR.iterdir())
+    assert names == ["README.md", "a1.json", "arx5.json", "go1.json", "go2.json"]
+    if not SHARED_FACTS_DIR.is_dir():
+        pytest.skip(f"no shared robot facts at {SHARED_FACTS_DIR} to compare the committed copy with")
+    differ = [n for n in names if (FACTS_DIR / n).read_bytes() != (SHARED_FACTS_DIR / n).read_bytes()]
+    assert not differ, f"robots/facts differs from {SHARED_FACTS_DIR}: {differ} (copy them again, then regenerate)"
+
+
 def test_generated_files_up_to_date() -> None:
     """The checked-in robots/* files equal a fresh run of robots/generate.py on the facts."""
     from duetwarp.robots import generate

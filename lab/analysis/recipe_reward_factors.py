@@ -6,7 +6,7 @@ reward by. This runs a checkpoint's policies with their *stochastic* actions (as
 resampled targets, records every raw term value per step and env, and prints, per term with a negative contribution,
 the mean factor under each recipe's arm-policy weights and the loco ones (the same rollout weighed both ways):
 
-    python benchmarks/recipe_reward_factors.py --checkpoint checkpoints/training/lean.pt [--envs 128 --steps 300]
+    python lab/analysis/recipe_reward_factors.py --checkpoint checkpoints/training/lean.pt [--envs 128 --steps 300]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 

@@ -24,7 +24,7 @@ fresh resets). ``--arm-std-scale`` multiplies the arm's std first (same mean act
 gradient falls to a smaller entropy coefficient, there that coefficient's std would settle, for the checkpoint's
 mean policy:
 
-    python benchmarks/learner_gradients.py --checkpoint checkpoints/training/lean.pt --device cpu --num-envs 256 \\
+    python lab/analysis/learner_gradients.py --checkpoint checkpoints/training/lean.pt --device cpu --num-envs 256 \\
         --rollouts 60 --out benchmarks/results/.../cpu_learner_gradients_it20200
 
 Writes learner_gradients.md and learner_gradients.json (per learner and action: std, the surrogate's mean gradient
@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
 from duetwarp.ppo.algorithm import clipped_surrogate  # noqa: E402

@@ -1,13 +1,13 @@
 """Learning curve of a chunked GPU training run, measured with the paper's evaluation protocol.
 
-Each chunk folder (written by one `benchmarks/train_chunk.sh` call) holds `progress.json` (iteration, stage,
+Each chunk folder (written by one `lab/device/train_chunk.sh` call) holds `progress.json` (iteration, stage,
 env steps, cumulative training time, device) and `eval/eval.json` (evaluate.py on that chunk's lean
 checkpoint). This script gathers them into `progress.md` (one table row per chunk, the paper's numbers
 beside; θ is the pointing error and success the share within 3 cm / 5°, the workspace's criterion) and
 `progress.png` (D, zeta, survival, workspace and move-mode velocity errors against training
 minutes):
 
-    python benchmarks/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16 [--fit chunk11:chunk17]
+    python lab/device/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16 [--fit chunk11:chunk17]
 
 Below the table, `progress.md` gets the trend of D and zeta: least-squares lines in iteration over runs of
 chunks (by default the last 3 and the last 7; `--fit FIRST:LAST` names others), with the slope per 1,000

@@ -1,6 +1,6 @@
 """Where the tracking error comes from: per-sample errors of `evaluate.py --per-sample` binned by target component.
 
-    python benchmarks/error_breakdown.py eval_out/samples_go1_arx5_still.npz [--out breakdown.md]
+    python lab/analysis/error_breakdown.py eval_out/samples_go1_arx5_still.npz [--out breakdown.md]
 
 Prints (and writes with --out) markdown tables: the overall D [m], zeta and theta [rad] (means over the samples
 without self-collision, as the evaluation tables average them), the shares within the success thresholds, and

@@ -15,7 +15,7 @@ floor is lower); collisions and the ground, which the floor ignores, can only ra
 Compared with the policy's own per-sample errors on the same targets, it says how much of the policy's error is
 the arm's and how much is left to learn:
 
-    python benchmarks/reach_floor.py --samples .../cpu_per_sample_1024_it16288/samples_go1_arx5_still.npz \\
+    python lab/analysis/reach_floor.py --samples .../cpu_per_sample_1024_it16288/samples_go1_arx5_still.npz \\
         --out benchmarks/results/.../reach_floor_1024 [--device cpu] [--weights 0.05,0.1,0.3,1]
 
 Writes reach_floor.md (tables) and reach_floor.npz (per-sample D [m] and zeta [rad] per body and weight).
@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
-sys.path.insert(0, str(REPO / "benchmarks"))  # the sibling script error_breakdown.py, also when imported by a test
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling script error_breakdown.py, also when imported by a test
 
 from error_breakdown import HEIGHT_EDGES  # noqa: E402  (the bands' edges [m above the ground]: one table for both)
 

@@ -8,21 +8,21 @@ with a hook on ``Module.load``: every module Warp loads for the CPU is also comp
 and H200 are sm_90) into the same cache, under the name the CUDA load looks for (module hash at the module's default
 block_dim and at the block_dim the launch asks for, e.g. the env kernels' 64 or MuJoCo-Warp's tiled solver kernels).
 The cubins and their .meta files are packed into one .tar.xz (2.3 MiB, 67 modules on 2026-12-20) to carry;
-benchmarks/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (a CUDA-only
+lab/device/gpu_env.sh unpacks it into ``$WARP_CACHE_PATH``. A module the GPU run builds differently (a CUDA-only
 kernel or code path) is simply compiled there as before; train_chunk.sh logs how many modules were cached /
 compiled, and which.
 
 Warp picks cubin over PTX when the driver's CUDA version is older than its NVRTC (device driver 580 = CUDA 13.0,
 warp 1.19's NVRTC 13.4: cubin). The cache holds only cubins, so on a newer driver it would be ignored (PTX names).
 
-    python benchmarks/prebuild_kernel_cache.py --out .device/kcache.tar.xz      # ~11 min on 2 cores
+    python lab/device/prebuild_kernel_cache.py --out .device/kcache.tar.xz      # ~11 min on 2 cores
 
 Then carry ".device/kcache.tar.xz" with the last bundle call. The modules the CPU cannot build under their CUDA
 hash (MuJoCo-Warp picks other kernel variants on a CPU device: tile sizes, threads per group; 10 modules, 28 s of
 compile in chunk 7 on an H200) are compiled on the first GPU call; train_chunk.sh then packs the GPU machine's
 whole cache with ``--pack`` into $OUT/kcache.tar.xz, which replaces .device/kcache.tar.xz for the next machine:
 
-    python benchmarks/prebuild_kernel_cache.py --pack "$WARP_CACHE_PATH" --out "$OUT/kcache.tar.xz"
+    python lab/device/prebuild_kernel_cache.py --pack "$WARP_CACHE_PATH" --out "$OUT/kcache.tar.xz"
 
 Same warp / newton / mujoco-warp versions on both
 machines (the cache folder is named by warp's version; module hashes cover the kernel sources).
@@ -40,7 +40,7 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
 

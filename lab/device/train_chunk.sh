@@ -6,16 +6,17 @@
 #   2. trains for $CHUNK_MINUTES of wall time (stops at an iteration boundary and saves);
 #   3. evaluates the lean checkpoint with the paper's protocol on $EVAL_SAMPLES samples per mode;
 #   4. leaves lean.pt, progress.json, metrics.jsonl, the eval JSON/table and the logs in $OUT (7 files, each
-#      < 16 MiB), and kcache.tar.xz when this machine compiled modules (the 8th); benchmarks/training_progress.py
-#      turns the chunks into a table and a plot, benchmarks/land_chunk.sh lands them all.
+#      < 16 MiB), and kcache.tar.xz when this machine compiled modules (the 8th); lab/device/training_progress.py
+#      turns the chunks into a table and a plot, lab/device/land_chunk.sh lands them all.
 # Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
-# bundles, so re-cut them first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5`
+# bundles, so re-cut them first: `python lab/device/rebundle.py --device-slim --dst .device/s --max-mib 39.5`
 # (.device/s1..s3). Call K copies its bundle (`mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/`, carry [".device/sK"]);
-# the last call also reassembles, installs and runs this script (the full lines: benchmarks/gpu_session.sh's header).
-# A kernel cache prebuilt on the CPU (benchmarks/prebuild_kernel_cache.py -> .device/kcache.tar.xz, carried with the
+# the last call also reassembles, installs and runs this script (the full lines: lab/device/gpu_session.sh's header).
+# A kernel cache prebuilt on the CPU (lab/device/prebuild_kernel_cache.py -> .device/kcache.tar.xz, carried with the
 # last bundle call) saves the cold compile; the log's last line counts the modules loaded cached / compiled.
 # Settings (environment): CHUNK_MINUTES (6), ENVS (4096), STAGE1 (600 stage-1 iterations), STAGE2 (40000),
-# INIT (checkpoints/training/lean.pt; "none" = a new run), RUN (/tmp/duet_run: the run folder on the machine),
+# INIT (.device/training/lean.pt, the last landed chunk's, when it exists, else checkpoints/training/lean.pt, the
+# shipped run's; carry the first in the call; "none" = a new run), RUN (/tmp/duet_run: the run folder on the machine),
 # INIT_LOCO (with INIT=none: a new run starting stage 2 from this checkpoint's loco policy, fresh arm),
 # CALL_T0 (epoch seconds when the device call began, before the install: `export CALL_T0=$(date +%s)` first; default
 # this script's start) and CALL_S (the call's limit, 600): training is stopped (SIGTERM: exact checkpoint and lean.pt)
@@ -32,11 +33,11 @@
 #   RUN=/tmp/ab_off INIT=none INIT_LOCO=checkpoints/go1_arx5_roboduet.pt
 #   RUN=/tmp/ab_fk  INIT=none INIT_LOCO=checkpoints/go1_arx5_roboduet.pt TRAIN_FLAGS=--arm-fk-orientation
 set -uo pipefail
-cd "$(dirname "$0")/.."
-source benchmarks/gpu_env.sh
+cd "$(dirname "$0")/../.."
+source lab/device/gpu_env.sh
 quiet() { grep --line-buffered -v "^Module\|linesearch\|To disable\|^   \|^Warp "; }
 RUN=${RUN:-/tmp/duet_run}
-INIT=${INIT:-checkpoints/training/lean.pt}
+INIT=${INIT:-$([ -f .device/training/lean.pt ] && echo .device/training/lean.pt || echo checkpoints/training/lean.pt)}
 if [ -f "$RUN/checkpoints/latest.pt" ]; then
   how=(--resume "$RUN/checkpoints/latest.pt")
 elif [ "$INIT" != none ] && [ -f "$INIT" ]; then
@@ -70,7 +71,7 @@ grep '^Module.*(compiled)' "$raw" | awk '{n = n " " $2 ":" $3 ":" $(NF-2); s += 
 # modules compiled here (those the CPU prebuild cannot make): pack this machine's whole kernel cache as the 8th file,
 # to replace .device/kcache.tar.xz, so the next fresh machine loads them too
 if grep -q '^Module.*(compiled)' "$raw"; then
-  python3 benchmarks/prebuild_kernel_cache.py --pack "$WARP_CACHE_PATH" --out "$OUT/kcache.tar.xz" 2>&1 |
+  python3 lab/device/prebuild_kernel_cache.py --pack "$WARP_CACHE_PATH" --out "$OUT/kcache.tar.xz" 2>&1 |
     tee -a "$OUT/train.log"
 fi
 cp "$RUN/checkpoints/lean.pt" "$OUT/lean.pt"

@@ -17,7 +17,7 @@ The policy cases need --checkpoint. --cone / --impratio override SimConfig's con
 (`--cone pyramidal` reproduces the setting before 2026-12-16, under which the calf capsules touched the
 ground on high-friction worlds; benchmarks/results/contact_histogram_cpu_2026-12-16.json).
 
-    python benchmarks/contact_histogram.py --device cpu --num-envs 32 --steps 300 \\
+    python lab/analysis/contact_histogram.py --device cpu --num-envs 32 --steps 300 \\
         --checkpoint /tmp/ckpt_out/go1_arx5_roboduet_short_h100.pt --out /tmp/contacts.json
 """
 

@@ -7,7 +7,7 @@ commands, runs the policy's deterministic actions on a standing robot and report
 height above the ground, the mean guidance pitch command [rad] and its maximum over the envs, the base's Z-Y-X
 pitch [rad] (positive = nose down) and height [m], averaged over the second half of the run:
 
-    python benchmarks/guidance_probe.py --checkpoint checkpoints/go1_arx5_roboduet.pt [--device cpu]
+    python lab/analysis/guidance_probe.py --checkpoint checkpoints/go1_arx5_roboduet.pt [--device cpu]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
 

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Land one benchmarks/train_chunk.sh call's $OUT (the device tool's files_at folder) in the repository:
-#   bash benchmarks/land_chunk.sh FILES_AT chunkNN
-# lean.pt -> checkpoints/training/lean.pt (the next chunk's --init-from); progress.json, train.log, eval.log and
-# eval/* -> benchmarks/results/training_go1_arx5_2026-12-16/chunkNN/; the metrics rows past the last landed
-# iteration are appended to that folder's metrics.jsonl.gz; kcache.tar.xz (when the machine compiled modules) ->
-# .device/kcache.tar.xz; then benchmarks/training_progress.py rewrites the progress table and plot.
+# Land one lab/device/train_chunk.sh call's $OUT (the device tool's files_at folder) in the repository:
+#   bash lab/device/land_chunk.sh FILES_AT chunkNN
+# lean.pt -> .device/training/lean.pt (not committed: the next chunk's --init-from, train_chunk.sh's default INIT when
+# it exists; checkpoints/training/lean.pt changes only with a shipped policy, docs/RESULTS_POLICY.md); progress.json,
+# train.log, eval.log and eval/* -> benchmarks/results/training_go1_arx5_2026-12-16/chunkNN/; the metrics rows past
+# the last landed iteration are appended to that folder's metrics.jsonl.gz; kcache.tar.xz (when the machine compiled modules) ->
+# .device/kcache.tar.xz; then lab/device/training_progress.py rewrites the progress table and plot.
 # Rows past the lean checkpoint's iteration (progress.json; a run killed after its last save logged them) are left
 # out: the next chunk continues from the checkpoint and logs those iterations anew.
 # The metrics must continue the landed run: rows at iterations already landed must equal the landed ones (a resumed
@@ -16,10 +17,10 @@
 # LAND_REPO: the repository root (default: this script's); LAND_PYTHON: the python with numpy/matplotlib
 # (default: .venv/bin/python of the repository, else python3). Refuses an existing chunk folder.
 set -euo pipefail
-[ $# -eq 2 ] || { echo "usage: bash benchmarks/land_chunk.sh FILES_AT chunkNN" >&2; exit 2; }
+[ $# -eq 2 ] || { echo "usage: bash lab/device/land_chunk.sh FILES_AT chunkNN" >&2; exit 2; }
 src=$(cd "$1" 2>/dev/null && pwd) || { echo "error: $1: no such folder" >&2; exit 2; }
 name=$2
-repo=${LAND_REPO:-$(cd "$(dirname "$0")/.." && pwd)}
+repo=${LAND_REPO:-$(cd "$(dirname "$0")/../.." && pwd)}
 cd "$repo"
 py=${LAND_PYTHON:-$([ -x .venv/bin/python ] && echo .venv/bin/python || echo python3)}
 R=benchmarks/results/training_go1_arx5_2026-12-16
@@ -67,8 +68,9 @@ with gzip.open(gz, "at") as f:
 print(f"metrics: {len(rows)} rows up to iteration {last}, {len(add)} added"
       + (f"; {past} past the checkpoint's iteration {upto} left out (the run stopped before saving them)" if past else ""))
 PY
-  mkdir -p "$dst" checkpoints/training
-  cp "$src/lean.pt" checkpoints/training/lean.pt && chmod u+w checkpoints/training/lean.pt
+  mkdir -p "$dst" .device/training
+  cp "$src/lean.pt" .device/training/lean.pt && chmod u+w .device/training/lean.pt
+  echo "checkpoint: .device/training/lean.pt (not committed; carry it with the next chunk's call)"
 fi
 for f in progress.json train.log eval.log; do [ -f "$src/$f" ] && cp "$src/$f" "$dst/"; done
 if [ -d "$src/eval" ]; then mkdir -p "$dst/eval" && cp "$src"/eval/* "$dst/eval/"; fi
@@ -78,4 +80,4 @@ if [ -f "$src/kcache.tar.xz" ]; then
   echo "kernel cache: .device/kcache.tar.xz replaced by the GPU machine's ($(du -h .device/kcache.tar.xz | cut -f1))"
 fi
 [ "$side" = 1 ] && { echo "side run landed in $dst"; exit 0; }
-"$py" benchmarks/training_progress.py "$R"
+"$py" lab/device/training_progress.py "$R"

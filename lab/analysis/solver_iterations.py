@@ -9,7 +9,7 @@ graph; a host copy per step, so the wall times here are not the evaluation's). P
 iterations per world and recorded substep, the mean over substeps of the slowest world's iterations, how often
 the slowest world sat at the cap and how many worlds ever reached it:
 
-    python benchmarks/solver_iterations.py --baseline fb_ik --mode move --num-envs 256 --batches 4 --device cpu
+    python lab/analysis/solver_iterations.py --baseline fb_ik --mode move --num-envs 256 --batches 4 --device cpu
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
 

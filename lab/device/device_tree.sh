@@ -3,14 +3,14 @@
 # benchmarks/results (*.gz, *.npz, metrics.jsonl, side runs' policy *.pt; ~20 MB by 2026-12-21, growing with every
 # landed chunk) are not needed on the GPU machine, so take them out of the working tree for the calls and bring them
 # back from git after.
-#   bash benchmarks/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
-#   bash benchmarks/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
-#   bash benchmarks/device_tree.sh restore          bring the missing ones back from HEAD (git checkout)
-# Restore before landing a chunk (benchmarks/land_chunk.sh appends to metrics.jsonl.gz); slim again only after
+#   bash lab/device/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
+#   bash lab/device/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
+#   bash lab/device/device_tree.sh restore          bring the missing ones back from HEAD (git checkout)
+# Restore before landing a chunk (lab/device/land_chunk.sh appends to metrics.jsonl.gz); slim again only after
 # committing what was landed, so nothing uncommitted is deleted. Slimmed files are marked skip-worktree in the
 # index, so a `git commit -a` made while slim does not record them as deleted (restore clears the mark).
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 archives() { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt)$|/metrics\.jsonl$' || true; }
 case "${1:-}" in
   size)
@@ -49,7 +49,7 @@ case "${1:-}" in
     echo "restored: ${#missing[@]} result archives"
     ;;
   *)
-    echo "usage: bash benchmarks/device_tree.sh size [CARRY...] | slim | restore" >&2
+    echo "usage: bash lab/device/device_tree.sh size [CARRY...] | slim | restore" >&2
     exit 2
     ;;
 esac

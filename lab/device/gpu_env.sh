@@ -7,7 +7,7 @@ rm -rf .gpu_pkg/duetwarp/*
 for f in duetwarp/*; do ln -sfn "$PWD/$f" ".gpu_pkg/duetwarp/$(basename "$f")"; done
 ln -sfn "$PWD/kernels" .gpu_pkg/duetwarp/kernels
 ln -sfn "$PWD/robots" .gpu_pkg/duetwarp/robots
-# A kernel cache built on the CPU machine (benchmarks/prebuild_kernel_cache.py: sm_90 cubins of the training,
+# A kernel cache built on the CPU machine (lab/device/prebuild_kernel_cache.py: sm_90 cubins of the training,
 # evaluation and baseline modules), carried as .device/kcache.tar.xz: unpacked once, so the modules load instead
 # of compiling on a fresh machine. Without it Warp compiles as before.
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/wpcache}

@@ -2,25 +2,25 @@
 # One GPU call's worth of measurements, after the wheel bundles are installed under /tmp/site
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab).
 # A call carries at most 64 MiB, working tree included (~25 MiB by 2026-12-20, ~14 after `bash
-# benchmarks/device_tree.sh slim`, which takes the committed result archives out until `... restore`), so re-cut the
-# bundles first: `python benchmarks/rebundle.py --device-slim --dst .device/s --max-mib 39.5` writes .device/s1..s3
+# lab/device/device_tree.sh slim`, which takes the committed result archives out until `... restore`), so re-cut the
+# bundles first: `python lab/device/rebundle.py --device-slim --dst .device/s --max-mib 39.5` writes .device/s1..s3
 # (LZMA members, less usd-core and the unimported examples/tests/studio; `--lzma --max-mib 38` keeps everything in
 # four, .device/c1..c4). Calls 1..N-1:
 # `mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/` with carry [".device/sK"], back to back (a machine goes back
 # after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
 #   cp .device/sN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
 #   cat "$w".part.* > "$w"; done && python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site
-#   /tmp/dw/*.whl; cd - && bash benchmarks/gpu_session.sh ...   (or bash benchmarks/train_chunk.sh; start that call
+#   /tmp/dw/*.whl; cd - && bash lab/device/gpu_session.sh ...   (or bash lab/device/train_chunk.sh; start that call
 #   with `export CALL_T0=$(date +%s);` so the chunk stops training in time to land its checkpoint and evaluation)
-# Carry ".device/kcache.tar.xz" too in call N when it exists (benchmarks/prebuild_kernel_cache.py: the sm_90 kernel
+# Carry ".device/kcache.tar.xz" too in call N when it exists (lab/device/prebuild_kernel_cache.py: the sm_90 kernel
 # cache built on the CPU; gpu_env.sh unpacks it, so a fresh machine loads the modules instead of compiling them).
 # Results land in $OUT. The suite writes its JSON after every part, so a call cut short by the time limit still
 # returns what it measured.
-#   bash benchmarks/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] [check] [baselines] | all
+#   bash lab/device/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] [check] [baselines] | all
 # One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 420 s, ~200 s expected) in its own call.
 set -uo pipefail
-cd "$(dirname "$0")/.."
-source benchmarks/gpu_env.sh
+cd "$(dirname "$0")/../.."
+source lab/device/gpu_env.sh
 what=" ${*:-all} "
 [[ "$what" == *" all "* ]] && what=" tests suite eval "
 quiet() { grep -v "^Module\|linesearch\|To disable\|^   "; }
@@ -93,7 +93,7 @@ if [[ "$what" == *" baselines "* ]]; then
     --samples ${ZERO_SHOT_SAMPLES:-20000} --checkpoint "$ck" --output "$OUT/eval_zero_shot" 2>&1 | tee "$lg/eval_zero_shot.log" | q 12
   # niter: MJWarp's solver iterations per world in FB+IK move batches of the protocol's size (the 2026-12-22 stall:
   # does one batch carry a world at the iteration cap?), 7 x 14286 envs, one JSON
-  [[ "$parts" == *" niter "* ]] && timeout ${NITER_TIMEOUT:-240} python3 benchmarks/solver_iterations.py --device cuda \
+  [[ "$parts" == *" niter "* ]] && timeout ${NITER_TIMEOUT:-240} python3 lab/analysis/solver_iterations.py --device cuda \
     --baseline fb_ik --mode move --num-envs 14286 --batches ${NITER_BATCHES:-7} \
     --ik-thresholds "${BASELINE_THR:-benchmarks/results/training_go1_arx5_2026-12-16/chunk17/eval/eval.json}" \
     --checkpoint "$ck" --out "$OUT/solver_iterations_fb_ik.json" 2>&1 | tee "$lg/solver_iterations.log" | q 8

@@ -2,7 +2,7 @@
 beside this repository's tree in one device call (a call carries at most 64 MiB, tree included; the tree holds the
 committed checkpoints, ~21 MiB on 2026-12-16).
 
-    python benchmarks/rebundle.py --src .device --dst .device/c --max-mib 36
+    python lab/device/rebundle.py --src .device --dst .device/c --max-mib 36
 
 writes .device/c1, .device/c2, ... of at most --max-mib each. Each wheel is cut into parts named
 ``<wheel>.part.NN`` (NN counts on across the bundles), so the device side reassembles exactly as before:

@@ -1,0 +1,186 @@
+"""lab/analysis/ on the CPU: the research analyses (error breakdown, guidance probe, solver iterations, recipe reward
+factors) on hand-made samples, hand-made policies and tiny CPU rollouts."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cli_harness import run_main, script
+
+REPO = Path(__file__).resolve().parents[1]
+ANALYSIS = REPO / "lab" / "analysis"
+"""The research analyses."""
+
+
+def test_error_breakdown_bins_hand_made_samples(tmp_path: Path, capsys) -> None:
+    """lab/analysis/error_breakdown.py on four hand-made samples: error means leave the self-collided one out,
+    threshold shares count all, bins split at the training-range edges; a file without the arrays is one error."""
+    eb = script("error_breakdown", ANALYSIS)
+    z = {"err_D": np.array([0.01, 0.02, 0.5, 0.04]), "err_theta": np.array([0.01, 0.2, 0.01, 0.05]),
+         "err_zeta": np.array([0.1, 0.2, 0.3, 0.4]), "self_collision": np.array([False, False, True, False]),
+         "target_roll": np.array([0.1, 1.5, -1.5, 0.2]), "target_pitch": np.array([0.1, 0.1, 1.2, -1.2]),
+         "target_yaw": np.zeros(4), "target_l": np.array([0.25, 0.5, 0.5, 0.75]),
+         "target_p": np.array([0.1, 0.1, -1.0, 0.1]), "target_y": np.zeros(4)}
+    t = eb.breakdown(z)
+    a = t["all"][0][1]
+    assert a["n"] == 4 and a["collided"] == 25.0
+    assert a["D"] == pytest.approx(0.07 / 3) and a["zeta"] == pytest.approx(0.7 / 3)
+    assert (a["D_ok"], a["theta_ok"], a["both_ok"]) == (50.0, 75.0, 25.0)
+    (lo_name, lo), (hi_name, hi) = t["|roll| [rad]"]
+    assert (lo["n"], hi["n"]) == (2, 2) and lo["D"] == pytest.approx(0.025) and hi["D"] == pytest.approx(0.02)
+    assert hi["collided"] == 50.0 and lo_name == "[0.00, 1.41)"
+    assert [r["n"] for _, r in t["l [m]"]] == [1, 2, 1]
+    np.savez(tmp_path / "s.npz", **z)
+    assert eb.main([str(tmp_path / "s.npz"), "--out", str(tmp_path / "b.md")]) == 0
+    assert "| [1.41, 1.57) | 2 | 50.0 | 0.020 |" in (tmp_path / "b.md").read_text()
+    np.savez(tmp_path / "bad.npz", err_D=z["err_D"])
+    rc, errs, _ = run_main(eb.main, [str(tmp_path / "bad.npz")], capsys)
+    assert rc == 2 and len(errs) == 1 and "lacks err_theta" in errs[0]
+
+
+def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -> None:
+    """The default-orientation table: its quaternion (x, y, z, w) to matrix step agrees with scipy; targets rotated by
+    known angles from a reference land in the right bins; the robot's default EE rotation is a rotation; --robot
+    none leaves the table out."""
+    from scipy.spatial.transform import Rotation as Rot
+
+    eb = script("error_breakdown", ANALYSIS)
+    rng = np.random.default_rng(3)
+    q = Rot.random(5, random_state=4).as_quat()
+    np.testing.assert_allclose(eb.M.quat_to_matrix(q), Rot.from_quat(q).as_matrix(), atol=1e-12)  # the one it uses
+    ref = Rot.from_euler("y", 0.4).as_matrix()
+    angles = np.array([0.2, 0.7, 1.2, 1.3, 2.5])
+    axes = rng.normal(size=(5, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    targets = Rot.from_matrix(ref) * Rot.from_rotvec(axes * angles[:, None])  # ref then a rotation of each angle
+    np.testing.assert_allclose(eb.angle_from(targets.as_matrix(), ref), angles, atol=1e-9)
+    z = {"err_D": np.full(5, 0.1), "err_theta": np.full(5, 0.3), "err_zeta": angles * 0.5,
+         "self_collision": np.zeros(5, bool), "target_quat": targets.as_quat(),
+         **{k: np.zeros(5) for k in ("target_roll", "target_pitch", "target_yaw", "target_p", "target_y")},
+         "target_l": np.full(5, 0.5)}
+    t = eb.breakdown(z, ref)[eb.DEFAULT_ANGLE_LABEL]
+    assert [r["n"] for _, r in t] == [1, 1, 2, 0, 1]
+    assert t[2][1]["zeta"] == pytest.approx(0.625)
+    assert eb.DEFAULT_ANGLE_LABEL not in eb.breakdown(z)
+    R0 = eb.default_ee_rotation("go1_arx5")
+    np.testing.assert_allclose(R0.T @ R0, np.eye(3), atol=1e-6)
+    assert np.linalg.det(R0) == pytest.approx(1.0, abs=1e-6)
+    np.savez(tmp_path / "s.npz", **z)
+    assert eb.main([str(tmp_path / "s.npz"), "--robot", "none", "--out", str(tmp_path / "b.md")]) == 0
+    assert "default EE orientation" not in (tmp_path / "b.md").read_text()
+
+
+def test_error_breakdown_by_target_height_with_the_ground_bound() -> None:
+    """Target heights 0.38 + l sin p: a target 0.12 m below the ground has a ground bound of 0.12 m on D, targets
+    above the ground none; the bound and the D share leave the self-collided sample out; shares sum to 100."""
+    eb = script("error_breakdown", ANALYSIS)
+    p = np.array([-np.pi / 2, -np.pi / 2, 0.0, np.arcsin(-0.23 / 0.5), np.pi / 2])
+    z = {"err_D": np.array([0.3, 0.9, 0.05, 0.15, 0.1]), "err_theta": np.full(5, 0.5), "err_zeta": np.full(5, 0.5),
+         "self_collision": np.array([False, True, False, False, False]), "target_l": np.array([0.5, 0.6, 0.5, 0.5, 0.4]),
+         "target_p": p}
+    rows = dict(eb.height_breakdown(z, 0.38))  # heights -0.12, -0.22 (collided), 0.38, 0.15, 0.78
+    assert [r["n"] for r in rows.values()] == [2, 0, 1, 0, 2]
+    below = rows["< 0.0"]
+    assert below["bound"] == pytest.approx(0.12) and below["D"] == pytest.approx(0.3) and below["collided"] == 50.0
+    assert below["excess"] == pytest.approx(0.18)
+    assert rows["[0.1, 0.2)"]["D"] == pytest.approx(0.15) and rows["[0.1, 0.2)"]["bound"] == 0.0
+    assert rows[">= 0.3"]["D"] == pytest.approx(0.075)
+    total = 0.3 + 0.05 + 0.15 + 0.1
+    assert below["D_share"] == pytest.approx(100 * 0.3 / total)
+    assert sum(r["D_share"] for r in rows.values() if r["n"]) == pytest.approx(100.0)
+    md = eb.markdown_height(list(rows.items()))
+    assert "| < 0.0 | 2 | 50.0 | 0.300 | 0.120 | 0.180 |" in md
+
+
+def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:
+    """A roboduet checkpoint whose loco actor outputs 0 (the PD holds the stance) and whose arm actor outputs the
+    default arm pose and a constant guidance pitch action tanh(atanh(guide_pitch_raw)) = guide_pitch_raw."""
+    import dataclasses
+    import math
+
+    from duetwarp.config import TrainConfig
+    from duetwarp.checkpoint import CHECKPOINT_FORMAT, env_config_to_dict, save_checkpoint
+    from duetwarp.env_config import EnvConfig
+    from duetwarp.policy_io import build_policies, policy_meta
+
+    cfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")
+    alg = build_policies("roboduet", torch.device("cpu"), cfg)
+    with torch.no_grad():
+        for m in (alg.loco.actor_critic, alg.arm.actor_critic):
+            m.actor[-1].weight.zero_()
+            m.actor[-1].bias.zero_()
+        alg.arm.actor_critic.actor[-1].bias[6] = math.atanh(guide_pitch_raw)
+    payload = {"format": CHECKPOINT_FORMAT, "robot": "go1_arx5", "variant": "roboduet", "num_envs": 1, "world_size": 1,
+               "iteration": 1, "stage": 2, "config": dataclasses.asdict(cfg), "meta": policy_meta("go1_arx5", "roboduet"),
+               "policies": alg.state_dict(), "rng": {}, "env_config": env_config_to_dict(EnvConfig())}
+    return save_checkpoint(tmp_path / f"guide_{guide_pitch_raw}.pt", payload, "lean")
+
+
+def test_guidance_probe_reports_the_clipped_command_and_the_target_heights(tmp_path: Path, capsys) -> None:
+    """lab/analysis/guidance_probe.py on policies with a constant guidance action: the command it reports is
+    0.4 a, clipped to the measured-sign (-0.3, 0.4) (0.625 -> +0.25 nose down; -0.9 -> -0.36 -> -0.3), the same at
+    every latitude; heights are 0.38 + 0.55 sin p;
+    a missing checkpoint is one error line."""
+    gp = script("guidance_probe", ANALYSIS)
+    rows = gp.probe(str(_guidance_checkpoint(tmp_path, 0.625)), envs_per_latitude=2, steps=60)
+    assert [r["p"] for r in rows] == list(gp.LATITUDES)
+    np.testing.assert_allclose([r["h"] for r in rows], 0.38 + 0.55 * np.sin(gp.LATITUDES), atol=1e-9)
+    np.testing.assert_allclose([r["cmd"] for r in rows], 0.25, atol=1e-5)
+    np.testing.assert_allclose([r["cmd_max"] for r in rows], 0.25, atol=1e-5)
+    up = gp.probe(str(_guidance_checkpoint(tmp_path, -0.9)), envs_per_latitude=1, steps=4)
+    np.testing.assert_allclose([r["cmd"] for r in up], -0.3, atol=1e-5)
+    md = gp.markdown(rows, (-0.3, 0.4))
+    assert md.count("\n") == 2 + len(gp.LATITUDES) and "| -1.2 | -0.13 | +0.250 |" in md
+    rc, errs, _ = run_main(gp.main, ["--checkpoint", str(tmp_path / "none.pt")], capsys)
+    assert rc == 2 and len(errs) == 1 and "no such file" in errs[0]
+
+
+def test_solver_iterations_statistics_and_a_cpu_batch(tmp_path: Path, capsys) -> None:
+    """lab/analysis/solver_iterations.py: its statistics on a hand-made (substeps, worlds) array, then one 4-env CPU
+    batch of the shipped policy: one record per policy step of the protocol, iterations between 1 and the cap, the
+    slowest world at least the mean; a missing checkpoint or a bad --out is one line and exit code 2."""
+    si = script("solver_iterations", ANALYSIS)
+    niter = np.array([[1, 2, 20], [1, 1, 3], [2, 20, 20], [1, 1, 1]])
+    st = si.iteration_stats(niter, cap=20)
+    assert st["mean_niter"] == pytest.approx(73 / 12) and st["mean_slowest_world"] == pytest.approx(44 / 4)
+    assert st["max_niter"] == 20 and st["substeps_slowest_at_cap"] == pytest.approx(0.5)
+    assert st["world_substeps_at_cap"] == pytest.approx(3 / 12) and st["worlds_ever_at_cap"] == 2
+    out = tmp_path / "niter.json"
+    assert si.main(["--num-envs", "4", "--mode", "move", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    from duetwarp.env_config import EnvConfig
+    from duetwarp.evaluation import EvalProtocol
+
+    p = EvalProtocol()
+    assert res["recorded_substeps_per_batch"] == round((p.reach_s + p.measure_s + p.push_s) / EnvConfig().policy_dt)
+    row = res["batches"][0]
+    assert 1.0 <= row["mean_niter"] <= row["mean_slowest_world"] <= row["max_niter"] <= res["cap"] == 20
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["batch"] == 0
+    assert si.main(["--checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert si.main(["--out", str(tmp_path)]) == 2
+    assert "error:" in capsys.readouterr().err
+
+
+def test_recipe_reward_factors_weigh_one_rollout_both_ways() -> None:
+    """lab/analysis/recipe_reward_factors.py: per term, the factor exp(w v) under each recipe's weights from one
+    rollout; a term without weight in a recipe has none, the shared terms agree, and the L1 guidance term exists in
+    the paper recipe only, the original's arm smoothness terms in the original only."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rrf", ANALYSIS / "recipe_reward_factors.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.measure(str(REPO / "checkpoints" / "training" / "lean.pt"), envs=4, steps=4, warmup=2)
+    t = res["terms"]
+    assert t["arm_guidance"]["original_arm"] is None and 0.0 < t["arm_guidance"]["paper_arm"] <= 1.0
+    assert t["arm_action_smoothness_1"]["paper_arm"] is None and 0.0 < t["arm_action_smoothness_1"]["original_arm"] < 1.0
+    assert t["collision"]["paper_arm"] == t["collision"]["original_arm"]
+    assert t["tracking_lin_vel"]["paper_arm"] is None  # positive term, and not in the arm's reward
+    for key in ("all_negative_paper_arm", "all_negative_original_arm"):
+        assert 0.0 < res[key] <= 1.0

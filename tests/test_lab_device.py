@@ -1,0 +1,403 @@
+"""lab/device/ on the CPU: the GPU-call scripts (bundles, kernel cache, tree slimming, chunk landing, the chunked run's
+progress table) on hand-made inputs and scratch repositories; none of them needs a GPU here."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cli_harness import run_main, script
+
+REPO = Path(__file__).resolve().parents[1]
+DEVICE = REPO / "lab" / "device"
+"""The GPU-call scripts."""
+
+
+def test_rebundle_cuts_every_wheel_into_small_bundles_that_reassemble_exactly(tmp_path: Path) -> None:
+    """lab/device/rebundle.py: wheels spread over b1..b2 in parts come back byte for byte when every new bundle is
+    copied into one folder and the parts are concatenated in name order (the device's install loop), and no new
+    bundle exceeds the limit."""
+    rb = script("rebundle", DEVICE)
+    rng = np.random.default_rng(0)
+    data = {"a-1.0-py3-none-any.whl": rng.bytes(2500), "b-2.0-py3-none-any.whl": rng.bytes(700)}
+    (tmp_path / "b1").mkdir()
+    (tmp_path / "b2").mkdir()
+    a = data["a-1.0-py3-none-any.whl"]
+    (tmp_path / "b1" / "a-1.0-py3-none-any.whl.part.00").write_bytes(a[:1800])
+    (tmp_path / "b2" / "a-1.0-py3-none-any.whl.part.01").write_bytes(a[1800:])
+    (tmp_path / "b2" / "b-2.0-py3-none-any.whl.part.00").write_bytes(data["b-2.0-py3-none-any.whl"])
+    folders = rb.rebundle(tmp_path, str(tmp_path / "c"), 1000)
+    assert [f.name for f in folders] == ["c1", "c2", "c3", "c4"]  # 3200 bytes in bundles of <= 1000
+    assert all(sum(p.stat().st_size for p in f.iterdir()) <= 1000 for f in folders)
+    flat = tmp_path / "device"
+    flat.mkdir()
+    for f in folders:
+        for p in f.iterdir():
+            (flat / p.name).write_bytes(p.read_bytes())
+    for wheel, want in data.items():
+        got = b"".join(p.read_bytes() for p in sorted(flat.glob(f"{wheel}.part.*")))
+        assert got == want
+
+
+def test_rebundle_lzma_keeps_every_wheel_member_and_shrinks_it(tmp_path: Path) -> None:
+    """rebundle --lzma: the recompressed wheel has the same members in the same order with the same bytes, dates and
+    permissions, each LZMA-compressed, and is smaller than the deflated original for compressible contents."""
+    import io
+    import zipfile
+
+    rb = script("rebundle", DEVICE)
+    rng = np.random.default_rng(1)
+    members = {"pkg/__init__.py": b"x = 1\n" * 400, "pkg/lib.so": bytes(rng.integers(0, 4, 60000, dtype=np.uint8)),
+               "pkg-1.0.dist-info/RECORD": b"pkg/__init__.py,sha256=...,2400\n"}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for i, (name, data) in enumerate(members.items()):
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1 + i, 0, 0, 0))
+            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, data)
+    wheel = buf.getvalue()
+    out = rb.recompress_lzma(wheel)
+    assert len(out) < len(wheel)
+    with zipfile.ZipFile(io.BytesIO(wheel)) as a, zipfile.ZipFile(io.BytesIO(out)) as b:
+        ia, ib = a.infolist(), b.infolist()
+        assert [i.filename for i in ib] == list(members)
+        for x, y in zip(ia, ib):
+            assert y.compress_type == zipfile.ZIP_LZMA and b.read(y) == a.read(x)
+            assert (y.date_time, y.external_attr) == (x.date_time, x.external_attr)
+
+
+def test_rebundle_device_slim_leaves_out_unimported_wheels_and_members_and_their_record_lines(tmp_path: Path) -> None:
+    """rebundle --device-slim: the usd-core wheel is left out, a kept wheel loses exactly the members under
+    DEVICE_SLIM_MEMBERS and their RECORD lines, and every other member and RECORD line comes back byte for byte."""
+    import io
+    import zipfile
+
+    rb = script("rebundle", DEVICE)
+    keep = {"mujoco/__init__.py": b"from mujoco import _specs\n", "mujoco/libmujoco.so": bytes(range(256)) * 40}
+    gone = {"mujoco/experimental/studio/web.wasm": b"w" * 5000, "mujoco/experimental/__init__.py": b"\n"}
+    record = "".join(f"{n},sha256=x,{len(d)}\n" for n, d in {**keep, **gone}.items()) + "mujoco-3.dist-info/RECORD,,\n"
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name, data in {**keep, **gone, "mujoco-3.dist-info/RECORD": record.encode()}.items():
+            z.writestr(name, data)
+    (tmp_path / "b1").mkdir()
+    (tmp_path / "b1" / "mujoco-3-cp312-none-any.whl.part.00").write_bytes(buf.getvalue())
+    (tmp_path / "b1" / "usd_core-26.8-cp312-none-any.whl.part.00").write_bytes(b"usd" * 100)
+    folders = rb.rebundle(tmp_path, str(tmp_path / "s"), 10**6, slim=True)
+    names = [p.name for f in folders for p in f.iterdir()]
+    assert names == ["mujoco-3-cp312-none-any.whl.part.00"]
+    with zipfile.ZipFile(folders[0] / names[0]) as z:
+        assert z.namelist() == [*keep, "mujoco-3.dist-info/RECORD"]
+        assert all(z.read(n) == d for n, d in keep.items())
+        lines = z.read("mujoco-3.dist-info/RECORD").decode().splitlines()
+    assert lines == [f"{n},sha256=x,{len(d)}" for n, d in keep.items()] + ["mujoco-3.dist-info/RECORD,,"]
+    plain = rb.rebundle(tmp_path, str(tmp_path / "p"), 10**6)  # without --device-slim nothing is left out
+    assert sorted(p.name for f in plain for p in f.iterdir()) == [
+        "mujoco-3-cp312-none-any.whl.part.00", "usd_core-26.8-cp312-none-any.whl.part.00"]
+
+
+def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -> None:
+    """lab/device/training_progress.py: one row per chunk folder holding both files, sorted by name, values read
+    from each mode's [mean, spread] pair; a metric missing from an older eval.json is a blank cell, not an error;
+    the paper row carries the paper's D; an empty folder is one error line."""
+    tp = script("training_progress", DEVICE)
+    metrics = ("D", "zeta", "theta", "success", "survival", "workspace", "vx", "vy", "wz")
+
+    def chunk(name: str, iteration: int, scale: float, drop: tuple[str, ...] = ()) -> None:
+        d = tmp_path / name
+        (d / "eval").mkdir(parents=True)
+        (d / "progress.json").write_text(json.dumps({"iteration": iteration, "stage": 2, "env_steps": iteration * 1e5,
+                                                     "train_seconds": iteration * 0.3, "device": "cpu"}))
+        modes = {m: {k: [scale * (i + 1) + (m == "move"), 0.0] for i, k in enumerate(metrics) if k not in drop}
+                 for m in ("still", "move")}
+        (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+
+    chunk("chunk02", 2000, 0.2)
+    chunk("chunk01", 1000, 0.1, drop=("theta", "success"))
+    (tmp_path / "chunk03").mkdir()  # no files: skipped
+    rows = tp.read_chunks(tmp_path)
+    assert [r["chunk"] for r in rows] == ["chunk01", "chunk02"]
+    assert rows[1]["D_still"] == pytest.approx(0.2) and rows[1]["D_move"] == pytest.approx(1.2)
+    assert rows[1]["theta_move"] == pytest.approx(0.6 + 1.0) and rows[1]["success_still"] == pytest.approx(0.8)
+    assert rows[0]["theta_still"] != rows[0]["theta_still"]  # NaN: that eval.json predates the column
+    md = tp.markdown(rows).splitlines()
+    head = md[0].split(" | ")
+    c1, c2 = md[2].split(" | "), md[3].split(" | ")
+    assert c1[head.index("θ still [rad]")] == "" and c2[head.index("θ still [rad]")] == "0.600"
+    assert c2[head.index("succ. move [%]")] == "1.800"
+    assert md[-1].startswith("| paper (RoboDuet) |") and "0.111" in md[-1]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, errs, _ = run_main(tp.main, [str(empty)], capsys)
+    assert rc == 2 and len(errs) == 1 and "no chunk folder" in errs[0]
+
+
+def test_training_progress_trend_lines(tmp_path: Path, capsys) -> None:
+    """The trend table of training_progress.py: on chunks whose zeta falls exactly linearly (1 - 1e-5 per iteration)
+    the slope is -0.01 per 1k iterations with zero residual, the value at the schedule's end and the iteration that
+    meets the paper's zeta are the line's (hand-computed); a D that rises never meets the paper's (–); progress.md
+    carries the default spans (last 3, last 7); a --fit naming a missing chunk is one error line, rc 2."""
+    tp = script("training_progress", DEVICE)
+    for n, it in enumerate((10000, 12000, 15000, 16000), start=1):
+        d = tmp_path / f"chunk{n:02d}"
+        (d / "eval").mkdir(parents=True)
+        (d / "progress.json").write_text(json.dumps({"iteration": it, "stage": 2, "env_steps": it * 1e5,
+                                                     "train_seconds": it * 0.3, "device": "cpu"}))
+        modes = {m: {"zeta": [1.0 - 1e-5 * it, 0.0], "D": [0.1 + 1e-6 * it, 0.0]} for m in ("still", "move")}
+        (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+    rows = tp.read_chunks(tmp_path)
+    paper_zeta = tp.paper_row()["zeta_still"]
+    t = tp.trend(rows, "zeta_still", 40600, paper_zeta)
+    assert t["slope_per_1k"] == pytest.approx(-0.01) and t["rms"] == pytest.approx(0.0, abs=1e-12)
+    assert t["at_end"] == pytest.approx(1.0 - 0.406) and t["reach"] == pytest.approx((1.0 - paper_zeta) / 1e-5)
+    d = tp.trend(rows, "D_still", 40600, tp.paper_row()["D_still"])
+    assert d["slope_per_1k"] == pytest.approx(0.001) and d["reach"] != d["reach"]  # rising: never
+    assert tp.default_spans(rows) == [("chunk02", "chunk04"), ("chunk01", "chunk04")]
+    rc, _, _ = run_main(tp.main, [str(tmp_path), "--fit", "chunk01:chunk03"], capsys)
+    text = (tmp_path / "progress.md").read_text()
+    assert rc == 0 and "| chunk01-chunk03 | 10000-15000 | zeta_still | -0.0100 | 0.0000 | 0.594 |" in text
+    assert "| chunk01-chunk03 | 10000-15000 | D_still | +0.0010 |" in text and text.count("chunk01-chunk03") == 4
+    rc, errs, _ = run_main(tp.main, [str(tmp_path), "--fit", "chunk01:chunk09"], capsys)
+    assert rc == 2 and len(errs) == 1 and "no chunk chunk09" in errs[0]
+
+
+_KCACHE_CHILD = r'''
+import sys, importlib.util
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+spec = importlib.util.spec_from_file_location("prebuild", sys.argv[2]); pb = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(pb)
+stats = pb.install_hook(90)
+import warp as wp
+import kc_probe_module as m
+import kc_probe_module3 as m3
+a = wp.zeros(4, dtype=float, device="cpu")
+wp.launch(m.twice, dim=4, inputs=[a], device="cpu")
+mod = m.twice.module
+cubin = Path(wp.config.kernel_cache_dir) / mod.get_module_identifier() / mod._get_compile_output_name(None, 90, use_ptx=False)
+# a launch that asks for another block size: on the CPU it runs at block_dim 1, on CUDA it loads the 64 variant
+wp.launch(m3.thrice, dim=4, inputs=[a], device="cpu", block_dim=64)
+mod3 = m3.thrice.module
+cubin64 = (Path(wp.config.kernel_cache_dir) / mod3.get_module_identifier(block_dim=64)
+           / mod3._get_compile_output_name(None, 90, use_ptx=False, block_dim=64))
+print(stats["compiled"], stats["failed"], cubin, cubin64)
+'''
+
+
+def test_prebuilt_kernel_cache_holds_the_cubin_a_cuda_load_looks_for(tmp_path: Path) -> None:
+    """A module loaded on the CPU under the hook gets an sm_90 cubin (an ELF with its kernel) at the cache path that
+    Warp's CUDA load of the same module uses; pack() keeps only cubins and metas, under warp's version folder."""
+    import warp
+    from warp._src import context
+
+    warp.init()
+    if 90 not in (context.runtime.nvrtc_supported_archs or ()):
+        pytest.skip("this warp build has no NVRTC for sm_90")
+    pb = script("prebuild_kernel_cache", DEVICE)
+    (tmp_path / "kc_probe_module.py").write_text(
+        "import warp as wp\n\n@wp.kernel\ndef twice(a: wp.array(dtype=float)):\n    i = wp.tid()\n"
+        "    a[i] = 2.0 * a[i] + 1.0\n")
+    (tmp_path / "kc_probe_module3.py").write_text(
+        "import warp as wp\n\n@wp.kernel\ndef thrice(a: wp.array(dtype=float)):\n    i = wp.tid()\n"
+        "    a[i] = 3.0 * a[i]\n")
+    cache = tmp_path / "cache"
+    r = subprocess.run([sys.executable, "-c", _KCACHE_CHILD, str(tmp_path), str(pb.__file__)], capture_output=True,
+                       text=True, env={**__import__("os").environ, "WARP_CACHE_PATH": str(cache)}, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    compiled, failed, path, path64 = r.stdout.split()[-4:]
+    cubin, cubin64 = Path(path), Path(path64)
+    assert (compiled, failed) == ("3", "0")  # twice at 256; thrice at its default 256 and at the launch's 64
+    assert cubin64.is_file() and cubin64.parent != cubin.parent and b"thrice" in cubin64.read_bytes()
+    assert len(list(cache.rglob("*.cubin"))) == 3
+    assert cubin.is_file() and cubin.name.endswith(".sm90.cubin") and cubin.is_relative_to(cache)
+    blob = cubin.read_bytes()
+    assert blob[:4] == b"\x7fELF" and b"twice" in blob  # CUDA ELF with the kernel's symbol
+    assert (cubin.parent / (cubin.parent.name + ".meta")).is_file()
+    out = tmp_path / "k.tar.xz"
+    assert pb.pack(cache, out) == 3
+    import tarfile
+
+    names = tarfile.open(out).getnames()
+    assert names and all(n.endswith((".cubin", ".meta")) for n in names)
+    assert str(cubin.relative_to(cache)) in names and all(n.startswith(warp.config.version + "/") for n in names)
+    with pytest.raises(SystemExit, match="no .cubin"):
+        pb.pack(tmp_path / "kc_empty", tmp_path / "e.tar.xz")
+
+
+def test_prebuild_training_workload_runs_one_iteration_past_the_committed_lean_checkpoint(tmp_path: Path) -> None:
+    """The kernel-cache training workload must train (a --max-iterations at or below the checkpoint's iteration
+    trains nothing and leaves the training modules out of the cache): it stops one past the lean iteration."""
+    import torch
+
+    pb = script("prebuild_kernel_cache", DEVICE)
+    lean = REPO / "checkpoints" / "training" / "lean.pt"
+    expected = int(torch.load(lean, map_location="cpu", weights_only=False)["iteration"]) + 1
+    train = next(c for c in pb.workload_commands(str(tmp_path)) if c[0] == "train.py")
+    assert train[train.index("--max-iterations") + 1] == str(expected)
+    assert train[train.index("--init-from") + 1] == "checkpoints/training/lean.pt"
+    assert all("{" not in w for c in pb.workload_commands(str(tmp_path)) for w in c)
+
+
+def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
+    """lab/device/land_chunk.sh on a fake train_chunk.sh output: the lean checkpoint (to .device/training/, not to the
+    committed checkpoints/), logs, eval files and kernel cache go to their places (writable), only metrics rows past the last landed iteration are appended, the progress
+    table gains the chunk; landing the same chunk name again, or a folder without lean.pt, is one error line, rc 2.
+    Another run's metrics (rows differing at landed iterations: the other A/B arm) or a gap are refused with nothing
+    changed; LAND_SIDE=1 lands such a run beside the main one without touching its metrics or checkpoint."""
+    import gzip
+    import shutil
+
+    repo = tmp_path / "repo"
+    res = repo / "benchmarks" / "results" / "training_go1_arx5_2026-12-16"
+    res.mkdir(parents=True)
+    (repo / "lab" / "device").mkdir(parents=True)
+    shutil.copy(DEVICE / "training_progress.py", repo / "lab" / "device")
+    with gzip.open(res / "metrics.jsonl.gz", "wt") as f:
+        f.writelines(json.dumps({"iteration": i, "loss": i}) + "\n" for i in (1, 2, 3))
+    src = tmp_path / "files_at"
+    (src / "eval").mkdir(parents=True)
+    (src / "lean.pt").write_bytes(b"lean-bytes")
+    (src / "kcache.tar.xz").write_bytes(b"cache-bytes")
+    (src / "train.log").write_text("log\n")
+    # a resumed run's file repeats the landed rows (2, 3) exactly, then continues; its row 6 is past the lean
+    # checkpoint's iteration 5 (the run was killed after its last save) and must not be landed
+    (src / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": i if i <= 3 else 10 * i}) + "\n"
+                                               for i in (2, 3, 4, 5, 6)))
+    (src / "progress.json").write_text(json.dumps({"iteration": 5, "stage": 2, "env_steps": 5e5, "train_seconds": 60.0,
+                                                   "device": "cpu"}))
+    modes = {m: {k: [0.5, 0.0] for k in ("D", "zeta", "survival", "workspace")} for m in ("still", "move")}
+    (src / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+    for p in src.rglob("*"):
+        p.chmod(0o555 if p.is_dir() else 0o444)  # the device tool's files are read-only
+    script_path = DEVICE / "land_chunk.sh"
+    env = {**os.environ, "LAND_REPO": str(repo), "LAND_PYTHON": sys.executable}
+
+    def land(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", str(script_path), *args], capture_output=True, text=True, env=env, timeout=120)
+
+    r = land(str(src), "chunk01")
+    assert r.returncode == 0, r.stderr
+    assert (repo / ".device" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
+    assert not (repo / "checkpoints").exists()  # the committed checkpoint changes only with a shipped policy
+    assert (repo / ".device" / "kcache.tar.xz").read_bytes() == b"cache-bytes"
+    assert (res / "chunk01" / "train.log").read_text() == "log\n"
+    assert os.access(res / "chunk01" / "eval" / "eval.json", os.W_OK)
+    rows = [json.loads(ln) for ln in gzip.open(res / "metrics.jsonl.gz", "rt")]
+    assert [(x["iteration"], x["loss"]) for x in rows] == [(1, 1), (2, 2), (3, 3), (4, 40), (5, 50)]
+    assert "1 past the checkpoint's iteration 5 left out" in r.stdout
+    assert "| chunk01 |" in (res / "progress.md").read_text()
+    again = land(str(src), "chunk01")
+    assert again.returncode == 2 and again.stderr.count("\n") == 1 and "exists already" in again.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    bad = land(str(empty), "chunk02")
+    assert bad.returncode == 2 and "lean.pt is missing" in bad.stderr and not (res / "chunk02").exists()
+
+    def other_run(folder: str, iterations: tuple[int, ...], lean: bytes, upto: int | None = None) -> Path:
+        """A chunk output whose metrics rows are at `iterations` and whose lean checkpoint is at `upto` (the last)."""
+        o = tmp_path / folder
+        o.mkdir()
+        (o / "lean.pt").write_bytes(lean)
+        (o / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": -i}) + "\n" for i in iterations))
+        progress = json.loads((src / "progress.json").read_text())
+        (o / "progress.json").write_text(json.dumps({**progress, "iteration": upto or iterations[-1]}))
+        return o
+
+    before = (res / "metrics.jsonl.gz").read_bytes()
+    arm_b = other_run("arm_b", (4, 5, 6), b"arm-b", upto=5)  # the other arm: continues iteration 3 too, other values
+    refused = land(str(arm_b), "chunk02")
+    assert refused.returncode != 0 and "another run" in refused.stderr and "LAND_SIDE=1" in refused.stderr
+    assert (res / "metrics.jsonl.gz").read_bytes() == before and not (res / "chunk02").exists()
+    assert (repo / ".device" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
+    gap = land(str(other_run("gap", (8, 9), b"gap")), "chunk03")
+    assert gap.returncode != 0 and "a gap" in gap.stderr and (res / "metrics.jsonl.gz").read_bytes() == before
+    env["LAND_SIDE"] = "1"
+    side = land(str(arm_b), "ab_b")
+    assert side.returncode == 0, side.stderr
+    assert (res / "metrics.jsonl.gz").read_bytes() == before
+    assert (repo / ".device" / "training" / "lean.pt").read_bytes() == b"lean-bytes"
+    assert (repo / ".device" / "side_runs" / "ab_b.lean.pt").read_bytes() == b"arm-b"
+    side_rows = [json.loads(ln) for ln in gzip.open(res / "side_runs" / "ab_b" / "metrics.jsonl.gz", "rt")]
+    assert [x["iteration"] for x in side_rows] == [4, 5]  # its progress.json says iteration 5 too
+    assert "ab_b" not in (res / "progress.md").read_text()
+
+
+def test_prebuild_pack_only_packs_an_existing_cache_without_workloads(tmp_path: Path, capsys) -> None:
+    """--pack CACHE_DIR (a GPU machine's cache after a run) packs its cubins and metas, not its CUDA sources, under
+    their relative paths; a missing folder, or one without cubins, is an error, not an empty archive."""
+    import tarfile
+
+    pb = script("prebuild_kernel_cache", DEVICE)
+    mod = tmp_path / "cache" / "1.19.0" / "wp_mod_abc123"
+    mod.mkdir(parents=True)
+    for name, data in (("wp_mod_abc123.sm90.cubin", b"\x7fELF-a"), ("wp_mod_abc123.meta", b"{}"),
+                       ("wp_mod_abc123.cu", b"// source")):
+        (mod / name).write_bytes(data)
+    out = tmp_path / "out" / "kcache.tar.xz"
+    pb.main(["--pack", str(tmp_path / "cache"), "--out", str(out)])
+    assert "1 cubins" in capsys.readouterr().out
+    with tarfile.open(out) as tar:
+        assert sorted(tar.getnames()) == ["1.19.0/wp_mod_abc123/wp_mod_abc123.meta",
+                                          "1.19.0/wp_mod_abc123/wp_mod_abc123.sm90.cubin"]
+        assert tar.extractfile("1.19.0/wp_mod_abc123/wp_mod_abc123.sm90.cubin").read() == b"\x7fELF-a"
+    with pytest.raises(SystemExit, match="no such folder"):
+        pb.main(["--pack", str(tmp_path / "nope"), "--out", str(out)])
+    (mod / "wp_mod_abc123.sm90.cubin").unlink()
+    with pytest.raises(SystemExit, match="no .cubin"):
+        pb.main(["--pack", str(tmp_path / "cache"), "--out", str(tmp_path / "e.tar.xz")])
+
+
+def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missing(tmp_path: Path) -> None:
+    """lab/device/device_tree.sh in a scratch git repository: slim removes the committed result archives (not other
+    files), a `git commit -a` made while slim does not record them as deleted, restore brings back the missing ones
+    from HEAD and leaves a present one's uncommitted content alone; slim refuses while an archive has uncommitted
+    changes; size counts the tree plus the carried paths against 64 MiB."""
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "benchmarks" / "results" / "run").mkdir(parents=True)
+    (repo / "lab" / "device").mkdir(parents=True)
+    shutil.copy(DEVICE / "device_tree.sh", repo / "lab" / "device")
+    arch = {"benchmarks/results/run/metrics.jsonl.gz": b"m" * 1000, "benchmarks/results/run/s.npz": b"n" * 500,
+            "benchmarks/results/run/metrics.jsonl": b"{}\n", "benchmarks/results/run/policy.pt": b"p" * 300}
+    keep = {"benchmarks/results/run/table.md": b"| a |\n", "README.md": b"readme\n"}
+    for rel, data in {**arch, **keep}.items():
+        (repo / rel).write_bytes(data)
+
+    def sh(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+        r = subprocess.run(list(args), cwd=repo, capture_output=True, text=True, timeout=60)
+        assert not check or r.returncode == 0, r.stderr
+        return r
+
+    git = ("git", "-c", "user.name=t", "-c", "user.email=t@t")
+    sh("git", "init", "-q")
+    sh("git", "add", "-A")
+    sh(*git, "commit", "-qm", "init")
+    tool = ("bash", "lab/device/device_tree.sh")
+    assert "slimmed: 4" in sh(*tool, "slim").stdout
+    assert not any((repo / rel).exists() for rel in arch) and all((repo / rel).exists() for rel in keep)
+    (repo / "README.md").write_bytes(b"changed\n")
+    sh(*git, "commit", "-qam", "doc only")
+    assert sh("git", "show", "--name-status", "--format=", "HEAD").stdout.split() == ["M", "README.md"]
+    assert sh("git", "ls-files").stdout.split().count("benchmarks/results/run/s.npz") == 1
+    (repo / "benchmarks/results/run/s.npz").write_bytes(b"new rows")  # e.g. landed after a partial restore
+    assert "restored: 3" in sh(*tool, "restore").stdout
+    assert (repo / "benchmarks/results/run/metrics.jsonl.gz").read_bytes() == arch["benchmarks/results/run/metrics.jsonl.gz"]
+    assert (repo / "benchmarks/results/run/s.npz").read_bytes() == b"new rows"
+    assert sh("git", "status", "--short").stdout.split() == ["M", "benchmarks/results/run/s.npz"]
+    refused = sh(*tool, "slim", check=False)
+    assert refused.returncode == 1 and "uncommitted changes" in refused.stderr
+    assert (repo / "benchmarks/results/run/s.npz").exists()
+    big = tmp_path / "carry.bin"
+    big.write_bytes(b"\0" * (65 * 2**20))
+    over = sh(*tool, "size", str(big), check=False)
+    assert over.returncode == 1 and "over 64 MiB" in over.stderr
+    assert "of 64" in sh(*tool, "size").stdout
