@@ -33,18 +33,18 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     import torch
 
     from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
     from duetwarp.obs_layout import BASE_STATE_COLUMNS, COMMAND_COLUMNS
     from duetwarp.config import is_cooperative
     from duetwarp.policy_io import act_deterministic, load_policies
-    from duetwarp.checkpoint import load_checkpoint
+    from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
+    from duetwarp.env_config import evaluation_env_config
 
     ck = load_checkpoint(checkpoint)
     if not is_cooperative(str(ck.get("variant"))):
         raise ValueError(f"{checkpoint} is a {ck.get('variant')} policy: only cooperative policies have guidance")
     alg = load_policies(ck, device)
     n = envs_per_latitude * len(LATITUDES)
-    cfg = EnvConfig(seed=seed, randomize=False, push_interval_s=0.0)
+    cfg = evaluation_env_config(env_config_from_checkpoint(ck, source=checkpoint), seed=seed)
     env = DuetEnv(str(ck.get("robot", "go1_arx5")), n, device=device, stage=2, cfg=cfg)
     views = env.torch()
     p = np.repeat(LATITUDES, envs_per_latitude)

@@ -50,8 +50,8 @@ def run(checkpoint: str, *, baseline: str = "none", mode: str = "move", num_envs
     from duetwarp import metrics as M
     from duetwarp.baselines import BaselineConfig, thresholds_from_results
     from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.checkpoint import load_checkpoint
+    from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
+    from duetwarp.env_config import evaluation_env_config
 
     if num_envs < 1 or batches < 1:
         raise ValueError("--num-envs and --batches must be >= 1")
@@ -63,7 +63,7 @@ def run(checkpoint: str, *, baseline: str = "none", mode: str = "move", num_envs
             kw["ik_max_distance"], kw["ik_max_angle"] = thresholds_from_results(ik_thresholds)
         cfg = BaselineConfig(kind=baseline, **kw)
     env = DuetEnv(str(ck["robot"]), num_envs, device=device, stage=2,
-                  cfg=EnvConfig(randomize=False, seed=0, push_interval_s=0.0))
+                  cfg=evaluation_env_config(env_config_from_checkpoint(ck, source=checkpoint), seed=0))
     policy = E.build_policy(env, ck, cfg)
     solver, cap = env.sim.solver, int(env.sim.cfg.iterations)
     record: list[np.ndarray] = []
