@@ -19,8 +19,8 @@ from newton.sensors import SensorContact
 
 from duetwarp.env_config import EnvConfig, orientation_reward_k
 from duetwarp.kernels import env_kernels as K
-from duetwarp.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, COMMAND_COLUMNS, EE_STATE_COLUMNS,
-                                 EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT)
+from duetwarp.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS,
+                                 EE_STATE_COLUMNS, EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT)
 from duetwarp.rewards import TERM_COUNT, TERM_NAMES, stage_weights
 from duetwarp.robot_spec import RobotSpec, get_robot
 from duetwarp.sim import DuetSim
@@ -544,8 +544,8 @@ class DuetEnv:
         with wp.ScopedDevice(self.device):
             if velocity is not None:
                 c = self.commands.numpy()
-                c[:, :3] = np.asarray(velocity, np.float32).reshape(self.num_envs, 3)
-                c[:, 3:5] = 0.0
+                c[:, CMD_VELOCITY] = np.asarray(velocity, np.float32).reshape(self.num_envs, 3)
+                c[:, CMD_BODY] = 0.0
                 self.commands.assign(c)
             if ee_lpy_rpy is not None:
                 arr = wp.array(np.asarray(ee_lpy_rpy, np.float32).reshape(self.num_envs, 6), dtype=wp.float32)

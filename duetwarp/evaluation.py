@@ -13,7 +13,7 @@ import torch
 import warp as wp
 
 from duetwarp import metrics as M
-from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS
+from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS, EE_LPY, EE_ROT6D
 from duetwarp.env import DuetEnv
 from duetwarp.env_config import EnvConfig, evaluation_env_config  # noqa: F401  (EnvConfig: old import path)
 from duetwarp.policy_io import CheckpointError, PolicyAdapter  # noqa: F401  (CheckpointError: old import path)
@@ -77,12 +77,12 @@ def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch
     out: dict[str, torch.Tensor] = {}
     dv = (wv - tv).abs()
     out["vx"], out["vy"], out["wz"] = dv[..., 0], dv[..., 1], dv[..., 2]
-    al = we[..., 0:3]
+    al = we[..., EE_LPY]
     out["l"] = (al[..., 0] - tl[..., 0]).abs()
     out["p"] = _wrap(al[..., 1] - tl[..., 1]).abs()
     out["y"] = _wrap(al[..., 2] - tl[..., 2]).abs()
     out["D"] = torch.linalg.vector_norm(_lpy_to_xyz(al) - _lpy_to_xyz(tl), dim=-1)
-    ra = rot6d_to_matrix(we[..., 6:12])
+    ra = rot6d_to_matrix(we[..., EE_ROT6D])
     dabg = _wrap(_included_angles(ra) - _included_angles(rt)).abs()
     out["alpha"], out["beta"], out["gamma"] = dabg[..., 0], dabg[..., 1], dabg[..., 2]
     rel = rt.transpose(-1, -2) @ ra  # relative rotation; its angle is the quaternion geodesic distance

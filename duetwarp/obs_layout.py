@@ -156,6 +156,26 @@ EE_COL: dict[str, int] = column_index(EE_STATE_COLUMNS)
 BASE_VEL_COLS: list[int] = [BASE_COL["vx_b"], BASE_COL["vy_b"], BASE_COL["wz_b"]]
 """``base_state`` columns of the achieved v_x, v_y [m/s] and omega_z [rad/s] (trunk frame) that velocity tracking
 compares with the commands."""
+CMD_COL: dict[str, int] = column_index(COMMAND_COLUMNS)
+"""Column of ``commands`` by name."""
+
+
+def column_span(columns: tuple[str, ...], first: str, last: str) -> slice:
+    """slice from column first to column last (inclusive) of a column tuple; ValueError unless first <= last."""
+    i, j = columns.index(first), columns.index(last)
+    if i > j:
+        raise ValueError(f"column {first} comes after {last}")
+    return slice(i, j + 1)
+
+
+CMD_VELOCITY = column_span(COMMAND_COLUMNS, "vx", "wz")
+"""``commands`` columns of the velocity command vx, vy [m/s], wz [rad/s]."""
+CMD_BODY = column_span(COMMAND_COLUMNS, "pitch", "roll")
+"""``commands`` columns of the base pitch, roll command [rad] (the guidance in stage 2)."""
+EE_LPY = column_span(EE_STATE_COLUMNS, "l", "y")
+"""``ee_state`` columns of the EE's spherical position l [m], p, y [rad]."""
+EE_ROT6D = column_span(EE_STATE_COLUMNS, "r11", "r32")
+"""``ee_state`` columns of the 6D encoding of the EE rotation (first two rotation-matrix columns)."""
 
 
 LOCO_OBS_DIM: int = layout_size(LOCO_OBS_LAYOUT)

@@ -275,3 +275,17 @@ def test_policy_io_loads_without_the_simulator() -> None:
     for name in ("LOCO_OBS_DIM", "ARM_OBS_DIM", "PRIV_OBS_DIM", "LEG_ACTION_DIM", "ARM_ACTION_DIM"):
         assert getattr(o, name) == getattr(DuetEnv, name) == getattr(K, name), name
     assert o.ARM_JOINT_ACTIONS == K.ARM_JOINT_COUNT
+
+
+def test_named_column_spans_cover_their_columns() -> None:
+    """The Python readers' spans of commands and ee_state name exactly the columns the kernels' tables give them."""
+    from duetwarp.kernels import env_kernels as K
+    from duetwarp.obs_layout import (CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS, EE_LPY, EE_ROT6D, EE_STATE_COLUMNS,
+                                     column_span)
+
+    assert COMMAND_COLUMNS[CMD_VELOCITY] == ("vx", "vy", "wz") and COMMAND_COLUMNS[CMD_BODY] == ("pitch", "roll")
+    assert (CMD_VELOCITY.start, CMD_BODY.start) == (K.CMD["vx"], K.CMD["pitch"])
+    assert EE_STATE_COLUMNS[EE_LPY] == ("l", "p", "y") and EE_LPY.start == K.EE["l"]
+    assert EE_STATE_COLUMNS[EE_ROT6D] == ("r11", "r21", "r31", "r12", "r22", "r32") and EE_ROT6D.start == K.EE["r11"]
+    with pytest.raises(ValueError):
+        column_span(COMMAND_COLUMNS, "roll", "vx")

@@ -12,7 +12,7 @@ import torch
 from duetwarp.config import is_cooperative
 from duetwarp.env_config import EnvConfig
 from duetwarp.export import policies_from_checkpoint
-from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS
+from duetwarp.obs_layout import BASE_COL, BASE_VEL_COLS, CMD_BODY
 from duetwarp.policy_io import act_deterministic
 from duetwarp.sim2sim.mujoco_side import MujocoReplay
 from duetwarp.sim2sim.protocol import Sim2SimProtocol, record_steps, rot6d_to_mat, summarize_run
@@ -73,7 +73,7 @@ def reset_newton(env: Any, targets: list[tuple[str, np.ndarray]]) -> None:
     """reset_all, zero pitch/roll commands and set the frozen targets (one target per world)."""
     env.reset_all()
     c = env.commands.numpy()
-    c[:, 3:5] = 0.0
+    c[:, CMD_BODY] = 0.0
     env.commands.assign(c)
     tg = np.stack([t for _, t in targets])
     env.set_commands(velocity=tg[:, 0:3], ee_lpy_rpy=tg[:, 3:9], freeze=True)
