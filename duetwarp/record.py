@@ -290,6 +290,10 @@ class PlayResult:
     """Notes (commands outside the training ranges, renderer fallback)."""
     env: Any = field(default=None, repr=False)
     """The DuetEnv that ran (for inspection)."""
+    video_path: Path | None = None
+    """Written video of env 0 (None when not asked; duetwarp/video.py)."""
+    video_frames: int = 0
+    """Frames in the video (every video stride-th frame of the play, frame 0 included)."""
 
     def summary(self) -> str:
         """A few lines: frames, resets, mean EE position error D [m] against the commands."""
@@ -305,14 +309,19 @@ class PlayResult:
             lines.append(f"USD: {self.usd_path} ({self.frames} frames at {1.0 / self.dt:g} fps)")
         if self.png_path:
             lines.append(f"PNG: {self.png_path} ({self.png_renderer})")
+        if self.video_path:
+            lines.append(f"video: {self.video_path} ({self.video_frames} frames)")
         return "\n".join(lines)
 
 
 def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: str | Path | None = None, *,
          num_envs: int = 4, device: str | None = None, robot: str | None = None, png: str | Path | None = None,
          png_frames: int = 4, png_renderer: str = "camera", duration: float | None = None, spacing: float = 1.5,
-         seed: int = 0, progress: Callable[[str], None] | None = None) -> PlayResult:
-    """Run the checkpoint's policies on the trajectory's commands (same for all envs) and record frames."""
+         seed: int = 0, progress: Callable[[str], None] | None = None, video: str | Path | None = None,
+         video_size: tuple[int, int] | None = None, video_fps: float | None = None) -> PlayResult:
+    """Run the checkpoint's policies on the trajectory's commands (same for all envs) and record frames; with video
+    (.mp4 / .gif) also a ray-traced video of env 0 with the EE target drawn (duetwarp/video.py; video_size
+    (width, height) [px] and video_fps [1/s] default to 640x480 at 25 fps)."""
     import torch
     import warp as wp
 
@@ -336,6 +345,13 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
         raise ValueError(f"--spacing must be a finite distance in m, got {spacing}")
     if png_frames < 1:
         raise ValueError(f"--png-frames must be >= 1, got {png_frames}")
+    if video is not None:
+        from duetwarp import video as V
+
+        V.check_video_path(video)
+        V.require_imageio()
+        video_size = video_size or V.DEFAULT_SIZE
+        video_fps = video_fps or V.DEFAULT_FPS
     ck = load_checkpoint(checkpoint)
     robot = robot or ck["robot"]
     get_robot(robot)  # unknown name: one-line KeyError before anything heavy
@@ -375,6 +391,11 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
             renderer = "stick"
     world0, edges = body_edges(model, 0)
     stick_pos, stick_ee, labels = [], [], []
+    frames_out, writer, stride = None, None, 1
+    if video is not None:
+        stride = V.frame_stride(video_fps, dt)
+        frames_out = V.FrameRenderer(env, video_size)
+        writer = V.VideoWriter(video, video_fps, video_size)
 
     ee_cmd = np.zeros((frames, 6))
     vel_cmd = np.zeros((frames, 3))
@@ -393,6 +414,8 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
                                   np.tile(ee_cmd[k], (num_envs, 1)))
         if rec:
             rec.log(k, env.sim.state_0, targets)
+        if writer is not None and k % stride == 0:
+            writer.append(frames_out.render(k * dt, stride * dt))
         if k in strip_at:
             label = f"t = {k * dt:.2f} s"
             labels.append(label)
@@ -420,6 +443,7 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
                 progress(f"step {k + 1}/{steps}")
     if rec:
         rec.close()
+    video_path = writer.close() if writer is not None else None
     png_path = None
     if png:
         if renderer == "camera" and camera is not None:
@@ -429,7 +453,11 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
     return PlayResult(usd_path=Path(record) if rec else None, png_path=png_path, png_renderer=renderer, dt=dt,
                       steps=steps, frames=frames, times=times, ee_command=ee_cmd, vel_command=vel_cmd,
                       ee_lpy=ee_lpy, base_pos=base_pos, resets=resets, world_offsets=offsets, warnings=warnings,
-                      env=env)
+                      env=env, video_path=video_path, video_frames=writer.frames if writer is not None else 0)
+
+
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "go1_arx5_roboduet.pt"
+"""The shipped policy: play.py's --checkpoint when none is given (in a source checkout)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -437,22 +465,48 @@ def build_parser() -> argparse.ArgumentParser:
     from duetwarp.cli import Parser, add_verbose
 
     p = Parser(prog="play.py", description="Play a checkpoint on a scripted command trajectory "
-                                "and record a USD file (and optionally a PNG strip).")
-    p.add_argument("--checkpoint", required=True, help="checkpoint .pt written by train.py")
-    p.add_argument("--trajectory", required=True, help="waypoint JSON (see examples/trajectories/)")
+                                "and record a USD file (and optionally a PNG strip), a video (--video) or a "
+                                "self-contained HTML (--html); or drive it live in a browser (--viewer viser).")
+    has_default = SHIPPED_CHECKPOINT.is_file()
+    p.add_argument("--checkpoint", required=not has_default, default=str(SHIPPED_CHECKPOINT) if has_default else None,
+                   help="checkpoint .pt written by train.py (default: the shipped policy, checkpoints/go1_arx5_roboduet.pt)")
+    p.add_argument("--trajectory", default=None,
+                   help="waypoint JSON (see examples/trajectories/) or a showcase name: extreme_poses, height_transfer "
+                        "(duetwarp/showcase.py); required unless --viewer")
     p.add_argument("--record", default=None, help="output .usd/.usda/.usdc (one frame per policy step)")
     p.add_argument("--png", default=None, help="optional PNG strip of a few frames of env 0")
     p.add_argument("--png-frames", type=int, default=4, help="frames in the PNG strip (evenly spaced)")
     p.add_argument("--png-renderer", choices=("camera", "stick"), default="camera",
                    help="camera: Newton SensorCamera ray tracer; stick: matplotlib stick figure")
+    p.add_argument("--video", default=None, help="output .mp4 or .gif of env 0, ray-traced, EE target drawn "
+                   "(needs the viewer extra)")
+    p.add_argument("--video-size", default="640x480", help="video frame WIDTHxHEIGHT [px], even numbers")
+    p.add_argument("--video-fps", type=float, default=25.0, help="video frames per second; divides the 50 Hz policy rate")
+    p.add_argument("--html", default=None, help="output .html: the rollout of env 0 as one self-contained file that "
+                   "opens in a browser without a server (viser; needs the viewer extra)")
+    p.add_argument("--viewer", choices=("viser",), default=None,
+                   help="viser: live browser viewer with teleoperation (1 env, real time; needs the viewer extra)")
+    p.add_argument("--host", default="127.0.0.1", help="--viewer: interface to listen on (0.0.0.0 = every interface: "
+                   "anyone on the network can drive the robot)")
+    p.add_argument("--port", type=int, default=8080, help="--viewer: port (the next free one if taken)")
     p.add_argument("--num-envs", type=int, default=4, help="envs side by side (same commands)")
     p.add_argument("--device", default="auto", help="'auto' (cuda if available, else cpu), 'cpu', 'cuda' or 'cuda:N'")
     p.add_argument("--robot", default=None, help="robot name (default: the checkpoint's)")
-    p.add_argument("--duration", type=float, default=None, help="seconds to play (default: the trajectory's)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to play (default: the trajectory's; "
+                   "--viewer: until Ctrl-C)")
     p.add_argument("--spacing", type=float, default=1.5, help="distance between envs in the USD [m]")
     p.add_argument("--seed", type=int, default=0, help="env seed (initial joint noise)")
     add_verbose(p)
     return p
+
+
+def _trajectory_robot(args: argparse.Namespace) -> str:
+    """The robot a showcase trajectory is built for: --robot, else the checkpoint's."""
+    if args.robot:
+        return args.robot
+    from duetwarp.runner import load_checkpoint
+
+    return str(load_checkpoint(args.checkpoint)["robot"])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -462,23 +516,70 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_output(args.verbose)
     from duetwarp.runner import CheckpointError
+    from duetwarp.showcase import SHOWCASES, load_play_trajectory
     from duetwarp.sim import DeviceUnavailableError
 
     try:
-        traj = load_trajectory(args.trajectory)
         if not Path(args.checkpoint).is_file():
             raise CheckpointError(f"checkpoint not found: {args.checkpoint}")
+        if args.trajectory is None and args.viewer is None:
+            raise CliError("--trajectory is required (a waypoint JSON or one of: " + ", ".join(SHOWCASES)
+                           + ") unless --viewer is given")
+        traj = None
+        if args.trajectory is not None:
+            robot = _trajectory_robot(args) if args.trajectory in SHOWCASES else "go1_arx5"
+            traj = load_play_trajectory(args.trajectory, robot)
+        if args.viewer is not None:
+            given = [f for f, v in (("--record", args.record), ("--png", args.png), ("--video", args.video),
+                                    ("--html", args.html)) if v is not None]
+            if given:
+                raise CliError(f"--viewer runs live; {given[0]} writes a file of a scripted play: give one or the other")
+            if not 0 <= args.port <= 65535:
+                raise CliError(f"--port must be in [0, 65535], got {args.port}")
+            if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+                raise CliError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
+            from duetwarp.viewer import viewer_main
+
+            return viewer_main(args, traj)
         if args.record is not None:
             check_output_file(args.record, "--record", (".usd", ".usda", ".usdc"))
         if args.png is not None:
             check_output_file(args.png, "--png")
-        if args.record is None and args.png is None:
-            print("note: neither --record nor --png given; playing without writing files", file=sys.stderr)
+        video_size = None
+        if args.video is not None:
+            from duetwarp import video as V
+
+            check_output_file(args.video, "--video", V.VIDEO_SUFFIXES)
+            video_size = V.parse_size(args.video_size)
+            V.frame_stride(args.video_fps, 0.02)
+            V.require_imageio()
+        if args.html is not None:
+            check_output_file(args.html, "--html", (".html",))
+            from duetwarp.viewer import require_viser
+
+            try:
+                require_viser()
+            except RuntimeError as exc:
+                raise CliError(str(exc).replace("--viewer", "--html")) from None
+            from duetwarp.viewer import export_html
+
+            res = export_html(args.checkpoint, traj, args.html, robot=args.robot,
+                              device=None if args.device == "auto" else args.device, seed=args.seed,
+                              duration=args.duration, progress=lambda s: print(s, file=sys.stderr))
+            for w in res.warnings:
+                print(f"warning: {w}", file=sys.stderr)
+            print(f"HTML: {res.path} ({res.size / 2**20:.1f} MiB, {res.frames} frames over {res.duration:.1f} s, "
+                  f"mean D {res.D_mean:.3f} m)")
+            if args.record is None and args.png is None and args.video is None:
+                return 0
+        if args.record is None and args.png is None and args.video is None and args.html is None:
+            print("note: neither --record, --png nor --video given; playing without writing files", file=sys.stderr)
         res = play(args.checkpoint, traj, args.record, num_envs=args.num_envs,
                    device=None if args.device == "auto" else args.device,
                    robot=args.robot, png=args.png, png_frames=args.png_frames, png_renderer=args.png_renderer,
                    duration=args.duration, spacing=args.spacing, seed=args.seed,
-                   progress=lambda s: print(s, file=sys.stderr))
+                   progress=lambda s: print(s, file=sys.stderr), video=args.video, video_size=video_size,
+                   video_fps=args.video_fps)
     except (TrajectoryError, CheckpointError, DeviceUnavailableError, CliError, ValueError, KeyError) as exc:
         return print_error(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
     for w in res.warnings:
