@@ -72,6 +72,9 @@ class EvalArgs:
     """extreme_poses: repetitions per pose."""
     trials: int = 15
     """height_transfer: trials per transition."""
+    video: Optional[str] = None
+    """--scenario only: folder for one MP4 per pose / transition (one repetition or trial each on a 1-env env,
+    640x480 at 25 fps, EE target drawn; needs the viewer extra), recorded after the scenario's eval.json."""
     overwrite: bool = False
     """Write into a non-empty --out folder: its earlier eval.json, table.md, eval.partial.json and samples_*.npz are
     deleted when the work starts (other files stay). Without it a non-empty --out is refused, so no earlier
@@ -249,6 +252,16 @@ def _main(args: EvalArgs, ns) -> int:
             if gone:
                 print(f"--overwrite: deleted the earlier {', '.join(p.name for p in gone)} in {out}", file=sys.stderr)
 
+    if args.video is not None:
+        from duetwarp.video import VideoError, require_imageio
+
+        try:
+            if args.scenario == "protocol":
+                raise CliError("--video applies to --scenario extreme_poses / height_transfer")
+            check_output_dir(args.video, "--video", overwrite=args.overwrite)
+            require_imageio()
+        except (CliError, VideoError) as exc:
+            return print_error(exc)
     if args.scenario != "protocol":
         if args.per_sample:
             print("error: --per-sample applies to the sampled-target protocol, not to --scenario", file=sys.stderr)
@@ -261,7 +274,16 @@ def _main(args: EvalArgs, ns) -> int:
             except UnknownRobotError as exc:
                 return print_error(exc)
         start_writing()
-        return scenario_main(args, ck, baseline, _progress_printer())
+        rc = scenario_main(args, ck, baseline, _progress_printer())
+        if rc == 0 and args.video is not None:
+            from duetwarp.video import record_scenario_videos
+
+            written = record_scenario_videos(args.scenario, None if ck is None else str(ck), args.video,
+                                             baseline=baseline, robot=args.robot,
+                                             device=None if args.device == "auto" else args.device, seed=args.seed[0],
+                                             progress=_progress_printer())
+            print(f"wrote {len(written)} videos in {args.video}", file=sys.stderr)
+        return rc
     modes = ("still", "move") if args.mode == "both" else (args.mode,)
     from duetwarp.metrics import EVAL_RANGES
 

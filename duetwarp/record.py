@@ -509,6 +509,14 @@ def _trajectory_robot(args: argparse.Namespace) -> str:
     return str(load_checkpoint(args.checkpoint)["robot"])
 
 
+def _print_warnings(warnings: list[str], limit: int = 4) -> None:
+    """The first `limit` warnings on stderr, then how many more there were."""
+    for w in warnings[:limit]:
+        print(f"warning: {w}", file=sys.stderr)
+    if len(warnings) > limit:
+        print(f"warning: ... and {len(warnings) - limit} more warnings", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry: returns 0 on success, 2 with a one-line 'error:' message on bad input."""
     from duetwarp.cli import CliError, check_output_file, configure_output, print_error
@@ -566,8 +574,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             res = export_html(args.checkpoint, traj, args.html, robot=args.robot,
                               device=None if args.device == "auto" else args.device, seed=args.seed,
                               duration=args.duration, progress=lambda s: print(s, file=sys.stderr))
-            for w in res.warnings:
-                print(f"warning: {w}", file=sys.stderr)
+            _print_warnings(res.warnings)
             print(f"HTML: {res.path} ({res.size / 2**20:.1f} MiB, {res.frames} frames over {res.duration:.1f} s, "
                   f"mean D {res.D_mean:.3f} m)")
             if args.record is None and args.png is None and args.video is None:
@@ -582,8 +589,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    video_fps=args.video_fps)
     except (TrajectoryError, CheckpointError, DeviceUnavailableError, CliError, ValueError, KeyError) as exc:
         return print_error(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
-    for w in res.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+    _print_warnings(res.warnings)
     print(res.summary())
     return 0
 

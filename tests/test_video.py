@@ -141,3 +141,24 @@ def test_play_video_end_to_end(tmp_path: Path) -> None:
                  "--num-envs", "1", "--device", "cpu", "--duration", "0.4", "--video", str(gif), "--video-size",
                  "160x120", "--video-fps", "10"]) == 0
     assert count_frames(gif) == 5  # 20 steps, every 5th frame: 0, 5, 10, 15, 20
+
+
+@pytest.mark.skipif(not CHECKPOINT.is_file(), reason="shipped checkpoint missing")
+def test_scenario_videos_one_per_pose_and_transition(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """evaluate.py --scenario ... --video: one file per extreme pose (6 s) and per height-transfer transition
+    (13 s: pick 5, walk 2, stop 1, place 5), at 2 fps here; --video without --scenario is one error line."""
+    _imageio()
+    from cli_harness import run_main, script
+    from duetwarp.video import count_frames, record_scenario_videos
+
+    rc, errors, _ = run_main(script("evaluate").main, ["--video", str(tmp_path / "v"), "--samples", "10", "--out",
+                                                       str(tmp_path / "o")], capsys)
+    assert rc == 2 and len(errors) == 1 and "--video applies to --scenario" in errors[0]
+    poses = record_scenario_videos("extreme_poses", str(CHECKPOINT), tmp_path / "ep", device="cpu", size=(64, 48), fps=2)
+    assert [p.name for p in poses] == [f"pose_{k}.mp4" for k in range(1, 6)]
+    assert all(count_frames(p) == 12 for p in poses)
+    moves = record_scenario_videos("height_transfer", str(CHECKPOINT), tmp_path / "ht", device="cpu", size=(64, 48),
+                                   fps=2)
+    assert [p.name for p in moves] == ["transfer_0_to_20cm.mp4", "transfer_20_to_60cm.mp4", "transfer_60_to_100cm.mp4",
+                                       "transfer_100_to_0cm.mp4"]
+    assert all(count_frames(p) == 26 for p in moves)
