@@ -6,7 +6,7 @@ per contact) and `env.observables.contact_f` (the force of each contact). Per se
 the force from the ground and the force from other robot shapes separately (same sign convention as
 Newton's SensorContact: +f on shape0, -f on shape1), and checks that their sum equals
 `env.contact_sensor.total_force`, the array the reward kernel thresholds. A shape is *penalized* on an
-env-step when |total force| > EnvConfig.collision_force (0.1 N) and it is not a foot sphere, exactly as the kernel.
+env-step when |total force| > RewardConfig.collision_force (0.1 N) and it is not a foot sphere, exactly as the kernel.
 
 Cases (all with the training env config unless --no-randomize):
   stand_s1        stage 1, zero actions (PD standing at the default pose), zero velocity commands
@@ -77,7 +77,7 @@ class ContactRecorder:
         for s in range(lay.shape_count):
             b = int(body[s])
             self.all_names[s] = f"{lay.body_names[b] if b >= 0 else 'world'}/{labels[s].rsplit('/', 1)[-1]}"
-        thr = float(env.cfg.collision_force)
+        thr = float(env.cfg.rewards.collision_force)
         self.thr = thr
         z = lambda: np.zeros(self.S)  # noqa: E731
         self.pen, self.pen_ground, self.pen_self, self.pen_early = z(), z(), z(), z()
@@ -199,10 +199,10 @@ class ContactRecorder:
 
 
 def _collision_force() -> float:
-    """The reward kernel's contact-force threshold [N] (EnvConfig.collision_force, passed to the kernel)."""
+    """The reward kernel's contact-force threshold [N] (RewardConfig.collision_force, passed to the kernel)."""
     from duetwarp.env_config import EnvConfig
 
-    return float(EnvConfig().collision_force)
+    return float(EnvConfig().rewards.collision_force)
 
 
 def run_case(name: str, args, policy=None) -> dict[str, Any]:
@@ -216,7 +216,7 @@ def run_case(name: str, args, policy=None) -> dict[str, Any]:
     stage = 2 if name.endswith("s2_walk") else 1
     sim = dataclasses.replace(SimConfig(), **{k: v for k, v in (("cone", args.cone), ("impratio", args.impratio))
                                               if v is not None})
-    cfg = EnvConfig(seed=args.seed, randomize=not args.no_randomize, sim=sim)
+    cfg = EnvConfig().replace(seed=args.seed, randomize=not args.no_randomize, sim=sim)
     env = DuetEnv(args.robot, args.num_envs, device=args.device, cfg=cfg, stage=stage)
     n = env.num_envs
     rng = np.random.default_rng(args.seed)

@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robot", default="go1_arx5", help="robot whose default EE orientation the targets are "
                     "compared with (default go1_arx5; 'none' skips that table)")
     ap.add_argument("--frame-height", type=float, default=0.38,
-                    help="height of the EE target frame's origin above the ground [m] (EnvConfig.ee_frame_height)")
+                    help="height of the EE target frame's origin above the ground [m] (CommandConfig.ee_frame_height)")
     a = ap.parse_args(argv)
     try:
         with np.load(a.samples) as f:

@@ -67,7 +67,7 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     rows = []
     for lat in LATITUDES:
         m = p == lat
-        rows.append({"p": lat, "h": cfg.ee_frame_height + radius * float(np.sin(lat)), "cmd": float(c[m].mean()),
+        rows.append({"p": lat, "h": cfg.commands.ee_frame_height + radius * float(np.sin(lat)), "cmd": float(c[m].mean()),
                      "cmd_max": float(c[m].max()), "pitch": float(ph[m].mean()), "z": float(z[m].mean())})
     return rows
 
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    text = markdown(rows, EnvConfig().guidance_pitch_clip)
+    text = markdown(rows, EnvConfig().actions.guidance_pitch_clip)
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)

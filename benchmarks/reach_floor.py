@@ -7,7 +7,7 @@ joint limits, no collisions, no ground, no dynamics) finds the arm pose that min
 
 - ``fixed``: the trunk standing (stand height, level), as a floating base without whole-body control holds it;
 - ``body``: the best over a grid of trunk pitch / roll / height within what the arm's guidance can command
-  (EnvConfig.guidance_pitch_clip, guidance_roll_clip; a few centimetres of height), per target.
+  (ActionConfig.guidance_pitch_clip, guidance_roll_clip; a few centimetres of height), per target.
 
 Each weight gives one (mean D, mean zeta) point of the arm's kinematic floor on these targets. The IK poses are
 kinematically reachable, so the kinematics allow at least these errors (a missed IK optimum only means the true
@@ -71,7 +71,7 @@ def load_targets(samples: str | None, count: int, seed: int) -> dict[str, np.nda
     from duetwarp import metrics as M
     from duetwarp.env_config import EnvConfig
 
-    h0 = EnvConfig().ee_frame_height
+    h0 = EnvConfig().commands.ee_frame_height
     if samples:
         d = np.load(samples)
         out = {"xyz": np.asarray(d["target_xyz"], np.float64), "quat": np.asarray(d["target_quat"], np.float64)}
@@ -98,9 +98,9 @@ def solve_floor(targets: dict[str, np.ndarray], weights: list[float], *, robot: 
 
     spec = get_robot(robot)
     ec = EnvConfig()
-    lower, upper = ik_joint_limits(spec, ec.clip_actions, ec.arm_action_scale)
+    lower, upper = ik_joint_limits(spec, ec.actions.clip_actions, ec.actions.arm_action_scale)
     n = len(targets["xyz"])
-    grid = trunk_grid(spec.stand_height, ec.guidance_pitch_clip, ec.guidance_roll_clip)
+    grid = trunk_grid(spec.stand_height, ec.actions.guidance_pitch_clip, ec.actions.guidance_roll_clip)
     poses = grid if body else grid[:1]
     out: dict[str, np.ndarray] = {"trunk_grid": grid}
     with wp.ScopedDevice(device):
@@ -115,7 +115,7 @@ def solve_floor(targets: dict[str, np.ndarray], weights: list[float], *, robot: 
             Z = np.empty((len(poses), n))
             for k, (pitch, roll, height) in enumerate(poses):
                 bq = wp.array(trunk_body_q(n, pitch, roll, height), dtype=wp.transform)
-                iks.set_yaw_targets(bq, 1, 0, ec.ee_frame_height, xyz, quat)
+                iks.set_yaw_targets(bq, 1, 0, ec.commands.ee_frame_height, xyz, quat)
                 iks.solve(seed_q, first=True)
                 D[k], Z[k] = iks.dist.numpy(), iks.angle.numpy()
             cost = D ** 2 + (w * Z) ** 2

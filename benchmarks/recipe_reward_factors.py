@@ -36,7 +36,7 @@ def measure(checkpoint: str, *, envs: int = 128, steps: int = 300, warmup: int =
 
     ck = load_checkpoint(checkpoint)
     alg = load_policies(ck, "cpu")
-    env = DuetEnv(str(ck["robot"]), envs, device="cpu", stage=2, cfg=EnvConfig(seed=seed))
+    env = DuetEnv(str(ck["robot"]), envs, device="cpu", stage=2, cfg=EnvConfig().replace(seed=seed))
     v = env.torch()
     torch.manual_seed(seed)
     vals = []
@@ -55,7 +55,7 @@ def measure(checkpoint: str, *, envs: int = 128, steps: int = 300, warmup: int =
         cfg = TrainConfig(recipe=recipe)
         apply_recipe(cfg)
         weights[recipe] = stage_weights(2, stage2_overrides=cfg.stage2_weight_overrides())
-    dt, sigma = env.dt, env.cfg.reward_sigma_neg
+    dt, sigma = env.dt, env.cfg.rewards.reward_sigma_neg
     out: dict = {"checkpoint": checkpoint, "iteration": int(ck["iteration"]), "envs": envs, "steps": steps,
                  "terms": {}}
     for i, name in enumerate(TERM_NAMES):

@@ -143,7 +143,7 @@ class ModelBasedPolicy:
         self.cfg, self.env, self.loco_actor = cfg, env, loco_actor
         spec, n, ec = env.spec, env.num_envs, env.cfg
         self.n, self.device = n, env.device
-        lo, hi = ik_joint_limits(spec, ec.clip_actions, ec.arm_action_scale)
+        lo, hi = ik_joint_limits(spec, ec.actions.clip_actions, ec.actions.arm_action_scale)
         self.ik = ArmIK(spec, n, device=env.device, lower=lo, upper=hi, cfg=cfg.ik,
                         max_distance=cfg.ik_max_distance, max_angle=cfg.ik_max_angle)
         lay = env.sim.layout
@@ -210,7 +210,7 @@ class ModelBasedPolicy:
         """Yaw-frame targets -> arm frame from the current trunk poses."""
         env = self.env
         self.ik.set_yaw_targets(env.sim.state_0.body_q, self.lay.body_count, self.lay.base_body,
-                                env.cfg.ee_frame_height, self.target_xyz, self.target_quat)
+                                env.cfg.commands.ee_frame_height, self.target_xyz, self.target_quat)
 
     def _zero_arm_ff(self) -> None:
         """Zero the arm slots of control.joint_f (the base push slots are the env's)."""
@@ -233,7 +233,7 @@ class ModelBasedPolicy:
             if self.afb:
                 wp.launch(IK.arm_roll_moment_kernel, dim=n, inputs=[
                     s.body_q, model.body_com, model.body_mass, lay.body_count, lay.base_body, self.arm_bodies,
-                    self.mount, 9.81, self.cfg.roll_gain, env.cfg.guidance_roll_clip[1], self.cfg.roll_filter,
+                    self.mount, 9.81, self.cfg.roll_gain, env.cfg.actions.guidance_roll_clip[1], self.cfg.roll_filter,
                     self.moment, self.roll_cmd])
                 newton.eval_inverse_dynamics_passive(model, s, gravity_force=self.gravity_force,
                                                      coriolis_force=self.coriolis_force)
@@ -248,8 +248,8 @@ class ModelBasedPolicy:
                     self.gravity_force, self.coriolis_force, lay.dof_count, self.arm_dof, self.effort, *gains,
                     env.sim.control.joint_f])
             wp.launch(IK.slew_to_actions_kernel, dim=n, inputs=[
-                self.goal, self.ref, self.max_step, self.default_q, env.cfg.arm_action_scale, self.roll_cmd,
-                env.cfg.guidance_scale, env.arm_actions])
+                self.goal, self.ref, self.max_step, self.default_q, env.cfg.actions.arm_action_scale, self.roll_cmd,
+                env.cfg.actions.guidance_scale, env.arm_actions])
         if self.loco_actor is None:
             v.leg_actions.zero_()
         else:

@@ -62,7 +62,7 @@ class DuetEnv:
         self.device = self.sim.device
         self.num_envs = num_envs
         self.dt = self.cfg.policy_dt
-        self.max_episode_steps = int(round(self.cfg.episode_length_s / self.dt))
+        self.max_episode_steps = int(round(self.cfg.resets.episode_length_s / self.dt))
         self._rng_np = np.random.default_rng(self.cfg.seed)
         with wp.ScopedDevice(self.device):
             self._allocate()
@@ -144,8 +144,8 @@ class DuetEnv:
         self.default_leg_q = wp.array(np.asarray(spec.default_leg_q, np.float32))
         self.default_arm_q = wp.array(np.asarray(spec.default_arm_q, np.float32))
         self.default_grip_q = wp.array(np.asarray(spec.default_gripper_q, np.float32))
-        leg_scale = np.full(K.LEG_JOINT_COUNT, self.cfg.leg_action_scale, np.float32)
-        leg_scale[0::3] *= self.cfg.hip_scale_reduction
+        leg_scale = np.full(K.LEG_JOINT_COUNT, self.cfg.actions.leg_action_scale, np.float32)
+        leg_scale[0::3] *= self.cfg.actions.hip_scale_reduction
         self.leg_scale = wp.array(leg_scale)
         lo = np.concatenate([spec.leg_q_lower, spec.arm_q_lower]).astype(np.float32)
         hi = np.concatenate([spec.leg_q_upper, spec.arm_q_upper]).astype(np.float32)
@@ -163,26 +163,26 @@ class DuetEnv:
         cfg = self.cfg
         rp = K.RewardParams()
         rp.dt = self.dt
-        rp.sigma_neg = cfg.reward_sigma_neg
-        rp.lin_vel_sigma = cfg.lin_vel_sigma
-        rp.ang_vel_sigma = cfg.ang_vel_sigma
-        rp.contact_force_sigma = cfg.contact_force_sigma
-        rp.contact_vel_sigma = cfg.contact_vel_sigma
-        rp.soft_dof_pos_limit = cfg.soft_dof_pos_limit
-        rp.foot_contact_force = cfg.foot_contact_force
-        rp.collision_force = cfg.collision_force
-        rp.foot_clearance = cfg.foot_clearance
-        rp.stance_length = cfg.stance_length
-        rp.stance_width = cfg.stance_width
-        rp.gait_frequency = cfg.gait_frequency
-        rp.ee_tracking_w = cfg.ee_tracking_w
-        r = cfg.ranges
+        rp.sigma_neg = cfg.rewards.reward_sigma_neg
+        rp.lin_vel_sigma = cfg.rewards.lin_vel_sigma
+        rp.ang_vel_sigma = cfg.rewards.ang_vel_sigma
+        rp.contact_force_sigma = cfg.rewards.contact_force_sigma
+        rp.contact_vel_sigma = cfg.rewards.contact_vel_sigma
+        rp.soft_dof_pos_limit = cfg.rewards.soft_dof_pos_limit
+        rp.foot_contact_force = cfg.rewards.foot_contact_force
+        rp.collision_force = cfg.rewards.collision_force
+        rp.foot_clearance = cfg.rewards.foot_clearance
+        rp.stance_length = cfg.rewards.stance_length
+        rp.stance_width = cfg.rewards.stance_width
+        rp.gait_frequency = cfg.rewards.gait_frequency
+        rp.ee_tracking_w = cfg.rewards.ee_tracking_w
+        r = cfg.commands.ranges
         rp.k_lpy = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.l, r.p, r.y)))
         rp.k_abg = wp.vec3(*orientation_reward_k(r))
-        rp.frame_height = self.cfg.ee_frame_height
-        rp.heuristic_dz = wp.vec2(*cfg.orientation_heuristic_dz)
-        rp.heuristic_pitch = wp.vec2(*cfg.orientation_heuristic_pitch)
-        rp.guidance_scale = cfg.guidance_scale
+        rp.frame_height = self.cfg.commands.ee_frame_height
+        rp.heuristic_dz = wp.vec2(*cfg.rewards.orientation_heuristic_dz)
+        rp.heuristic_pitch = wp.vec2(*cfg.rewards.orientation_heuristic_pitch)
+        rp.guidance_scale = cfg.actions.guidance_scale
         self.reward_params = rp
 
         cp = K.CommandParams()
@@ -190,9 +190,9 @@ class DuetEnv:
         cp.pitch, cp.roll = wp.vec2(*r.pitch), wp.vec2(*r.roll)
         cp.l, cp.p, cp.y = wp.vec2(*r.l), wp.vec2(*r.p), wp.vec2(*r.y)
         cp.ee_roll, cp.ee_pitch, cp.ee_yaw = wp.vec2(*r.alpha), wp.vec2(*r.beta), wp.vec2(*r.gamma)
-        cp.vel_period = max(1, int(round(self.cfg.vel_resample_s / self.dt)))
-        cp.ee_hold = wp.vec2(self.cfg.ee_resample_s[0] / self.dt, self.cfg.ee_resample_s[1] / self.dt)
-        cp.zero_share = self.cfg.zero_command_share
+        cp.vel_period = max(1, int(round(self.cfg.commands.vel_resample_s / self.dt)))
+        cp.ee_hold = wp.vec2(self.cfg.commands.ee_resample_s[0] / self.dt, self.cfg.commands.ee_resample_s[1] / self.dt)
+        cp.zero_share = self.cfg.commands.zero_command_share
         self.command_params = cp
 
     def _group_buffers(self) -> None:
@@ -225,16 +225,16 @@ class DuetEnv:
         log.finished_count, log.finished_length = self.finished_count, self.finished_length
         self.episode_log = log
         ap = K.ActionParams()
-        ap.leg_scale, ap.arm_scale, ap.clip_actions = self.leg_scale, cfg.arm_action_scale, cfg.clip_actions
-        ap.guidance_scale = cfg.guidance_scale
-        ap.pitch_clip, ap.roll_clip = wp.vec2(*cfg.guidance_pitch_clip), wp.vec2(*cfg.guidance_roll_clip)
+        ap.leg_scale, ap.arm_scale, ap.clip_actions = self.leg_scale, cfg.actions.arm_action_scale, cfg.actions.clip_actions
+        ap.guidance_scale = cfg.actions.guidance_scale
+        ap.pitch_clip, ap.roll_clip = wp.vec2(*cfg.actions.guidance_pitch_clip), wp.vec2(*cfg.actions.guidance_roll_clip)
         self.action_params = ap
         rs = K.ResetParams()
         rs.init_height = float(self.spec.init_base_height)
-        rs.init_joint_scale = wp.vec2(*cfg.init_joint_scale)
-        rs.init_arm_joint_scale = wp.vec2(*cfg.init_arm_joint_scale)
-        rs.init_base_vel = cfg.init_base_vel
-        rs.motor_offset = wp.vec2(*cfg.motor_offset_range)
+        rs.init_joint_scale = wp.vec2(*cfg.resets.init_joint_scale)
+        rs.init_arm_joint_scale = wp.vec2(*cfg.resets.init_arm_joint_scale)
+        rs.init_base_vel = cfg.resets.init_base_vel
+        rs.motor_offset = wp.vec2(*cfg.resets.motor_offset_range)
         self.reset_params = rs
 
     def _sim_arrays(self, state) -> "K.SimArrays":
@@ -290,10 +290,10 @@ class DuetEnv:
         """Sample per-world friction, added trunk mass and motor strength once, and notify the solver."""
         n, lay, model, cfg = self.num_envs, self.sim.layout, self.sim.model, self.cfg
         rng = self._rng_np
-        if cfg.randomize:
-            mu = rng.uniform(*cfg.friction_range, size=n)
-            dm = rng.uniform(*cfg.added_mass_range, size=n)
-            ks = rng.uniform(*cfg.motor_strength_range, size=n)
+        if cfg.randomization.randomize:
+            mu = rng.uniform(*cfg.randomization.friction_range, size=n)
+            dm = rng.uniform(*cfg.randomization.added_mass_range, size=n)
+            ks = rng.uniform(*cfg.randomization.motor_strength_range, size=n)
         else:
             mu = np.full(n, cfg.sim.ground_friction)
             dm = np.zeros(n)
@@ -307,7 +307,7 @@ class DuetEnv:
         robot_shapes = shape_world >= 0
         shape_mu[robot_shapes] = mu[shape_world[robot_shapes]]
         ground = shape_world < 0
-        shape_mu[ground] = min(cfg.friction_range[0], cfg.sim.ground_friction) if cfg.randomize else shape_mu[ground]
+        shape_mu[ground] = min(cfg.randomization.friction_range[0], cfg.sim.ground_friction) if cfg.randomization.randomize else shape_mu[ground]
         model.shape_material_mu.assign(shape_mu.astype(np.float32))
         # added mass on the trunk (inertia scaled with it to keep the radius of gyration)
         mass = model.body_mass.numpy()
@@ -335,8 +335,8 @@ class DuetEnv:
         model.joint_target_kd.assign(kd.reshape(-1))
         flags = newton.ModelFlags
         changed = flags.SHAPE_PROPERTIES | flags.BODY_INERTIAL_PROPERTIES | flags.JOINT_DOF_FORCE_PROPERTIES
-        g_lo, g_hi = cfg.gravity_offset_range
-        if cfg.randomize and (g_lo != 0.0 or g_hi != 0.0):
+        g_lo, g_hi = cfg.randomization.gravity_offset_range
+        if cfg.randomization.randomize and (g_lo != 0.0 or g_hi != 0.0):
             g = np.array([0.0, 0.0, -9.81]) + rng.uniform(g_lo, g_hi, size=(n, 3))
             model.set_gravity(g.astype(np.float32))
             changed |= flags.MODEL_PROPERTIES
@@ -357,7 +357,7 @@ class DuetEnv:
     @property
     def stage2_weight_overrides(self) -> dict[str, float]:
         """Stage-2 reward weights that EnvConfig sets instead of the table's (rewards.stage_weights)."""
-        return {str(name): float(weight) for name, weight in self.cfg.stage2_reward_weights}
+        return {str(name): float(weight) for name, weight in self.cfg.rewards.stage2_reward_weights}
 
     def set_reward_weights(self, weights: np.ndarray) -> None:
         """Overwrite the (2, TERM_COUNT) raw reward weights in place (no recapture)."""
@@ -384,10 +384,10 @@ class DuetEnv:
                   inputs=[self.index, self.joint_defaults, self.action_params, self.stage_arr, self.histories,
                           self.motor_offset],
                   outputs=[self.commands, self.sim.control.joint_target_q])
-        push_period = int(round(cfg.push_interval_s / self.dt)) if cfg.push_interval_s > 0 else 0
+        push_period = int(round(cfg.randomization.push_interval_s / self.dt)) if cfg.randomization.push_interval_s > 0 else 0
         wp.launch(K.random_push_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
-                  inputs=[push_period, int(round(cfg.push_duration_s / self.dt)), cfg.push_force_range[0],
-                          cfg.push_force_range[1], self.episode_step],
+                  inputs=[push_period, int(round(cfg.randomization.push_duration_s / self.dt)), cfg.randomization.push_force_range[0],
+                          cfg.randomization.push_force_range[1], self.episode_step],
                   outputs=[self.rng, self.push_force, self.push_steps])
         wp.launch(K.push_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
                   inputs=[self.push_force, self.push_steps, lay.dof_count], outputs=[self.sim.control.joint_f])
@@ -399,16 +399,16 @@ class DuetEnv:
         s = sim.state_0
         self._launch_post(self.weights, self.episode_sums, self.rew_loco, self.rew_arm)
         wp.launch(K.advance_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
-                  inputs=[self.dt, cfg.gait_frequency, self.step_state], outputs=[self.histories, self.gait_phase])
+                  inputs=[self.dt, cfg.rewards.gait_frequency, self.step_state], outputs=[self.histories, self.gait_phase])
         self.any_reset.zero_()
-        if cfg.reverse_pitch_termination:
+        if cfg.resets.reverse_pitch_termination:
             wp.launch(K.reverse_pitch_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
                       inputs=[self.stage_arr, self.base_state, self.ee_target, self.ee_timer, self.ee_hold,
-                              cfg.ee_frame_height, cfg.reverse_pitch, cfg.reverse_pitch_dz,
-                              cfg.reverse_pitch_hold_share],
+                              cfg.commands.ee_frame_height, cfg.resets.reverse_pitch, cfg.resets.reverse_pitch_dz,
+                              cfg.resets.reverse_pitch_hold_share],
                       outputs=[self.force_reset])
         wp.launch(K.termination_kernel, dim=n, block_dim=self.cfg.kernel_block_dim,
-                  inputs=[lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, cfg.terminal_height,
+                  inputs=[lay.coord_count, lay.dof_count, s.joint_q, s.joint_qd, self.base_state, cfg.resets.terminal_height,
                           self.max_episode_steps],
                   outputs=[self.rew_loco, self.rew_arm, self.episode_step, self.force_reset, self.dones,
                            self.time_outs, self.reset_env, self.world_mask, self.art_mask, self.nan_count,
@@ -512,7 +512,7 @@ class DuetEnv:
             self.finished_length.zero_()
             self.dones.zero_()
             self.time_outs.zero_()
-            if self.cfg.random_initial_episode_step:
+            if self.cfg.resets.random_initial_episode_step:
                 self.randomize_episode_steps()
 
     def randomize_episode_steps(self) -> None:

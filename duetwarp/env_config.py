@@ -63,13 +63,9 @@ def orientation_reward_k(ranges: CommandRanges) -> tuple[float, float, float]:
 
 
 @dataclass(frozen=True)
-class EnvConfig:
-    """Everything DuetEnv needs besides the robot."""
+class ActionConfig:
+    """Action scaling, clipping and the guidance command (the Warp struct ``ActionParams``)."""
 
-    sim: SimConfig = field(default_factory=SimConfig)
-    """Physics settings (dt 5 ms, decimation 4 -> 50 Hz control)."""
-    episode_length_s: float = 20.0
-    """Episode timeout [s]."""
     leg_action_scale: float = 0.25
     """Leg target = default + scale * action [rad per unit action]."""
     hip_scale_reduction: float = 0.5
@@ -86,6 +82,12 @@ class EnvConfig:
     so its base may pitch 0.4 rad nose down and 0.3 nose up (docs/CONVENTIONS.md)."""
     guidance_roll_clip: tuple[float, float] = (-0.4, 0.4)
     """Clip of the guidance roll command [rad]."""
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    """Command sampling and resampling (``CommandParams``) and the EE target frame."""
+
     ranges: CommandRanges = field(default_factory=CommandRanges)
     """Command sampling ranges."""
     vel_resample_s: float = 10.0
@@ -96,6 +98,12 @@ class EnvConfig:
     """Share of velocity resamples that are exactly zero."""
     ee_frame_height: float = 0.38
     """Height of the EE target frame origin above the ground [m]."""
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Constants of the reward terms (``RewardParams``) and the stage-2 weight overrides."""
+
     ee_tracking_w: float = 3.0
     """Weight w of the position part of r_chi (the original: 3)."""
     stage2_reward_weights: tuple[tuple[str, float], ...] = ()
@@ -129,19 +137,29 @@ class EnvConfig:
     """A foot is in contact when its vertical contact force exceeds this [N] (feet_slip, foot_contact obs)."""
     collision_force: float = 0.1
     """A non-foot collider counts as colliding when its contact force norm exceeds this [N]."""
+    reward_sigma_neg: float = 0.02
+    """Negative-part scale of the original's combined reward r = r_pos * exp(r_neg / sigma)."""
+
+
+@dataclass(frozen=True)
+class ResetConfig:
+    """Episode length, terminations and the initial state of a reset (``ResetParams``)."""
+
+    episode_length_s: float = 20.0
+    """Episode timeout [s]."""
     terminal_height: float = 0.20
     """Terminate when the trunk origin is lower than this above the ground [m] (knees near the ground).
     The original uses 0.28 m, but our Go1 + ARX5 sags to ~0.277 m under Kp 35 at zero action and dips
     below 0.25 m while settling from a randomized reset, so 0.28 ends almost every early episode."""
-    reward_sigma_neg: float = 0.02
-    """Negative-part scale of the original's combined reward r = r_pos * exp(r_neg / sigma)."""
-    obs_clip: float = 100.0
-    """Observations are clipped to +-obs_clip."""
     init_joint_scale: tuple[float, float] = (0.5, 1.5)
     """Reset leg joints to default * U(range) (multiplicative, as the original)."""
     init_arm_joint_scale: tuple[float, float] = (1.0, 1.0)
     """Reset arm joints to default * U(range), clamped to the joint limits [-]; (1, 1) = exactly the default (the
     paper recipe). The original draws U(0.5, 1.5) for every dof, arm included (recipe switch arm_reset_noise)."""
+    init_base_vel: float = 0.5
+    """Reset base linear/angular velocity components uniformly in +-init_base_vel [m/s, rad/s]."""
+    motor_offset_range: tuple[float, float] = (-0.02, 0.02)
+    """Per-env leg joint target offset resampled at reset [rad]."""
     random_initial_episode_step: bool = False
     """After the env's first full reset, start each env's episode counter at a uniform step in [0, episode length)
     (the original's init_at_random_ep_len), so timeouts and command re-draws do not stay synchronised across envs
@@ -158,8 +176,14 @@ class EnvConfig:
     l sin(p) + ee_frame_height - base z, as orientation_heuristic's."""
     reverse_pitch_hold_share: float = 0.6
     """Share of the current EE target's hold time after which reverse_pitch_termination applies [-]."""
-    init_base_vel: float = 0.5
-    """Reset base linear/angular velocity components uniformly in +-init_base_vel [m/s, rad/s]."""
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Domain randomization drawn at start (``WorldParams``) and random pushes."""
+
+    randomize: bool = True
+    """Apply the domain randomization above (off: nominal values)."""
     friction_range: tuple[float, float] = (0.5, 2.0)
     """Per-world friction coefficient of the robot's shapes sampled at start [-] (the ground is set to the
     range's low end; MuJoCo takes the max of a pair). The original samples U(0.1, 3.0) per body against a
@@ -168,19 +192,37 @@ class EnvConfig:
     """Per-world mass added to the trunk at start [kg]."""
     motor_strength_range: tuple[float, float] = (0.9, 1.1)
     """Per-world factor on the PD gains sampled at start [-]."""
-    motor_offset_range: tuple[float, float] = (-0.02, 0.02)
-    """Per-env leg joint target offset resampled at reset [rad]."""
     gravity_offset_range: tuple[float, float] = (0.0, 0.0)
     """Per-world offset added to each gravity component at start [m/s^2] (off by default; the original
     redraws a global offset in U(-1, 1) every 8 s — here it is per world and fixed per run)."""
-    randomize: bool = True
-    """Apply the domain randomization above (off: nominal values)."""
     push_interval_s: float = 0.0
     """Random base push every this many seconds per env (0 = off) during training."""
     push_force_range: tuple[float, float] = (10.0, 20.0)
     """Magnitude of a push force on the base [N] (horizontal, random direction)."""
     push_duration_s: float = 2.0
     """Duration of a push [s]."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything DuetEnv needs besides the robot, in sections that mirror the Warp structs DuetEnv fills from them.
+    Change settings by leaf name with ``replace`` (``EnvConfig().replace(randomize=False, seed=3)``): every leaf name
+    is unique across the sections (SETTING_SECTION)."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    """Physics settings (dt 5 ms, decimation 4 -> 50 Hz control)."""
+    actions: ActionConfig = field(default_factory=ActionConfig)
+    """Action scaling, clipping and the guidance command (the Warp struct ``ActionParams``)."""
+    commands: CommandConfig = field(default_factory=CommandConfig)
+    """Command sampling and resampling (``CommandParams``) and the EE target frame."""
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    """Constants of the reward terms (``RewardParams``) and the stage-2 weight overrides."""
+    resets: ResetConfig = field(default_factory=ResetConfig)
+    """Episode length, terminations and the initial state of a reset (``ResetParams``)."""
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    """Domain randomization drawn at start (``WorldParams``) and random pushes."""
+    obs_clip: float = 100.0
+    """Observations are clipped to +-obs_clip."""
     seed: int = 0
     """Seed of the per-env Warp RNG and of the start-time randomization."""
     conditional_reset: bool = True
@@ -195,32 +237,86 @@ class EnvConfig:
         """Policy period [s] = physics dt x decimation (0.005 s x 4 = 0.02 s by default)."""
         return self.sim.dt * self.sim.decimation
 
+    def replace(self, **settings: Any) -> EnvConfig:
+        """A copy with settings changed by leaf name (``leg_action_scale=0.3``, ``randomize=False``,
+        ``ranges=CommandRanges(...)``: SETTING_SECTION says which section holds each), or a whole section by its
+        name (``resets=ResetConfig(...)``); an unknown name raises TypeError naming it."""
+        sections: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        for name, value in settings.items():
+            section = SETTING_SECTION.get(name)
+            if section is None:
+                raise TypeError(f"EnvConfig has no setting {name!r}")
+            if section == "":
+                top[name] = value
+            else:
+                sections.setdefault(section, {})[name] = value
+        for section, values in sections.items():
+            top[section] = dataclasses.replace(top.get(section, getattr(self, section)), **values)
+        return dataclasses.replace(self, **top)
+
+    def settings(self) -> dict[str, Any]:
+        """Every leaf setting by name (the sections flattened; sim and ranges stay objects), as replace takes them."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name in SECTION_NAMES:
+                out.update({g.name: getattr(value, g.name) for g in dataclasses.fields(value)})
+            else:
+                out[f.name] = value
+        return out
+
     def validate(self) -> None:
         """Raise ValueError with one line for inconsistent settings."""
-        self.ranges.validate()
-        for name in ("ee_resample_s", "friction_range", "added_mass_range", "motor_strength_range",
-                     "gravity_offset_range",
-                     "motor_offset_range", "init_joint_scale", "init_arm_joint_scale", "push_force_range"):
-            lo, hi = getattr(self, name)
+        c, rw, rs, dr = self.commands, self.rewards, self.resets, self.randomization
+        c.ranges.validate()
+        for section, name in (("commands", "ee_resample_s"), ("randomization", "friction_range"),
+                              ("randomization", "added_mass_range"), ("randomization", "motor_strength_range"),
+                              ("randomization", "gravity_offset_range"), ("resets", "motor_offset_range"),
+                              ("resets", "init_joint_scale"), ("resets", "init_arm_joint_scale"),
+                              ("randomization", "push_force_range")):
+            lo, hi = getattr(getattr(self, section), name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
         from duetwarp.rewards import TERM_INDEX
 
-        for name, weight in self.stage2_reward_weights:
+        for name, weight in rw.stage2_reward_weights:
             if name not in TERM_INDEX or not math.isfinite(float(weight)):
                 raise ValueError(f"stage2_reward_weights: ({name!r}, {weight}) needs a reward term and a finite weight")
-        lo, hi = self.orientation_heuristic_dz
+        lo, hi = rw.orientation_heuristic_dz
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise ValueError(f"invalid orientation_heuristic_dz=({lo}, {hi}): need finite low <= high")
         if self.kernel_block_dim < 1 or self.kernel_block_dim > 1024:
             raise ValueError("kernel_block_dim must be in [1, 1024]")
-        if self.episode_length_s <= 0:
+        if rs.episode_length_s <= 0:
             raise ValueError("episode_length_s must be > 0")
-        if not 0.0 <= self.zero_command_share <= 1.0:
+        if not 0.0 <= c.zero_command_share <= 1.0:
             raise ValueError("zero_command_share must be in [0, 1]")
-        if not (math.isfinite(self.reverse_pitch) and math.isfinite(self.reverse_pitch_dz)
-                and 0.0 <= self.reverse_pitch_hold_share <= 1.0):
+        if not (math.isfinite(rs.reverse_pitch) and math.isfinite(rs.reverse_pitch_dz)
+                and 0.0 <= rs.reverse_pitch_hold_share <= 1.0):
             raise ValueError("reverse_pitch and reverse_pitch_dz must be finite, reverse_pitch_hold_share in [0, 1]")
+
+
+SECTION_NAMES: tuple[str, ...] = ("actions", "commands", "rewards", "resets", "randomization")
+"""EnvConfig's sections (sim is the physics' own config, kept whole)."""
+
+
+def _setting_sections() -> dict[str, str]:
+    """Leaf setting name -> its EnvConfig section ("" for EnvConfig's own fields); leaf names must be unique."""
+    out: dict[str, str] = {}
+    for f in dataclasses.fields(EnvConfig):
+        if f.name in SECTION_NAMES:
+            for g in dataclasses.fields(f.default_factory()):  # type: ignore[misc]
+                if g.name in out:
+                    raise RuntimeError(f"EnvConfig setting {g.name} appears in two sections")
+                out[g.name] = f.name
+    for f in dataclasses.fields(EnvConfig):
+        out.setdefault(f.name, "")  # a section's own name replaces it whole
+    return out
+
+
+SETTING_SECTION: dict[str, str] = _setting_sections()
+"""Section of every EnvConfig setting by leaf name ("" for top-level fields and the sections themselves)."""
 
 
 EVALUATION_PROTOCOL: dict[str, Any] = {
@@ -241,5 +337,4 @@ trained with. The evaluation's targets and velocity commands come from its own p
 def evaluation_env_config(trained: EnvConfig | None = None, *, seed: int = 0, **extra: Any) -> EnvConfig:
     """The env config of an evaluation, scenario or replay: a checkpoint's trained config (None: today's defaults)
     with EVALUATION_PROTOCOL, the seed and any extra settings (e.g. episode_length_s) over it."""
-    return dataclasses.replace(trained if trained is not None else EnvConfig(), **{**EVALUATION_PROTOCOL, "seed": seed,
-                                                                                  **extra})
+    return (trained if trained is not None else EnvConfig()).replace(**{**EVALUATION_PROTOCOL, "seed": seed, **extra})

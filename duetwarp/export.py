@@ -192,8 +192,8 @@ class DeployPolicy(nn.Module):
         super().__init__()
         cfg = env_cfg or EnvConfig()
         self.actors = actors
-        leg_scale = torch.full((12,), float(cfg.leg_action_scale))
-        leg_scale[0::3] *= float(cfg.hip_scale_reduction)
+        leg_scale = torch.full((12,), float(cfg.actions.leg_action_scale))
+        leg_scale[0::3] *= float(cfg.actions.hip_scale_reduction)
         f32 = lambda v: torch.tensor(list(v), dtype=torch.float32)  # noqa: E731
         self.register_buffer("default_leg_q", f32(spec.default_leg_q))
         self.register_buffer("default_arm_q", f32(spec.default_arm_q))
@@ -202,11 +202,11 @@ class DeployPolicy(nn.Module):
         self.register_buffer("leg_q_upper", f32(spec.leg_q_upper))
         self.register_buffer("arm_q_lower", f32(spec.arm_q_lower))
         self.register_buffer("arm_q_upper", f32(spec.arm_q_upper))
-        self.register_buffer("guidance_lower", f32((cfg.guidance_pitch_clip[0], cfg.guidance_roll_clip[0])))
-        self.register_buffer("guidance_upper", f32((cfg.guidance_pitch_clip[1], cfg.guidance_roll_clip[1])))
-        self.arm_scale = float(cfg.arm_action_scale)
-        self.clip_actions = float(cfg.clip_actions)
-        self.guidance_scale = float(cfg.guidance_scale)
+        self.register_buffer("guidance_lower", f32((cfg.actions.guidance_pitch_clip[0], cfg.actions.guidance_roll_clip[0])))
+        self.register_buffer("guidance_upper", f32((cfg.actions.guidance_pitch_clip[1], cfg.actions.guidance_roll_clip[1])))
+        self.arm_scale = float(cfg.actions.arm_action_scale)
+        self.clip_actions = float(cfg.actions.clip_actions)
+        self.guidance_scale = float(cfg.actions.guidance_scale)
         self.obs_clip = float(cfg.obs_clip)
 
     def forward(self, loco_obs: torch.Tensor, arm_obs: torch.Tensor
@@ -264,7 +264,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
     source = "given" if env_cfg is not None else (
         "checkpoint" if ck.get("env_config") is not None else "defaults (checkpoint has none)")
     cfg = env_cfg if env_cfg is not None else env_config_from_checkpoint(ck, quiet=True)
-    leg_scale = [cfg.leg_action_scale * (cfg.hip_scale_reduction if j % 3 == 0 else 1.0) for j in range(12)]
+    leg_scale = [cfg.actions.leg_action_scale * (cfg.actions.hip_scale_reduction if j % 3 == 0 else 1.0) for j in range(12)]
     cooperative = is_cooperative(ck["variant"])
     return {
         "format": "duetwarp-deploy-1",
@@ -288,7 +288,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
                       "theta = [0.5, 0, 0], phases FR, FL, RR, RL = [t, t+0.5, t+0.5, t], clock = sin(2 pi phase), "
                       "all 1 when |(vx, vy, wz) command| < 0.1; t advances by 0.06 per policy step from 0 at "
                       "reset. EE frame: yaw-only base frame, origin at the base xy and "
-                      f"{cfg.ee_frame_height} m above the ground; EE point = {spec.ee_body} origin + "
+                      f"{cfg.commands.ee_frame_height} m above the ground; EE point = {spec.ee_body} origin + "
                       f"{list(spec.ee_offset)} m in the {spec.ee_body} frame."),
         },
         "outputs": {
@@ -308,11 +308,11 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
                           "arm_q_upper)",
             "guidance": "(clip(guidance_scale * a[6], pitch_clip), clip(guidance_scale * a[7], roll_clip))",
             "leg_scale": leg_scale,
-            "arm_scale": cfg.arm_action_scale,
-            "clip_actions": cfg.clip_actions,
-            "guidance_scale": cfg.guidance_scale,
-            "guidance_pitch_clip": list(cfg.guidance_pitch_clip),
-            "guidance_roll_clip": list(cfg.guidance_roll_clip),
+            "arm_scale": cfg.actions.arm_action_scale,
+            "clip_actions": cfg.actions.clip_actions,
+            "guidance_scale": cfg.actions.guidance_scale,
+            "guidance_pitch_clip": list(cfg.actions.guidance_pitch_clip),
+            "guidance_roll_clip": list(cfg.actions.guidance_roll_clip),
             "gripper_target": list(spec.default_gripper_q),
         },
         "joints": {
@@ -330,7 +330,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
             "units": "rad, N*m, N*m/rad, N*m*s/rad (fingers: m, N, N/m, N*s/m)",
             "pd_law": "tau = kp * (q_target - q) - kd * qd, clipped to +-effort_limit",
         },
-        "ee": {"body": spec.ee_body, "offset_m": list(spec.ee_offset), "frame_height_m": cfg.ee_frame_height},
+        "ee": {"body": spec.ee_body, "offset_m": list(spec.ee_offset), "frame_height_m": cfg.commands.ee_frame_height},
         "env_config_source": source,
         "env_config": env_config_to_dict(cfg),
     }

@@ -174,8 +174,8 @@ def apply_env_overrides(env_cfg: Any, overrides: dict[str, Any]) -> Any:
     ranges = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("ranges.")}
     flat = {k: v for k, v in overrides.items() if not k.startswith("ranges.")}
     if ranges:
-        flat["ranges"] = dataclasses.replace(env_cfg.ranges, **ranges)
-    return dataclasses.replace(env_cfg, **flat) if flat else env_cfg
+        flat["ranges"] = dataclasses.replace(env_cfg.commands.ranges, **ranges)
+    return env_cfg.replace(**flat) if flat else env_cfg
 
 
 __all__ = ["ORIGINAL_SWITCHES", "RECIPES", "RECIPE_NAMES", "RecipeSwitch", "UnknownRecipeError", "apply_env_overrides",

@@ -162,11 +162,11 @@ class Runner:
         np.random.seed(seed)
         torch.manual_seed(seed)
         ecfg = env_cfg or EnvConfig()
-        ecfg = dataclasses.replace(ecfg, seed=seed, randomize=cfg.randomize)
+        ecfg = ecfg.replace(seed=seed, randomize=cfg.randomize)
         ecfg = apply_env_overrides(ecfg, env_overrides(cfg.recipe, cfg.recipe_without))  # --recipe (recipes.py)
         overrides = cfg.stage2_weight_overrides()  # --orientation-heuristic, --stage2-reward-weights
         if overrides:
-            ecfg = dataclasses.replace(ecfg, stage2_reward_weights=tuple(sorted(overrides.items())))
+            ecfg = ecfg.replace(stage2_reward_weights=tuple(sorted(overrides.items())))
         self.env_cfg = ecfg
         self.iteration = 0
         self.env_steps = 0

@@ -200,10 +200,10 @@ def run_height_transfer(env, policy: Callable, *, trials: int = 15, seed: int = 
     rows = []
     t0 = time.perf_counter()
     carry = np.tile(np.array([[*xyz_to_lpy(np.array([env.spec.default_ee_pos_in_trunk]) + np.array(
-        [[0.0, 0.0, env.spec.init_base_height - 0.02 - env.cfg.ee_frame_height]]))[0], 0.0, 0.0, 0.0]]), (n, 1))
+        [[0.0, 0.0, env.spec.init_base_height - 0.02 - env.cfg.commands.ee_frame_height]]))[0], 0.0, 0.0, 0.0]]), (n, 1))
     for a, b in TRANSITIONS:
-        pick_t = transfer_targets(SURFACE_HEIGHTS[a], SURFACE_PITCH[a], trials, rng, env.cfg.ee_frame_height)
-        place_t = transfer_targets(SURFACE_HEIGHTS[b], SURFACE_PITCH[b], trials, rng, env.cfg.ee_frame_height)
+        pick_t = transfer_targets(SURFACE_HEIGHTS[a], SURFACE_PITCH[a], trials, rng, env.cfg.commands.ee_frame_height)
+        place_t = transfer_targets(SURFACE_HEIGHTS[b], SURFACE_PITCH[b], trials, rng, env.cfg.commands.ee_frame_height)
         acc = {"success": [], "pick": [], "place": [], "collided": [], "fell": [], "relaxed": []}
         holds = {"pick_D": [], "pick_theta": [], "place_D": [], "place_theta": []}
         for lo in range(0, trials, n):

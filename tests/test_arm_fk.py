@@ -30,7 +30,7 @@ def _ee_6d(env: DuetEnv) -> torch.Tensor:
 def test_fk_orientation_equals_the_simulated_ee_orientation(robot: str) -> None:
     """After random leg and arm actions on a randomized robot (tilted trunk, arm all over its range), the FK of
     the arm observation equals the EE body's orientation in the yaw frame from the physics engine."""
-    env = DuetEnv(robot, 12, device="cpu", stage=2, cfg=EnvConfig(seed=3, randomize=True))
+    env = DuetEnv(robot, 12, device="cpu", stage=2, cfg=EnvConfig().replace(seed=3, randomize=True))
     v = env.torch()
     g = torch.Generator().manual_seed(0)
     fk = ArmOrientationFK(robot)
@@ -111,7 +111,7 @@ def test_orientation_error_is_the_rotation_from_the_ee_to_the_target() -> None:
     from duetwarp import metrics as M
     from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
 
-    env = DuetEnv("go1_arx5", 16, device="cpu", stage=2, cfg=EnvConfig(seed=5, randomize=True))
+    env = DuetEnv("go1_arx5", 16, device="cpu", stage=2, cfg=EnvConfig().replace(seed=5, randomize=True))
     v = env.torch()
     g = torch.Generator().manual_seed(1)
     for _ in range(20):
@@ -233,7 +233,7 @@ def test_fk_position_equals_the_simulated_ee_point(robot: str) -> None:
     from duetwarp.obs_layout import BASE_STATE_COLUMNS
 
     n = 12
-    env = DuetEnv(robot, n, device="cpu", stage=2, cfg=EnvConfig(seed=5, randomize=True))
+    env = DuetEnv(robot, n, device="cpu", stage=2, cfg=EnvConfig().replace(seed=5, randomize=True))
     v = env.torch()
     g = torch.Generator().manual_seed(1)
     for _ in range(30):

@@ -32,7 +32,7 @@ SPEC = get_robot("go1_arx5")
 @pytest.fixture(scope="module")
 def env8() -> DuetEnv:
     """8 standing envs without randomization (stage 2, arm active)."""
-    return DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig(randomize=False, init_base_vel=0.0,
+    return DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig().replace(randomize=False, init_base_vel=0.0,
                                                                        init_joint_scale=(1.0, 1.0)))
 
 
@@ -80,7 +80,7 @@ def _reachable_commands(env: DuetEnv, rng: np.random.Generator) -> dict:
         Rt = Rot.from_quat(bq[i, 3:])
         Ry = Rot.from_euler("z", Rt.as_euler("ZYX")[0])
         pw = bq[i, :3] + Rt.apply(np.asarray(env.spec.arm_mount_pos_in_trunk) + p)
-        xyz.append(Ry.inv().apply(pw - np.array([bq[i, 0], bq[i, 1], env.cfg.ee_frame_height])))
+        xyz.append(Ry.inv().apply(pw - np.array([bq[i, 0], bq[i, 1], env.cfg.commands.ee_frame_height])))
         quat.append((Ry.inv() * Rt * Rot.from_matrix(R)).as_quat())
     xyz, quat = np.array(xyz), np.array(quat)
     yaw, pitch, roll = Rot.from_quat(quat).as_euler("ZYX").T
@@ -121,7 +121,7 @@ def test_inverse_dynamics_holds_static_arm_against_gravity() -> None:
     drift = {}
     pose = np.array([[1.2, 1.0, 0.6, 0.3, 0.2, 0.0]] * 2, np.float32)
     for ff in (1.0, 0.0):
-        env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig(randomize=False, init_base_vel=0.0,
+        env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(randomize=False, init_base_vel=0.0,
                                                                           init_joint_scale=(1.0, 1.0)))
         lay, m, v = env.sim.layout, env.sim.model, env.torch()
         pol = ModelBasedPolicy(env, BaselineConfig(kind="afb_id", loco="pd_stand", ff_gain=ff, roll_gain=0.0), None)

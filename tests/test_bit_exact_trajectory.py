@@ -65,7 +65,7 @@ def _env_arrays(env: DuetEnv) -> tuple:
 def env_trajectory() -> dict:
     """Stage-2 go1_arx5 env (8 envs, seed 5) under fixed random actions (falls, 1 s time-outs, random pushes),
     with a forced reset, a set push, frozen commands, then 10 stage-1 steps; per-step hashes and a few raw values."""
-    cfg = EnvConfig(seed=5, terminal_height=0.23, episode_length_s=0.8, push_interval_s=0.3)
+    cfg = EnvConfig().replace(seed=5, terminal_height=0.23, episode_length_s=0.8, push_interval_s=0.3)
     env = DuetEnv("go1_arx5", N_ENVS, device="cpu", stage=2, cfg=cfg)
     v = env.torch()
     g = torch.Generator().manual_seed(9)

@@ -132,7 +132,7 @@ def test_env_config_round_trips_and_old_files_get_defaults_and_recipe(tmp_path: 
     """A non-default EnvConfig (nested sim and ranges, tuples, the reward-weight pairs) comes back equal from a
     checkpoint; unknown settings are refused; a file without one gets today's defaults plus its recipe's env
     overrides (original: l up to 0.77 m) and one warning per file; env_defaults ignores a stored one."""
-    cfg = EnvConfig(arm_action_scale=0.5, guidance_pitch_clip=(-0.2, 0.3), sim=SimConfig(decimation=2),
+    cfg = EnvConfig().replace(arm_action_scale=0.5, guidance_pitch_clip=(-0.2, 0.3), sim=SimConfig(decimation=2),
                     ranges=CommandRanges(l=(0.25, 0.6)), stage2_reward_weights=(("arm_guidance", 0.0),),
                     reverse_pitch_termination=True)
     ck = load_checkpoint(save_checkpoint(tmp_path / "c.pt", _payload(env_config=env_config_to_dict(cfg)), "lean"))
@@ -144,7 +144,7 @@ def test_env_config_round_trips_and_old_files_get_defaults_and_recipe(tmp_path: 
     old = {k: v for k, v in ck.items() if k != "env_config"}
     old["config"] = {"recipe": "original", "recipe_without": []}
     got = env_config_from_checkpoint(old, source="old.pt")
-    assert got.ranges.l[1] == pytest.approx(0.77) and got.reverse_pitch_termination
+    assert got.commands.ranges.l[1] == pytest.approx(0.77) and got.resets.reverse_pitch_termination
     env_config_from_checkpoint(old, source="old.pt")
     assert capsys.readouterr().err.count("carries no env config") == 1
 
@@ -152,14 +152,16 @@ def test_env_config_round_trips_and_old_files_get_defaults_and_recipe(tmp_path: 
 def test_evaluation_keeps_the_trained_interface_and_sets_the_protocol() -> None:
     """evaluation_env_config keeps what the policy trained with (action scales, clips, control) and sets exactly
     EVALUATION_PROTOCOL and the seed over it."""
-    trained = EnvConfig(arm_action_scale=0.5, clip_actions=5.0, randomize=True, push_interval_s=8.0,
+    trained = EnvConfig().replace(arm_action_scale=0.5, clip_actions=5.0, randomize=True, push_interval_s=8.0,
                         reverse_pitch_termination=True, random_initial_episode_step=True,
                         init_arm_joint_scale=(0.5, 1.5), stage2_reward_weights=(("arm_guidance", 0.0),), seed=9)
     ev = evaluation_env_config(trained, seed=3, episode_length_s=30.0)
-    assert (ev.arm_action_scale, ev.clip_actions, ev.seed, ev.episode_length_s) == (0.5, 5.0, 3, 30.0)
+    assert (ev.actions.arm_action_scale, ev.actions.clip_actions, ev.seed, ev.resets.episode_length_s) == (
+        0.5, 5.0, 3, 30.0)
+    got, before = ev.settings(), trained.settings()
     for name, value in EVALUATION_PROTOCOL.items():
-        assert getattr(ev, name) == value
-    changed = {f.name for f in dataclasses.fields(EnvConfig) if getattr(ev, f.name) != getattr(trained, f.name)}
+        assert got[name] == value
+    changed = {name for name in got if got[name] != before[name]}
     assert changed == set(EVALUATION_PROTOCOL) | {"seed", "episode_length_s"}
 
 
@@ -176,7 +178,7 @@ def test_export_takes_the_action_constants_from_the_checkpoint(tmp_path: Path) -
     tcfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")
     alg = build_policies("roboduet", torch.device("cpu"), tcfg)
     payload = _payload(config=dataclasses.asdict(tcfg), meta=policy_meta("go1_arx5", "roboduet"),
-                       policies=alg.state_dict(), env_config=env_config_to_dict(EnvConfig(arm_action_scale=0.5)))
+                       policies=alg.state_dict(), env_config=env_config_to_dict(EnvConfig().replace(arm_action_scale=0.5)))
     ck = load_checkpoint(save_checkpoint(tmp_path / "c.pt", payload, "lean"))
     stored = deploy_policy_from_checkpoint(ck)
     default = deploy_policy_from_checkpoint(ck, EnvConfig())
@@ -187,4 +189,4 @@ def test_export_takes_the_action_constants_from_the_checkpoint(tmp_path: Path) -
     assert torch.allclose(a[inside], 2.0 * b[inside], atol=1e-5) or not inside.any()
     assert stored.arm_scale == 0.5 and default.arm_scale == 0.25
     meta = sidecar(ck, get_robot("go1_arx5"), "sha")
-    assert meta["env_config"]["arm_action_scale"] == 0.5 and meta["env_config_source"] == "checkpoint"
+    assert meta["env_config"]["actions"]["arm_action_scale"] == 0.5 and meta["env_config_source"] == "checkpoint"

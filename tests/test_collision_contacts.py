@@ -18,7 +18,7 @@ COLLISION = TERM_NAMES.index("collision")
 
 def _nominal_env(mu: float, n: int = 2, **kw) -> DuetEnv:
     """Identical worlds at the default pose (no reset noise), every pair friction mu, zero velocity commands."""
-    cfg = EnvConfig(seed=0, randomize=False, init_joint_scale=(1.0, 1.0), init_base_vel=0.0,
+    cfg = EnvConfig().replace(seed=0, randomize=False, init_joint_scale=(1.0, 1.0), init_base_vel=0.0,
                     motor_offset_range=(0.0, 0.0), sim=SimConfig(ground_friction=mu), **kw)
     env = DuetEnv("go1_arx5", n, device="cpu", cfg=cfg, stage=1)
     env.set_commands(velocity=np.zeros((n, 3)))

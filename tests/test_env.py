@@ -34,13 +34,13 @@ def _run(env: DuetEnv, steps: int, seed: int, scale: float = 0.5) -> list[np.nda
 @pytest.fixture(scope="module")
 def env1() -> DuetEnv:
     """Stage-1 env (shared by the tests of this module that do not depend on its history)."""
-    return DuetEnv("go1_arx5", N, device="cpu", stage=1, cfg=EnvConfig(seed=3))
+    return DuetEnv("go1_arx5", N, device="cpu", stage=1, cfg=EnvConfig().replace(seed=3))
 
 
 @pytest.mark.parametrize("stage", [1, 2])
 def test_random_rollout_shapes_finite_resets(stage: int) -> None:
     """16 envs x 200 random steps: buffer shapes, finite values, resets happen, NaN counter stays 0."""
-    env = DuetEnv("go1_arx5", N, device="cpu", stage=stage, cfg=EnvConfig(seed=1))
+    env = DuetEnv("go1_arx5", N, device="cpu", stage=stage, cfg=EnvConfig().replace(seed=1))
     v = env.torch()
     assert v.loco_obs.shape == (N, 47) and v.arm_obs.shape == (N, 31) and v.priv_obs.shape == (N, 24)
     assert v.rew_loco.shape == (N,) and v.dones.shape == (N,)
@@ -56,24 +56,24 @@ def test_random_rollout_shapes_finite_resets(stage: int) -> None:
     assert dones > 0, "violent random actions for 4 s should end some episodes"
     stats = env.pop_episode_stats()
     assert stats["episodes"] > 0 and stats["nan_resets"] == 0
-    assert 0.0 < stats["episode_length_s"] <= env.cfg.episode_length_s
+    assert 0.0 < stats["episode_length_s"] <= env.cfg.resets.episode_length_s
     # stage semantics: stage 1 keeps the EE target zero; stage 2 samples it inside the training ranges
     tgt = env.ee_target.numpy()
     if stage == 1:
         assert np.all(tgt == 0.0) and np.all(v.arm_obs[:, 12:21].numpy() == 0.0)
     else:
-        r = env.cfg.ranges
+        r = env.cfg.commands.ranges
         assert np.all((tgt[:, 0] >= r.l[0]) & (tgt[:, 0] <= r.l[1]))
         assert np.all(np.abs(tgt[:, 1]) <= r.p[1] + 1e-6) and np.all(np.abs(tgt[:, 2]) <= r.y[1] + 1e-6)
 
 
 def test_same_seed_same_trajectory() -> None:
     """Two envs built with the same seed and fed the same actions produce identical observations."""
-    a = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig(seed=5))
-    b = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig(seed=5))
+    a = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig().replace(seed=5))
+    b = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig().replace(seed=5))
     oa, ob = _run(a, 60, seed=9), _run(b, 60, seed=9)
     assert all(np.array_equal(x, y) for x, y in zip(oa, ob))
-    c = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig(seed=6))
+    c = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=EnvConfig().replace(seed=6))
     oc = _run(c, 5, seed=9)
     assert not np.array_equal(oa[4], oc[4]), "another seed must give another trajectory"
 
@@ -81,7 +81,7 @@ def test_same_seed_same_trajectory() -> None:
 @pytest.mark.parametrize("conditional", [True, False])
 def test_only_masked_envs_change_on_reset(conditional: bool) -> None:
     """A forced reset of env 3 changes env 3 only; every other env continues bit-identically."""
-    cfg = EnvConfig(seed=11, conditional_reset=conditional)
+    cfg = EnvConfig().replace(seed=11, conditional_reset=conditional)
     a = DuetEnv("go1_arx5", 8, device="cpu", stage=1, cfg=cfg)
     b = DuetEnv("go1_arx5", 8, device="cpu", stage=1, cfg=cfg)
     _run(a, 20, seed=2, scale=0.2)
@@ -99,7 +99,7 @@ def test_only_masked_envs_change_on_reset(conditional: bool) -> None:
 
 def test_stage2_guidance_sets_pitch_roll_commands() -> None:
     """Stage 2: the arm's 2 guidance actions become clip(0.4 a) pitch/roll commands; stage 1 ignores them."""
-    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=0))
+    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0))
     v = env.torch()
     a = torch.zeros(4, 8)
     a[:, 6] = torch.tensor([0.5, -0.5, 2.0, -2.0])
@@ -137,7 +137,7 @@ def test_stage_switch_changes_weights_not_graph(env1: DuetEnv) -> None:
 
 def test_ee_tracking_reward_is_one_at_the_current_pose() -> None:
     """With the EE target set to the EE's own (l, p, y, roll, pitch, yaw), r_chi = 1; a far target gives less."""
-    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=0, randomize=False))
+    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0, randomize=False))
     v = env.torch()
     for _ in range(30):  # settle
         v.leg_actions.zero_()
@@ -167,13 +167,13 @@ def test_ee_tracking_reward_is_one_at_the_current_pose() -> None:
     abg_target = included_angles(euler_zyx_to_quat(far[:, 3], far[:, 4], far[:, 5]))
     d_abg = np.abs(wrap_to_pi(ee[:, 3:6] - abg_target))
     k_abg = np.array([k.k_abg[0], k.k_abg[1], k.k_abg[2]])
-    expected = np.exp(-env.cfg.ee_tracking_w * k.k_lpy[0] * 0.3 - (d_abg * k_abg).sum(axis=1))
+    expected = np.exp(-env.cfg.rewards.ee_tracking_w * k.k_lpy[0] * 0.3 - (d_abg * k_abg).sum(axis=1))
     np.testing.assert_allclose(r_far, expected, rtol=1e-3, atol=1e-5)
 
 
 def test_standing_clock_and_observation_layout() -> None:
     """Zero velocity command -> clock [1,1,1,1]; non-zero -> sin(2 pi phase) of the trot offsets."""
-    env = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=EnvConfig(seed=0, randomize=False))
+    env = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=EnvConfig().replace(seed=0, randomize=False))
     env.set_commands(velocity=np.array([[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]]))
     env.step()
     obs = env.torch().loco_obs.numpy()
@@ -187,16 +187,16 @@ def test_standing_clock_and_observation_layout() -> None:
 def test_invalid_ranges_fail_clearly() -> None:
     """An inverted command range raises ValueError with one line naming it."""
     with pytest.raises(ValueError, match="invalid command range l"):
-        EnvConfig(ranges=CommandRanges(l=(0.7, 0.3))).validate()
+        EnvConfig().replace(ranges=CommandRanges(l=(0.7, 0.3))).validate()
 
 
 def test_exact_state_restore() -> None:
     """get_state/set_state reproduce the continuation bit for bit."""
-    a = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=2))
+    a = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=2))
     _run(a, 10, seed=1)
     st = a.get_state()
     ra = _run(a, 10, seed=5)
-    b = DuetEnv("go1_arx5", 4, device="cpu", stage=1, cfg=EnvConfig(seed=99))
+    b = DuetEnv("go1_arx5", 4, device="cpu", stage=1, cfg=EnvConfig().replace(seed=99))
     b.set_state(st)
     rb = _run(b, 10, seed=5)
     assert all(np.array_equal(x, y) for x, y in zip(ra, rb))
@@ -204,9 +204,9 @@ def test_exact_state_restore() -> None:
 
 def test_non_finite_state_resets_only_that_env_and_is_counted() -> None:
     """A NaN injected into one world's joint velocities resets that env, bumps the counter, never leaks."""
-    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=4, randomize=False))
+    env = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=4, randomize=False))
     _run(env, 5, seed=0, scale=0.1)
-    ref = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=4, randomize=False))
+    ref = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=4, randomize=False))
     _run(ref, 5, seed=0, scale=0.1)
     qd = env.sim.state_0.joint_qd.numpy().reshape(4, -1)
     qd[2, 8] = np.nan
@@ -224,13 +224,13 @@ def test_non_finite_state_resets_only_that_env_and_is_counted() -> None:
 
 def test_gravity_randomization_reaches_the_solver() -> None:
     """A per-world gravity offset (here +2.5..3 m/s^2 on x) makes the standing robot drift toward +x."""
-    cfg = EnvConfig(seed=0, randomize=True, friction_range=(1.0, 1.0), added_mass_range=(0.0, 0.0),
+    cfg = EnvConfig().replace(seed=0, randomize=True, friction_range=(1.0, 1.0), added_mass_range=(0.0, 0.0),
                     motor_strength_range=(1.0, 1.0), motor_offset_range=(0.0, 0.0), init_base_vel=0.0,
                     init_joint_scale=(1.0, 1.0), gravity_offset_range=(2.5, 3.0))
     env = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=cfg)
     g = env.sim.model.gravity.numpy()
     assert np.all(g[:2, 0] >= 2.5) and np.all(np.abs(g[:2, 2] + 9.81) <= 3.0)
-    flat = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=dataclasses.replace(cfg, gravity_offset_range=(0.0, 0.0)))
+    flat = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=cfg.replace(gravity_offset_range=(0.0, 0.0)))
     for e in (env, flat):
         e.set_commands(velocity=np.zeros((2, 3)))
         _run(e, 25, seed=0, scale=0.0)
@@ -241,7 +241,7 @@ def test_gravity_randomization_reaches_the_solver() -> None:
 
 def test_push_moves_the_base() -> None:
     """set_push applies a world-frame force on the base COM for the given time (evaluation's 10-20 N push)."""
-    cfg = EnvConfig(seed=0, randomize=False, init_base_vel=0.0, init_joint_scale=(1.0, 1.0))
+    cfg = EnvConfig().replace(seed=0, randomize=False, init_base_vel=0.0, init_joint_scale=(1.0, 1.0))
     env = DuetEnv("go1_arx5", 2, device="cpu", stage=1, cfg=cfg)
     env.set_commands(velocity=np.zeros((2, 3)))
     _run(env, 10, seed=0, scale=0.0)
@@ -256,7 +256,7 @@ def test_push_moves_the_base() -> None:
 @pytest.mark.parametrize("robot", ["go2_arx5", "a1_arx5"])
 def test_transfer_robots_run_in_the_env(robot: str) -> None:
     """The Go2 and A1 platforms build with the same observation/action sizes and step stably."""
-    env = DuetEnv(robot, 4, device="cpu", stage=2, cfg=EnvConfig(seed=0))
+    env = DuetEnv(robot, 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0))
     obs = _run(env, 30, seed=0, scale=0.2)
     v = env.torch()
     assert v.loco_obs.shape == (4, 47) and v.arm_obs.shape == (4, 31)
@@ -266,14 +266,14 @@ def test_transfer_robots_run_in_the_env(robot: str) -> None:
 def test_orientation_heuristic_term_and_weight_follow_the_env_state() -> None:
     """Stage 2: the orientation_heuristic column is (pitch - 0.4)^2 / (pitch + 0.3)^2 / 0 of the env's own base pitch
     and target-minus-base height (l sin p + 0.38 m - z_base), recomputed here in numpy; its weight is 0 by default
-    (the paper's table) and the EnvConfig.stage2_reward_weights entry in both policies' rows when set."""
+    (the paper's table) and the RewardConfig.stage2_reward_weights entry in both policies' rows when set."""
     from duetwarp.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
 
     col = TERM_INDEX["orientation_heuristic"]
-    off = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig(seed=0, randomize=False))
+    off = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0, randomize=False))
     assert off.weights.numpy()[:, col].tolist() == [0.0, 0.0]
     env = DuetEnv("go1_arx5", 16, device="cpu", stage=2,
-                  cfg=EnvConfig(seed=3, randomize=False, stage2_reward_weights=(("orientation_heuristic", -2.0),)))
+                  cfg=EnvConfig().replace(seed=3, randomize=False, stage2_reward_weights=(("orientation_heuristic", -2.0),)))
     np.testing.assert_array_equal(env.weights.numpy()[:, col], [-2.0, -2.0])
     np.testing.assert_array_equal(np.delete(env.weights.numpy(), col, 1), np.delete(stage_weights(2), col, 1))
     v = env.torch()

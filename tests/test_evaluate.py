@@ -147,7 +147,7 @@ def test_evaluate_bad_input(args: list[str], needle: str, capsys, monkeypatch) -
 def test_zero_policy_tracks_its_own_pose_but_not_real_targets() -> None:
     """A do-nothing policy has ~zero error when the target is the EE's current pose, large error otherwise."""
     n = 8
-    env = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig(randomize=False, init_base_vel=0.0,
+    env = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig().replace(randomize=False, init_base_vel=0.0,
                                                                        init_joint_scale=(1.0, 1.0),
                                                                        motor_offset_range=(0.0, 0.0)))
     proto = EvalProtocol(reach_s=1.0, measure_s=0.5, push_s=0.5)

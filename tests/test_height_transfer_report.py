@@ -37,7 +37,7 @@ def test_scenario_counts_relaxed_holds(monkeypatch) -> None:
     from duetwarp.env import DuetEnv
     from duetwarp.env_config import EnvConfig
 
-    env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig(seed=0, randomize=False))
+    env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0, randomize=False))
 
     def policy(views) -> None:  # the PD-held default pose: the EE stays where it is
         views.leg_actions.zero_()

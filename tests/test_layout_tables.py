@@ -39,7 +39,7 @@ def _np(a) -> np.ndarray:
 def step() -> dict:
     """Run the hand-set step; return the env, the inputs it read before the step and every buffer after it."""
     # non-default reward constants: the kernels must read them from the config (their one home)
-    cfg = EnvConfig(seed=21, lin_vel_sigma=0.3, ang_vel_sigma=0.2, contact_force_sigma=90.0, contact_vel_sigma=8.0,
+    cfg = EnvConfig().replace(seed=21, lin_vel_sigma=0.3, ang_vel_sigma=0.2, contact_force_sigma=90.0, contact_vel_sigma=8.0,
                     soft_dof_pos_limit=0.85, foot_contact_force=1.5, collision_force=0.2, foot_clearance=0.07,
                     stance_length=0.42, stance_width=0.32, gait_frequency=2.5, ee_tracking_w=2.5,
                     orientation_heuristic_dz=(0.09, 0.11), orientation_heuristic_pitch=(0.35, -0.25))
@@ -92,12 +92,12 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
     k_lpy, k_abg = tuple(rp.k_lpy), tuple(rp.k_abg)
     f = lambda w: w.numpy()  # noqa: E731
     return {
-        "tracking_lin_vel": f(kh.tracking_lin_vel_batch(v_b[:, :2], cmd[:, :2], cfg.lin_vel_sigma, DEV)),
-        "tracking_ang_vel": f(kh.tracking_ang_vel_batch(w_b[:, 2], cmd[:, 2], cfg.ang_vel_sigma, DEV)),
+        "tracking_lin_vel": f(kh.tracking_lin_vel_batch(v_b[:, :2], cmd[:, :2], cfg.rewards.lin_vel_sigma, DEV)),
+        "tracking_ang_vel": f(kh.tracking_ang_vel_batch(w_b[:, 2], cmd[:, 2], cfg.rewards.ang_vel_sigma, DEV)),
         "tracking_contacts_shaped_force": f(kh.tracking_contacts_shaped_force_batch(a["foot_force"], desired,
-                                                                                    cfg.contact_force_sigma, DEV)),
+                                                                                    cfg.rewards.contact_force_sigma, DEV)),
         "tracking_contacts_shaped_vel": f(kh.tracking_contacts_shaped_vel_batch(a["foot_vel"], desired,
-                                                                                cfg.contact_vel_sigma, DEV)),
+                                                                                cfg.rewards.contact_vel_sigma, DEV)),
         "lin_vel_z": f(kh.lin_vel_z_batch(v_b, DEV)),
         "ang_vel_xy": f(kh.ang_vel_xy_batch(w_b, DEV)),
         "orientation_control": f(kh.orientation_control_batch(g_b, cmd[:, 3:5], (0.0, 0.0, -1.0), DEV)),
@@ -110,17 +110,17 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
         "action_smoothness_2": f(kh.action_smoothness_2_batch(a["leg_target"], b["last_leg_target"],
                                                               b["last_last_leg_target"], b["last_leg_actions"],
                                                               b["last_last_leg_actions"], DEV)),
-        "collision": f(kh.collision_batch(a["shape_force"], cat, cfg.collision_force, DEV)[0]),
-        "dof_pos_limits": f(kh.dof_pos_limits_batch(a["jq"], lo, hi, cfg.soft_dof_pos_limit, DEV)),
+        "collision": f(kh.collision_batch(a["shape_force"], cat, cfg.rewards.collision_force, DEV)[0]),
+        "dof_pos_limits": f(kh.dof_pos_limits_batch(a["jq"], lo, hi, cfg.rewards.soft_dof_pos_limit, DEV)),
         "feet_slip": f(kh.feet_slip_batch(a["foot_vel"], contact_filt, DEV)),
         "feet_clearance_cmd_linear": f(kh.feet_clearance_cmd_linear_batch(
-            a["foot_pos"], phases, desired, cfg.foot_clearance, float(env.index.foot_radius.numpy()[0]), DEV)),
+            a["foot_pos"], phases, desired, cfg.rewards.foot_clearance, float(env.index.foot_radius.numpy()[0]), DEV)),
         "raibert_heuristic": f(kh.raibert_heuristic_batch(a["foot_pos"], p_base, q_base, phases, cmd[:, [0, 2]],
-                                                          cfg.gait_frequency, cfg.stance_length, cfg.stance_width,
+                                                          cfg.rewards.gait_frequency, cfg.rewards.stance_length, cfg.rewards.stance_width,
                                                           DEV)),
         "loco_energy": f(kh.energy_batch(a["tau"][:, :L], a["jqd"][:, :L], DEV)),
         "hip_action_l2": f(kh.hip_action_l2_batch(a["leg_actions"], DEV)),
-        "ee_tracking": f(kh.ee_tracking_batch(ee[:, 0:3], tgt[:, 0:3], ee[:, 3:6], tgt[:, 3:6], cfg.ee_tracking_w,
+        "ee_tracking": f(kh.ee_tracking_batch(ee[:, 0:3], tgt[:, 0:3], ee[:, 3:6], tgt[:, 3:6], cfg.rewards.ee_tracking_w,
                                               k_lpy, k_abg, DEV)),
         "arm_smoothness": f(kh.arm_smoothness_batch(a["arm_actions"], b["last_arm_actions"], DEV)),
         "arm_action_rate": f(kh.action_rate_batch(a["arm_actions"][:, :6], b["last_arm_actions"][:, :6], DEV)),
@@ -129,12 +129,12 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
         "arm_action_smoothness_2": f(kh.action_smoothness_2_batch(
             a["arm_target"], b["last_arm_target"], b["last_last_arm_target"], b["last_arm_actions"][:, :6],
             b["last_last_arm_actions"][:, :6], DEV)),
-        "arm_control_smoothness_1": cfg.guidance_scale ** 2 * np.sum(
+        "arm_control_smoothness_1": cfg.actions.guidance_scale ** 2 * np.sum(
             (a["arm_actions"][:, 6:] - b["last_arm_actions"][:, 6:]) ** 2, axis=1),
         "arm_guidance": f(kh.arm_guidance_batch(bs[:, [BASE["roll"], BASE["pitch"]]], cmd[:, 3:5], DEV)),
         "orientation_heuristic": f(kh.orientation_heuristic_batch(
-            np.stack([bs[:, BASE["pitch"]], tgt[:, 0] * np.sin(tgt[:, 1]) + cfg.ee_frame_height - bs[:, BASE["z"]]], 1),
-            cfg.orientation_heuristic_dz, cfg.orientation_heuristic_pitch, DEV)),
+            np.stack([bs[:, BASE["pitch"]], tgt[:, 0] * np.sin(tgt[:, 1]) + cfg.commands.ee_frame_height - bs[:, BASE["z"]]], 1),
+            cfg.rewards.orientation_heuristic_dz, cfg.rewards.orientation_heuristic_pitch, DEV)),
         "arm_dof_vel": f(kh.dof_vel_batch(a["jqd"][:, L:], DEV)),
         "arm_dof_acc": f(kh.dof_acc_batch(a["jqd"][:, L:], b["last_dof_vel"][:, L:], cfg.policy_dt, DEV)),
         "arm_energy": f(kh.energy_batch(a["tau"][:, L:], a["jqd"][:, L:], DEV)),
@@ -184,7 +184,7 @@ def _quantities(d: dict) -> dict[str, dict[str, np.ndarray]]:
     R_ee = Rotation.from_quat(X_ee[:, 3:7])
     p_ee = X_ee[:, :3] + R_ee.apply(np.asarray(spec.ee_offset))
     heading = Rotation.from_euler("z", np.arctan2(R.apply([1, 0, 0])[:, 1], R.apply([1, 0, 0])[:, 0])[:, None])
-    rel = heading.inv().apply(p_ee - np.stack([trunk[:, 0], trunk[:, 1], np.full(N, env.cfg.ee_frame_height)], 1))
+    rel = heading.inv().apply(p_ee - np.stack([trunk[:, 0], trunk[:, 1], np.full(N, env.cfg.commands.ee_frame_height)], 1))
     lpy = np.stack([np.linalg.norm(rel, axis=1), np.arctan2(rel[:, 2], np.hypot(rel[:, 0], rel[:, 1])),
                     np.arctan2(rel[:, 1], rel[:, 0])], 1)
     Rm = (heading.inv() * R_ee).as_matrix()
@@ -195,7 +195,7 @@ def _quantities(d: dict) -> dict[str, dict[str, np.ndarray]]:
     cat = env.index.shape_category.numpy()
     force = a["shape_force"]
     foot_force = force[:, env.index.foot_shape.numpy()]
-    arm_touch = (np.linalg.norm(force[:, cat == 2], axis=2) > env.cfg.collision_force).any(axis=1)
+    arm_touch = (np.linalg.norm(force[:, cat == 2], axis=2) > env.cfg.rewards.collision_force).any(axis=1)
     cmd = a["commands"]
     return {
         "loco": {
@@ -222,7 +222,7 @@ def _quantities(d: dict) -> dict[str, dict[str, np.ndarray]]:
             "friction": a["friction"][:, None],
             "added_mass": a["added_mass"][:, None],
             "motor_strength_minus_one": a["motor_strength"][:, None] - 1.0,
-            "foot_contact": (foot_force[:, :, 2] > env.cfg.foot_contact_force).astype(np.float32),
+            "foot_contact": (foot_force[:, :, 2] > env.cfg.rewards.foot_contact_force).astype(np.float32),
             "ee_lpy": lpy,
             "ee_abg": abg,
             "arm_collision": arm_touch[:, None].astype(np.float32),

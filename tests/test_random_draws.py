@@ -60,7 +60,7 @@ def assert_independent(cols: dict[str, np.ndarray]) -> None:
 @pytest.fixture(scope="module")
 def env() -> DuetEnv:
     """Stage-2 env, N envs, eager (no captured graph)."""
-    return DuetEnv("go1_arx5", N, device="cpu", stage=2, cfg=EnvConfig(seed=11), capture=False)
+    return DuetEnv("go1_arx5", N, device="cpu", stage=2, cfg=EnvConfig().replace(seed=11), capture=False)
 
 
 def _rounds(env: DuetEnv, stage: int, read) -> list:
@@ -77,10 +77,10 @@ def test_velocity_commands_uniform_independent_with_zero_share(env: DuetEnv) -> 
     """vx, vy, wz ~ U(range) independently; a zero_command_share of resamples is exactly zero."""
     c = np.concatenate(_rounds(env, 2, lambda e: e.commands.numpy()[:, :3].copy()))
     zero = np.all(c == 0.0, axis=1)
-    share, n = env.cfg.zero_command_share, len(c)
+    share, n = env.cfg.commands.zero_command_share, len(c)
     assert abs(zero.mean() - share) < Z * math.sqrt(share * (1 - share) / n), f"zero share {zero.mean():.4f}"
     nz = c[~zero]
-    r = env.cfg.ranges
+    r = env.cfg.commands.ranges
     for k, (name, rng) in enumerate((("vx", r.vx), ("vy", r.vy), ("wz", r.wz))):
         assert_uniform(nz[:, k], *rng, name)
     assert_independent({"vx": nz[:, 0], "vy": nz[:, 1], "wz": nz[:, 2]})
@@ -89,7 +89,7 @@ def test_velocity_commands_uniform_independent_with_zero_share(env: DuetEnv) -> 
 def test_stage1_pitch_roll_uniform_and_independent_of_velocity(env: DuetEnv) -> None:
     """Stage 1 draws the body pitch/roll commands in their ranges, independent of each other and of vx."""
     c = np.concatenate(_rounds(env, 1, lambda e: e.commands.numpy().copy()))
-    r = env.cfg.ranges
+    r = env.cfg.commands.ranges
     assert_uniform(c[:, 3], *r.pitch, "pitch")
     assert_uniform(c[:, 4], *r.roll, "roll")
     nz = ~np.all(c[:, :3] == 0.0, axis=1)
@@ -105,7 +105,7 @@ def test_ee_targets_uniform_independent_and_consistent(env: DuetEnv) -> None:
     rpy = np.concatenate([b for _, b, _, _ in rows])
     r6 = np.concatenate([c for _, _, c, _ in rows])
     vx = np.concatenate([d for _, _, _, d in rows])
-    r = env.cfg.ranges
+    r = env.cfg.commands.ranges
     cols = {"l": lpy[:, 0], "p": lpy[:, 1], "y": lpy[:, 2], "roll": rpy[:, 0], "pitch": rpy[:, 1], "yaw": rpy[:, 2]}
     for (name, x), rng in zip(cols.items(), (r.l, r.p, r.y, r.alpha, r.beta, r.gamma)):
         assert_uniform(x, *rng, name)
@@ -121,7 +121,7 @@ def test_ee_hold_time_uniform_integer_steps(env: DuetEnv) -> None:
     rows = _rounds(env, 2, lambda e: (e.ee_timer.numpy().copy(), e.ee_target.numpy()[:, 0].copy()))
     h = np.concatenate([a for a, _ in rows])
     assert_independent({"hold": h, "l": np.concatenate([b for _, b in rows])})
-    lo, hi = (round(s / env.dt) for s in env.cfg.ee_resample_s)
+    lo, hi = (round(s / env.dt) for s in env.cfg.commands.ee_resample_s)
     assert h.min() >= lo and h.max() <= hi - 1
     counts = np.bincount(h - lo, minlength=hi - lo)
     assert stats.chisquare(counts).pvalue > 1e-4
@@ -156,7 +156,7 @@ def test_redraw_schedule_over_one_episode(env: DuetEnv) -> None:
     changes = np.any(np.diff(np.concatenate([first[None], tg]), axis=0) != 0.0, axis=2)  # (steps, N)
     per_env = changes.sum(0)
     # reference: renewal process of holds int(U(lo, hi)) steps, first hold drawn at reset
-    lo, hi = (s / env.dt for s in env.cfg.ee_resample_s)
+    lo, hi = (s / env.dt for s in env.cfg.commands.ee_resample_s)
     g = np.random.default_rng(0)
     holds = np.floor(g.uniform(lo, hi, size=(200_000, 20))).astype(int)
     ref = (np.cumsum(holds, axis=1) <= steps).sum(1)
@@ -168,7 +168,7 @@ def test_redraw_schedule_over_one_episode(env: DuetEnv) -> None:
     before = np.where(t_idx[:, None] > 0, tg[np.maximum(t_idx - 1, 0), e_idx], first[e_idx])
     after = tg[t_idx, e_idx]
     assert_independent({"l_before": before[:, 0], "l_after": after[:, 0], "p_after": after[:, 1]})
-    assert_uniform(after[:, 0], *env.cfg.ranges.l, "re-drawn l")
+    assert_uniform(after[:, 0], *env.cfg.commands.ranges.l, "re-drawn l")
     hold = env.ee_hold.numpy()  # the current target's hold time, as drawn [policy steps]
     assert hold.min() >= int(lo) and hold.max() < hi and (env.ee_timer.numpy() <= hold).all()
     # velocity: re-drawn every vel_period steps after the reset (step 0), at the same steps in every env
@@ -195,14 +195,14 @@ def test_reset_state_distributions(env: DuetEnv) -> None:
     off = np.concatenate([c for _, _, c in rows])
     yaw = Rotation.from_quat(q[:, 3:7]).as_euler("ZYX")[:, 0]
     assert_uniform(yaw, -math.pi, math.pi, "yaw")
-    v = cfg.init_base_vel
+    v = cfg.resets.init_base_vel
     vel = {f"qd{k}": qd[:, k] for k in range(6)}
     for name, x in vel.items():
         assert_uniform(x, -v, v, name)
     assert_independent({**vel, "yaw": yaw})
     d = np.asarray(env.spec.default_leg_q)
     lo_lim, hi_lim = np.asarray(env.spec.leg_q_lower), np.asarray(env.spec.leg_q_upper)
-    s_lo, s_hi = cfg.init_joint_scale
+    s_lo, s_hi = cfg.resets.init_joint_scale
     tested = 0
     leg = q[:, lay.leg_coord]
     for j in range(K.LEG_JOINT_COUNT):
@@ -213,7 +213,7 @@ def test_reset_state_distributions(env: DuetEnv) -> None:
     assert tested >= 8
     assert_independent({f"leg{j}": leg[:, j] for j in (1, 2, 4, 5)})
     for j in range(K.LEG_JOINT_COUNT):
-        assert_uniform(off[:, j], *cfg.motor_offset_range, f"motor offset {j}")
+        assert_uniform(off[:, j], *cfg.resets.motor_offset_range, f"motor offset {j}")
     assert_independent({f"off{j}": off[:, j] for j in range(0, K.LEG_JOINT_COUNT, 3)})
 
 
@@ -221,9 +221,9 @@ def test_per_world_domain_randomization(env: DuetEnv) -> None:
     """Friction, added trunk mass and motor strength per world: uniform in their ranges, mutually independent."""
     cfg = env.cfg
     mu, dm, ks = env.friction.numpy(), env.added_mass.numpy(), env.motor_strength.numpy()
-    assert_uniform(mu, *cfg.friction_range, "friction")
-    assert_uniform(dm, *cfg.added_mass_range, "added mass")
-    assert_uniform(ks, *cfg.motor_strength_range, "motor strength")
+    assert_uniform(mu, *cfg.randomization.friction_range, "friction")
+    assert_uniform(dm, *cfg.randomization.added_mass_range, "added mass")
+    assert_uniform(ks, *cfg.randomization.motor_strength_range, "motor strength")
     assert_independent({"friction": mu, "added_mass": dm, "motor_strength": ks})
 
 
@@ -252,9 +252,9 @@ def test_seeds_and_envs_draw_differently(env: DuetEnv) -> None:
     a = env.ee_target.numpy()[:, 0].copy()
     assert len(np.unique(a)) > 0.99 * N
     n = 64
-    e1 = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig(seed=21), capture=False)
-    e2 = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig(seed=22), capture=False)
-    e3 = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig(seed=21), capture=False)
+    e1 = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig().replace(seed=21), capture=False)
+    e2 = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig().replace(seed=22), capture=False)
+    e3 = DuetEnv("go1_arx5", n, device="cpu", stage=2, cfg=EnvConfig().replace(seed=21), capture=False)
     t1, t2, t3 = (e.ee_target.numpy() for e in (e1, e2, e3))
     assert np.array_equal(t1, t3)
     assert np.mean(np.all(t1 != t2, axis=1)) > 0.95

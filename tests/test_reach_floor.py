@@ -23,10 +23,10 @@ def _fk_targets(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
     lo, hi = ik_joint_limits(SPEC, 10.0, 0.25)
     q = rng.uniform(lo, hi, size=(n, 6))
     fk = [numpy_arm_fk(arm_mjcf_path(SPEC), qi, SPEC.ee_offset) for qi in q]
-    lift = SPEC.stand_height + SPEC.arm_mount_pos_in_trunk[2] - EnvConfig().ee_frame_height
+    lift = SPEC.stand_height + SPEC.arm_mount_pos_in_trunk[2] - EnvConfig().commands.ee_frame_height
     xyz = np.array([p + np.array(SPEC.arm_mount_pos_in_trunk[:2] + (0.0,)) + [0.0, 0.0, lift] for p, _ in fk])
     quat = np.array([Rot.from_matrix(R).as_quat() for _, R in fk])
-    return {"xyz": xyz, "quat": quat, "height": xyz[:, 2] + EnvConfig().ee_frame_height}
+    return {"xyz": xyz, "quat": quat, "height": xyz[:, 2] + EnvConfig().commands.ee_frame_height}
 
 
 def test_trunk_pose_sign_and_grid() -> None:
@@ -40,9 +40,9 @@ def test_trunk_pose_sign_and_grid() -> None:
     ref = Rot.from_euler("ZYX", [0.0, 0.3, 0.2]).as_matrix()
     assert np.allclose(Rot.from_quat(q).as_matrix(), ref, atol=1e-6)
     ec = EnvConfig()
-    g = RF.trunk_grid(0.32, ec.guidance_pitch_clip, ec.guidance_roll_clip)
+    g = RF.trunk_grid(0.32, ec.actions.guidance_pitch_clip, ec.actions.guidance_roll_clip)
     assert np.allclose(g[0], [0.0, 0.0, 0.32]) and len(np.unique(g, axis=0)) == len(g)
-    assert g[:, 0].min() >= ec.guidance_pitch_clip[0] - 1e-9 and g[:, 0].max() <= ec.guidance_pitch_clip[1] + 1e-9
+    assert g[:, 0].min() >= ec.actions.guidance_pitch_clip[0] - 1e-9 and g[:, 0].max() <= ec.actions.guidance_pitch_clip[1] + 1e-9
 
 
 def test_floor_is_zero_on_reachable_targets_and_large_on_far_ones() -> None:
@@ -67,8 +67,8 @@ def test_body_grid_reaches_a_target_only_a_pitched_trunk_reaches() -> None:
     """A target made by FK from a trunk pitched 0.3 rad nose down (row of the grid) and dropped 8 cm: the fixed trunk
     cannot match it in full 6D, the body floor can, and it picks a pitched pose."""
     ec = EnvConfig()
-    g = RF.trunk_grid(SPEC.stand_height, ec.guidance_pitch_clip, ec.guidance_roll_clip)
-    k = int(np.argmin(np.abs(g[:, 0] - ec.guidance_pitch_clip[1]) + np.abs(g[:, 1])
+    g = RF.trunk_grid(SPEC.stand_height, ec.actions.guidance_pitch_clip, ec.actions.guidance_roll_clip)
+    k = int(np.argmin(np.abs(g[:, 0] - ec.actions.guidance_pitch_clip[1]) + np.abs(g[:, 1])
                       + np.abs(g[:, 2] - (SPEC.stand_height - 0.08))))
     pitch, roll, height = g[k]
     q = np.array([0.0, 3.2, 2.6, 0.0, 1.0, 0.0])  # arm stretched forward, wrist bent down
@@ -76,9 +76,9 @@ def test_body_grid_reaches_a_target_only_a_pitched_trunk_reaches() -> None:
     R_t = Rot.from_euler("ZYX", [0.0, pitch, roll])
     mount = np.asarray(SPEC.arm_mount_pos_in_trunk)
     p_w = np.array([0.0, 0.0, height]) + R_t.apply(mount + p_arm)
-    t = {"xyz": (p_w - [0.0, 0.0, ec.ee_frame_height])[None],
+    t = {"xyz": (p_w - [0.0, 0.0, ec.commands.ee_frame_height])[None],
          "quat": (R_t * Rot.from_matrix(R_arm)).as_quat()[None]}
-    t["height"] = t["xyz"][:, 2] + ec.ee_frame_height
+    t["height"] = t["xyz"][:, 2] + ec.commands.ee_frame_height
     f = RF.solve_floor(t, [0.3], seeds=16, iterations=64, log=lambda *_: None)
     assert f["body_D_w0.3"][0] < 0.005 and f["body_zeta_w0.3"][0] < 0.02
     assert f["fixed_D_w0.3"][0] > 0.05  # out of the level trunk's reach (0.14 m when written)

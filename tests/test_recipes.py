@@ -53,12 +53,12 @@ def test_recipe_env_overrides() -> None:
     """The original recipe's env settings land in an EnvConfig copy (ranges too); --recipe-without removes one."""
     base = EnvConfig()
     env = apply_env_overrides(base, env_overrides("original"))
-    assert env.ranges.l == (0.30, 0.77) and env.ranges.p == base.ranges.p
-    assert env.reverse_pitch_termination and env.random_initial_episode_step
-    assert env.init_arm_joint_scale == (0.5, 1.5)
-    assert not base.reverse_pitch_termination and base.ranges.l == (0.30, 0.70)  # the default is untouched
+    assert env.commands.ranges.l == (0.30, 0.77) and env.commands.ranges.p == base.commands.ranges.p
+    assert env.resets.reverse_pitch_termination and env.resets.random_initial_episode_step
+    assert env.resets.init_arm_joint_scale == (0.5, 1.5)
+    assert not base.resets.reverse_pitch_termination and base.commands.ranges.l == (0.30, 0.70)  # the default is untouched
     env = apply_env_overrides(base, env_overrides("original", ["l_range_0p77", "arm_reset_noise"]))
-    assert env.ranges.l == base.ranges.l and env.init_arm_joint_scale == (1.0, 1.0) and env.reverse_pitch_termination
+    assert env.commands.ranges.l == base.commands.ranges.l and env.resets.init_arm_joint_scale == (1.0, 1.0) and env.resets.reverse_pitch_termination
     env.validate()
     assert len({s.name for s in ORIGINAL_SWITCHES}) == len(ORIGINAL_SWITCHES)
 
@@ -101,8 +101,8 @@ def test_env_uses_the_paired_weights() -> None:
     """DuetEnv's reward constants are orientation_reward_k of its command ranges."""
     from duetwarp.env import DuetEnv
 
-    env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig(seed=0))
-    np.testing.assert_allclose(np.array(env.reward_params.k_abg), orientation_reward_k(env.cfg.ranges), rtol=1e-6)
+    env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0))
+    np.testing.assert_allclose(np.array(env.reward_params.k_abg), orientation_reward_k(env.cfg.commands.ranges), rtol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------- env pieces
@@ -111,7 +111,7 @@ def noisy_env():
     """Stage-2 env with the original's reset pieces (arm reset noise, random episode phases), 64 envs."""
     from duetwarp.env import DuetEnv
 
-    cfg = EnvConfig(seed=4, init_arm_joint_scale=(0.5, 1.5), random_initial_episode_step=True)
+    cfg = EnvConfig().replace(seed=4, init_arm_joint_scale=(0.5, 1.5), random_initial_episode_step=True)
     return DuetEnv("go1_arx5", 64, device="cpu", stage=2, cfg=cfg)
 
 
@@ -125,7 +125,7 @@ def test_random_initial_episode_steps_are_spread(noisy_env) -> None:
     assert abs(steps.mean() - top / 2) < 4 * top / math.sqrt(12 * len(steps))
     from duetwarp.env import DuetEnv
 
-    plain = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=4))
+    plain = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=4))
     assert (plain.episode_step.numpy() == 0).all()
 
 
@@ -150,7 +150,7 @@ def test_arm_reset_noise_is_default_times_uniform(noisy_env) -> None:
     np.testing.assert_allclose(arm_q[:, ~moving], 0.0, atol=1e-6)  # default 0 stays 0 (multiplicative)
     from duetwarp.env import DuetEnv
 
-    plain = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig(seed=4))
+    plain = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=4))
     qp = plain.sim.state_0.joint_q.numpy().reshape(4, lay.coord_count)[:, arm_coord]
     np.testing.assert_array_equal(qp, np.broadcast_to(default, qp.shape))
 
@@ -173,11 +173,11 @@ def test_original_arm_smoothness_terms_against_numpy(noisy_env) -> None:
         env.step()
         a = a.numpy()
         acts.append(a)
-        tgts.append(np.clip(default + env.cfg.arm_action_scale * np.clip(a[:, :6], -10, 10), lo, hi))
+        tgts.append(np.clip(default + env.cfg.actions.arm_action_scale * np.clip(a[:, :6], -10, 10), lo, hi))
         terms.append(env.term_values.numpy().copy())
         dones.append(v.dones.numpy().copy())
     np.testing.assert_allclose(env.arm_target.numpy(), tgts[-1], atol=1e-6)
-    s = env.cfg.guidance_scale
+    s = env.cfg.actions.guidance_scale
     checked = 0
     for t in range(2, 12):
         ok = (dones[t - 1] == 0) & (dones[t - 2] == 0)  # no reset inside the three steps
@@ -233,7 +233,7 @@ def test_reverse_pitch_termination_ends_episodes_in_the_env() -> None:
     from duetwarp.env import DuetEnv
 
     def rollout(on: bool) -> tuple[int, int]:
-        cfg = EnvConfig(seed=2, reverse_pitch_termination=on, reverse_pitch=-1.0, episode_length_s=20.0)
+        cfg = EnvConfig().replace(seed=2, reverse_pitch_termination=on, reverse_pitch=-1.0, episode_length_s=20.0)
         env = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=cfg)
         v = env.torch()
         lpy_rpy = np.tile(np.array([0.6, -1.2, 0.0, 0.0, 0.0, 0.0], np.float32), (8, 1))  # ~0.54 m below the frame

@@ -20,7 +20,7 @@ from duetwarp.rewards import stage_weights
 from duetwarp.runner import CheckpointError, Runner, load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
-EASY = EnvConfig(zero_command_share=0.1,
+EASY = EnvConfig().replace(zero_command_share=0.1,
                  ranges=CommandRanges(vx=(-0.5, 0.5), vy=(-0.2, 0.2), wz=(-0.5, 0.5), pitch=(-0.1, 0.1),
                                       roll=(-0.1, 0.1)))
 

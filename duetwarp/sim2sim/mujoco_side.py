@@ -168,7 +168,7 @@ class MujocoReplay:
         R_ee = d.xmat[e].reshape(3, 3)
         p_ee = d.xpos[e] + R_ee @ np.asarray(self.spec.ee_offset)
         R_yaw = rot_z(math.atan2(R_base[1, 0], R_base[0, 0]))  # heading of the trunk x axis
-        rel = np.array([p_ee[0] - p_base[0], p_ee[1] - p_base[1], p_ee[2] - self.cfg.ee_frame_height])
+        rel = np.array([p_ee[0] - p_base[0], p_ee[1] - p_base[1], p_ee[2] - self.cfg.commands.ee_frame_height])
         return lpy_of_point(R_yaw.T @ rel), R_yaw.T @ R_ee
 
     def base_velocity(self) -> np.ndarray:

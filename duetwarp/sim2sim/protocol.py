@@ -12,7 +12,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from duetwarp import metrics as M
-from duetwarp.env_config import EnvConfig
+from duetwarp.env_config import RewardConfig
 from duetwarp.kernels.gait import GAIT_THETA, STAND_CMD_NORM
 
 PolicyFn = Callable[[torch.Tensor, torch.Tensor], Sequence[torch.Tensor]]
@@ -37,7 +37,7 @@ TARGETS: tuple[tuple[str, tuple[float, ...]], ...] = (
 ERROR_KEYS: tuple[str, ...] = ("vx", "vy", "wz", "l", "p", "y", "D", "alpha", "beta", "gamma")
 """Reported tracking errors (m/s, m/s, rad/s, m, rad, rad, m, rad, rad, rad)."""
 
-GAIT_FREQUENCY = EnvConfig.gait_frequency
+GAIT_FREQUENCY = RewardConfig.gait_frequency
 """Trot frequency [Hz] of the gait clock (the EnvConfig default)."""
 
 
