@@ -72,7 +72,7 @@ class PPOConfig:
     arm_entropy_coef: float | None = None
     """Entropy bonus coefficient of the arm learner of the cooperative variants; None = entropy_coef. Under the
     shared 0.01 the arm's joint-action std was ~0.4 at iteration 20200, from its 0.1 start, held there by the bonus
-    (benchmarks/learner_gradients.py; BENCHMARKS.md, 2026-12-22)."""
+    (lab/analysis/learner_gradients.py; BENCHMARKS.md, 2026-12-22)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip."""
     arm_seed_offset: int = 7

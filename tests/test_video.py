@@ -91,7 +91,7 @@ def test_target_marker_drawn_where_the_command_is() -> None:
     from duetwarp.env_config import EnvConfig
     from duetwarp.video import TARGET_RADIUS, FrameRenderer
 
-    env = DuetEnv("go1_arx5", 1, device="cpu", cfg=EnvConfig(randomize=False, push_interval_s=0.0), stage=2,
+    env = DuetEnv("go1_arx5", 1, device="cpu", cfg=EnvConfig().replace(randomize=False, push_interval_s=0.0), stage=2,
                   capture=False)
     size = (640, 480)
     r = FrameRenderer(env, size, caption=False)
