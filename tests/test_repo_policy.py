@@ -30,6 +30,10 @@ ALLOWED_LARGE: dict[str, int] = {
     # two side runs' policies from before the policy (2026-12-21): frozen at their size, not to be joined by others
     "benchmarks/results/training_go1_arx5_2026-12-16/chunk09/policy.pt": 3_092_477,
     "benchmarks/results/training_go1_arx5_2026-12-16/side_runs/ab09_orig/policy.pt": 3_092_477,
+    # the shipped policy's rollouts as self-contained viser HTML (README "Watch and drive a policy"): replaced, not
+    # joined, when a new policy ships
+    "docs/media/extreme_poses.html": 3 * MIB,  # 1.95 MiB
+    "docs/media/height_transfer.html": 3 * MIB,  # 2.37 MiB
 }
 """Tracked files allowed above MAX_FILE_BYTES, each with its own ceiling [bytes]."""
 ALLOWED_LARGE_FOLDERS: dict[str, int] = {

@@ -363,7 +363,7 @@ def test_a_damaged_checkpoint_is_refused(tmp_path: Path) -> None:
         # the on-disk format: readable without any allowlist (no code can run), its kind and env config stored
         raw = torch.load(path, map_location="cpu", weights_only=True)
         assert raw["kind"] == ck["kind"] == ("full" if name == "latest.pt" else "lean")
-        assert raw["env_config"]["leg_action_scale"] == 0.25 and ("env_state" in raw) == (name == "latest.pt")
+        assert raw["env_config"]["actions"]["leg_action_scale"] == 0.25 and ("env_state" in raw) == (name == "latest.pt")
         data = bytearray(path.read_bytes())
         # zero 4 KB inside the largest stored tensor record (zip member data, not the archive's metadata)
         import zipfile
