@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Literal, Optional
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "go1_arx5_roboduet.pt"
-"""Where the shipped RoboDuet policy lives (weights only, `python -m duetwarp.ship`; the .json beside it says how far
+"""Where the shipped RoboDuet policy lives (weights only, `python -m duetwarp.deployment.ship`; the .json beside it says how far
 it was trained and how it evaluated); --checkpoint defaults to it once the file exists (until then --checkpoint is
 required and --help says so)."""
 PARTIAL_NAME = "eval.partial.json"
@@ -52,14 +52,14 @@ class EvalArgs:
     env_defaults: bool = False
     """Build the env from this version's EnvConfig defaults (and the run's recipe) instead of the env config stored
     in the checkpoint (what it trained with: action scales and clips, control, observations); either way the
-    evaluation's own settings (no randomization, no pushes: duetwarp.env_config.EVALUATION_PROTOCOL) go over it.
+    evaluation's own settings (no randomization, no pushes: duetwarp.simulation.env_config.EVALUATION_PROTOCOL) go over it.
     Checkpoints written before 2026-12-24 store none and use the defaults, with a warning."""
     ranges: Optional[str] = None
     """JSON object (inline or a file path) overriding evaluation ranges, e.g. '{"l": [0.3, 0.7]}';
     keys vx vy wz l p y alpha beta gamma, values [low, high] in m/s, rad/s, m, rad."""
     baseline: Literal["none", "fb_ik", "afb_id"] = "none"
     """Model-based baseline instead of the checkpoint's policy: fb_ik = floating-base loco policy + batched IK,
-    afb_id = IK + inverse-dynamics feed-forward + roll-adapting base (duetwarp/baselines.py)."""
+    afb_id = IK + inverse-dynamics feed-forward + roll-adapting base (duetwarp/evaluation/baselines.py)."""
     loco: Literal["checkpoint", "pd_stand"] = "checkpoint"
     """Baselines' leg actions: the checkpoint's loco actor, or pd_stand = zero actions (PD stance; no checkpoint)."""
     ik_thresholds: Optional[str] = None
@@ -72,7 +72,7 @@ class EvalArgs:
     """FB+IK's arm position controller compensates gravity (off: the bare PD, which sags ~4 cm)."""
     scenario: Literal["protocol", "extreme_poses", "height_transfer"] = "protocol"
     """protocol = the sampled-target evaluation; extreme_poses / height_transfer = the paper's real-world tests
-    (duetwarp/scenarios.py), for the checkpoint's policy or --baseline."""
+    (duetwarp/evaluation/scenarios.py), for the checkpoint's policy or --baseline."""
     reps: int = 8
     """extreme_poses: repetitions per pose."""
     trials: int = 15
@@ -142,7 +142,7 @@ def read_ranges(value: str) -> dict:
     saying why the text is not one."""
     import json as _json
 
-    from duetwarp.metrics import EVAL_RANGES, validate_ranges
+    from duetwarp.tables.metrics import EVAL_RANGES, validate_ranges
 
     path = Path(value)
     if path.is_file():
@@ -214,21 +214,21 @@ def _main(args: EvalArgs, ns) -> int:
 
     configure_output(ns.verbose)
     from duetwarp.config import VARIANT_LABELS
-    from duetwarp.evaluation import (CPU_SECONDS_PER_SAMPLE, check_memory, default_num_envs, evaluate,
+    from duetwarp.evaluation.protocol import (CPU_SECONDS_PER_SAMPLE, check_memory, default_num_envs, evaluate,
                                      format_duration)
-    from duetwarp.paper_results import ROBOTS
-    from duetwarp.report import (ablation_table_markdown, table_values, transfer_table_markdown, write_json,
+    from duetwarp.tables.paper_results import ROBOTS
+    from duetwarp.evaluation.report import (ablation_table_markdown, table_values, transfer_table_markdown, write_json,
                                  write_text_atomic)
-    from duetwarp.robot_spec import ROBOT_NAMES, UnknownRobotError, get_robot
+    from duetwarp.tables.robot_spec import ROBOT_NAMES, UnknownRobotError, get_robot
     from duetwarp.checkpoint import CheckpointError, file_sha256
-    from duetwarp.sim import DeviceUnavailableError, resolve_device
+    from duetwarp.simulation.physics import DeviceUnavailableError, resolve_device
 
     ck = None if args.checkpoint is None else Path(args.checkpoint)
     try:
         check_values(args)
     except CliError as exc:
         return print_error(exc)
-    from duetwarp.scenarios import baseline_from_args
+    from duetwarp.evaluation.scenarios import baseline_from_args
 
     try:
         baseline = baseline_from_args(args)  # also refuses baseline-only flags without --baseline
@@ -237,7 +237,7 @@ def _main(args: EvalArgs, ns) -> int:
         return 2
     if baseline is not None and baseline.loco == "pd_stand" and args.checkpoint in (None, str(DEFAULT_CHECKPOINT)):
         ck = None
-    from duetwarp.ship import ShipError, describe, read_metadata, reference_evaluation
+    from duetwarp.deployment.ship import ShipError, describe, read_metadata, reference_evaluation
 
     try:
         check_output_dir(args.out, "--out", overwrite=args.overwrite)
@@ -258,7 +258,7 @@ def _main(args: EvalArgs, ns) -> int:
                 print(f"--overwrite: deleted the earlier {', '.join(p.name for p in gone)} in {out}", file=sys.stderr)
 
     if args.video is not None:
-        from duetwarp.video import VideoError, require_imageio
+        from duetwarp.playback.video import VideoError, require_imageio
 
         try:
             if args.scenario == "protocol":
@@ -271,7 +271,7 @@ def _main(args: EvalArgs, ns) -> int:
         if args.per_sample:
             print("error: --per-sample applies to the sampled-target protocol, not to --scenario", file=sys.stderr)
             return 2
-        from duetwarp.scenarios import scenario_main
+        from duetwarp.evaluation.scenarios import scenario_main
 
         if args.robot is not None:
             try:
@@ -281,7 +281,7 @@ def _main(args: EvalArgs, ns) -> int:
         start_writing()
         rc = scenario_main(args, ck, baseline, _progress_printer())
         if rc == 0 and args.video is not None:
-            from duetwarp.video import record_scenario_videos
+            from duetwarp.playback.video import record_scenario_videos
 
             written = record_scenario_videos(args.scenario, None if ck is None else str(ck), args.video,
                                              baseline=baseline, robot=args.robot,
@@ -290,7 +290,7 @@ def _main(args: EvalArgs, ns) -> int:
             print(f"wrote {len(written)} videos in {args.video}", file=sys.stderr)
         return rc
     modes = ("still", "move") if args.mode == "both" else (args.mode,)
-    from duetwarp.metrics import EVAL_RANGES
+    from duetwarp.tables.metrics import EVAL_RANGES
 
     ranges = dict(EVAL_RANGES)
     if args.ranges:
@@ -373,7 +373,7 @@ def _main(args: EvalArgs, ns) -> int:
         md.append(ablation_table_markdown({m: flat(res["modes"][m]) for m in modes}, variant=variant_col,
                                           mode=modes, samples=args.samples, reference_workspace=ref_workspace(res)))
     if baseline is not None or first["variant"] == "roboduet":
-        from duetwarp.report import baseline_table_markdown
+        from duetwarp.evaluation.report import baseline_table_markdown
 
         md.append("## Solvability and workspace (model-based baselines)\n")
         md.append(baseline_table_markdown({variant_col: {m: flat(first["modes"][m]) for m in modes}}, modes=modes))

@@ -1,6 +1,6 @@
-"""Play a checkpoint on a scripted command trajectory and record USD / PNG (see duetwarp/record.py)."""
+"""Play a checkpoint on a scripted command trajectory and record USD / PNG (see duetwarp/playback/record.py)."""
 
-from duetwarp.record import main
+from duetwarp.playback.record import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

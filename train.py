@@ -35,11 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     from duetwarp.cli import CliError, check_output_dir, print_error
     from duetwarp.config import UnknownVariantError
     from duetwarp.ppo import GraphCaptureError
-    from duetwarp.resume import RunDirBusyError, checkpoint_run_dir, inherit_settings
-    from duetwarp.robot_spec import UnknownRobotError
+    from duetwarp.learning.resume import RunDirBusyError, checkpoint_run_dir, inherit_settings
+    from duetwarp.tables.robot_spec import UnknownRobotError
     from duetwarp.checkpoint import CheckpointError, load_checkpoint
-    from duetwarp.runner import DivergenceError, Runner
-    from duetwarp.sim import DeviceUnavailableError
+    from duetwarp.learning.runner import DivergenceError, Runner
+    from duetwarp.simulation.physics import DeviceUnavailableError
 
     try:
         preset_note = None

@@ -25,7 +25,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from duetwarp.ppo import PPO, ActorCritic  # noqa: E402
 
-# (actor obs, critic obs, actions, init std, tanh outputs) as duetwarp.runner.build_learner makes them
+# (actor obs, critic obs, actions, init std, tanh outputs) as duetwarp.learning.runner.build_learner makes them
 MODELS = {"loco": (47, 71, 12, 1.0, 0), "arm": (31, 55, 8, 0.1, 2)}
 DEVICE = "cuda"
 _EMULATE = {"fwd": False, "bwd": False}  # CPU: which passes of nn.Linear round their operands to TF32

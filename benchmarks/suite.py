@@ -33,8 +33,9 @@ def bench_physics(robot: str, n: int, device: str | None, steps: int, random_tar
                   **sim_overrides) -> dict:
     """Raw physics policy-steps/s (PD standing; with random_targets the leg/arm PD targets get fresh Gaussian
     offsets every policy step, std 0.075 rad = the env's 0.25 action scale x 0.3 random-action std)."""
-    from duetwarp.robot_spec import get_robot
-    from duetwarp.sim import DuetSim, SimConfig
+    from duetwarp.tables.robot_spec import get_robot
+    from duetwarp.simulation.env_config import SimConfig
+    from duetwarp.simulation.physics import DuetSim
 
     sim = DuetSim(get_robot(robot), n, device=device, cfg=SimConfig(**sim_overrides))
     g = sim.capture()
@@ -65,8 +66,8 @@ def bench_physics(robot: str, n: int, device: str | None, steps: int, random_tar
 
 def check_standing(robot: str, n: int, device: str | None) -> dict:
     """PD standing for 2 s of sim time on the device: finite state and trunk-height statistics."""
-    from duetwarp.robot_spec import get_robot
-    from duetwarp.sim import DuetSim
+    from duetwarp.tables.robot_spec import get_robot
+    from duetwarp.simulation.physics import DuetSim
 
     sim = DuetSim(get_robot(robot), n, device=device)
     g = sim.capture()
@@ -82,8 +83,8 @@ def bench_env(robot: str, n: int, device: str | None, steps: int, *, profile: bo
               **env_overrides) -> dict:
     """DuetEnv step with random actions of std action_std (stage 2, so every kernel and the arm are active);
     action_std=0 holds the default pose, the same physics workload as the PD-standing baseline."""
-    from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.simulation.env_config import EnvConfig
 
     on_cuda = wp.get_device(device).is_cuda
     mem0 = wp.get_mempool_used_mem_current(device) if on_cuda else 0
@@ -137,7 +138,7 @@ def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: 
                 cuda_graphs: bool = False, tf32: bool = False) -> dict:
     """Rollout with inference and full training iterations (stage 2, cooperative RoboDuet)."""
     from duetwarp.config import TrainConfig
-    from duetwarp.runner import Runner
+    from duetwarp.learning.runner import Runner
 
     cfg = TrainConfig(robot=robot, variant="cooperated", num_envs=n, device=device or "auto",
                       run_dir="/tmp/duetwarp_bench", tensorboard=False, save_interval=10**9,
@@ -171,7 +172,7 @@ def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: 
 
 def bench_eval(checkpoint: str, n: int, device: str | None, batches: int = 1) -> dict:
     """Evaluation protocol throughput: `batches` batches of n samples per mode (still + move), samples/s."""
-    from duetwarp.evaluation import evaluate
+    from duetwarp.evaluation.protocol import evaluate
 
     res = evaluate(checkpoint, samples=n * batches, modes=("still", "move"), device=device, num_envs=n,
                    progress=None)

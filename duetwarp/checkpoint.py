@@ -309,7 +309,7 @@ def env_config_from_checkpoint(ck: dict[str, Any], *, source: str | os.PathLike 
     """The EnvConfig a loaded checkpoint's run trained with (its ``env_config`` entry). A file without one (format 1)
     or env_defaults=True (``--env-defaults``): this version's EnvConfig defaults with the run's recipe applied, the
     former with a one-line warning per file (defaults may have changed since it was trained)."""
-    from duetwarp.env_config import SETTING_SECTION, EnvConfig
+    from duetwarp.simulation.env_config import SETTING_SECTION, EnvConfig
 
     data = ck.get(ENV_CONFIG_KEY)
     if data is not None and not env_defaults:

@@ -1,6 +1,6 @@
 """One command-line style for every duetwarp command.
 
-``train.py``, ``evaluate.py``, ``play.py`` and ``python -m duetwarp.export | sim2sim | plots`` all parse with
+``train.py``, ``evaluate.py``, ``play.py`` and ``python -m duetwarp.deployment.export | sim2sim | plots`` all parse with
 argparse through :class:`Parser`:
 
 * flags are ``--kebab-case``; booleans come in pairs ``--flag`` / ``--no-flag``; lists take one or more values
@@ -12,7 +12,7 @@ argparse through :class:`Parser`:
   default (:func:`configure_output`);
 * bad input is answered with one ``error: ...`` line on stderr and exit code 2 before any long work, output
   paths included (:func:`check_output_dir`, :func:`check_output_file`);
-* a command writing into an output folder (evaluate.py in every mode, ``duetwarp.export``; train.py's run dir)
+* a command writing into an output folder (evaluate.py in every mode, ``duetwarp.deployment.export``; train.py's run dir)
   refuses a non-empty one unless ``--overwrite`` is given, so no earlier result is replaced silently.
 """
 

@@ -184,7 +184,7 @@ class TrainConfig:
     follows the paper's reward table (docs/CONVENTIONS.md)."""
     stage2_reward_weights: list[str] = field(default_factory=list)
     """Stage-2 raw reward weights replacing the table's, as NAME=WEIGHT (e.g. arm_guidance=0; names: the reward
-    table, duetwarp.rewards.TERM_NAMES), for both policies that receive the term; an entry for
+    table, duetwarp.tables.rewards.TERM_NAMES), for both policies that receive the term; an entry for
     orientation_heuristic wins over --orientation-heuristic. For A/B tests of reward terms (docs/CONVENTIONS.md)."""
     recipe: str = "paper"
     """Training recipe (duetwarp/recipes.py): 'paper' follows the paper's text, 'original' the released code that
@@ -238,7 +238,7 @@ class TrainConfig:
     def stage2_weight_overrides(self) -> dict[str, float]:
         """{term: stage-2 raw weight} from --orientation-heuristic and --stage2-reward-weights (ValueError with one
         line for an entry that is not NAME=WEIGHT, names no table term or gives a non-finite weight)."""
-        from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX
+        from duetwarp.tables.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX
 
         out = {"orientation_heuristic": ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT} if self.orientation_heuristic else {}
         for entry in self.stage2_reward_weights:

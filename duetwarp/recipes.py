@@ -43,7 +43,7 @@ class RecipeSwitch:
     doc: str
     """What it changes: paper vs code, with the original's file and function."""
     reward_weights: tuple[tuple[str, float], ...] = ()
-    """Stage-2 raw reward weights it sets, ((term, weight), ...) (duetwarp.rewards)."""
+    """Stage-2 raw reward weights it sets, ((term, weight), ...) (duetwarp.tables.rewards)."""
     model: tuple[tuple[str, Any], ...] = ()
     """ModelConfig settings it sets, ((field, value), ...)."""
     env: tuple[tuple[str, Any], ...] = ()

@@ -5,9 +5,9 @@ resets, command resampling and observations. One thread per env; world w owns th
 Frames: "world" is z-up with the ground at z = 0; "body" is the trunk frame; "yaw frame" follows the
 base heading only, origin at the base xy and ``ee_frame_height`` above the ground. Quaternions xyzw.
 
-Layouts are data, never bare numbers: observation offsets and scales come from ``duetwarp.obs_layout``
-(``LOCO``/``ARM``/``PRIV`` = block name -> slot), reward-term columns from ``duetwarp.rewards`` (``TERM`` = term
-name -> column), state-buffer columns from the column tuples of ``duetwarp.obs_layout`` (``BASE``, ``EE``,
+Layouts are data, never bare numbers: observation offsets and scales come from ``duetwarp.tables.obs_layout``
+(``LOCO``/``ARM``/``PRIV`` = block name -> slot), reward-term columns from ``duetwarp.tables.rewards`` (``TERM`` = term
+name -> column), state-buffer columns from the column tuples of ``duetwarp.tables.obs_layout`` (``BASE``, ``EE``,
 ``CMD``, ``EE_TGT``). Kernels read them as compile-time constants through ``wp.static(...)``.
 """
 
@@ -18,10 +18,10 @@ import warp as wp
 from duetwarp.kernels import gait as kg
 from duetwarp.kernels import math as km
 from duetwarp.kernels import reward_terms as kr
-from duetwarp.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, COMMAND_COLUMNS, EE_STATE_COLUMNS,
+from duetwarp.tables.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, COMMAND_COLUMNS, EE_STATE_COLUMNS,
                                  EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT, block_slots, column_index,
                                  layout_size)
-from duetwarp.rewards import TERM_INDEX
+from duetwarp.tables.rewards import TERM_INDEX
 
 LEG_JOINT_COUNT = 12
 """Leg joints, order FR, FL, RR, RL x (hip, thigh, calf)."""
@@ -884,13 +884,13 @@ def observation_kernel(
     arm_obs: wp.array2d(dtype=wp.float32),  # (N, ARM_OBS_DIM) out
     priv_obs: wp.array2d(dtype=wp.float32),  # (N, PRIV_OBS_DIM) out
 ):
-    """Fill the loco, arm and privileged observations; every block at its duetwarp.obs_layout offset and scale."""
+    """Fill the loco, arm and privileged observations; every block at its duetwarp.tables.obs_layout offset and scale."""
     e = wp.tid()
     coord0 = e * idx.coord_count
     dof0 = e * idx.dof_count
     base_state = st.base_state
     ee_state = st.ee_state
-    # loco observation (duetwarp.obs_layout.LOCO_OBS_LAYOUT)
+    # loco observation (duetwarp.tables.obs_layout.LOCO_OBS_LAYOUT)
     for j in range(LEG_JOINT_COUNT):
         loco_obs[e, wp.static(LOCO["leg_q_minus_default"].offset) + j] = wp.static(
             LOCO["leg_q_minus_default"].scales[0]) * (joint_q[coord0 + idx.leg_coord[j]] - joints.leg_q[j])

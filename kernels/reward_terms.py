@@ -2,7 +2,7 @@
 
 Every term returns the *unweighted* value; the env multiplies by the stage's weight (and by dt, as
 the original does) outside. The terms' constants (sigmas, thresholds, stance, clearance, ...) are arguments:
-their one home is ``duetwarp.env_config.EnvConfig``, passed in through ``env_kernels.RewardParams``.  Penalties return a non-negative magnitude (weight < 0), except the two
+their one home is ``duetwarp.simulation.env_config.EnvConfig``, passed in through ``env_kernels.RewardParams``.  Penalties return a non-negative magnitude (weight < 0), except the two
 WTW contact-shaping terms which keep the original's sign (value in [-1, 0], weight +4).
 
 Data layout.  Variable-length per-env vectors are read from 1-D Warp arrays as ``n`` consecutive
@@ -420,7 +420,7 @@ def r_ee_tracking(
     1), ranges l 0.47 m, p 0.9 pi, y pi.  Pairing k with the included angles: the paper's
     alpha = atan2(r21, r11) is the yaw-like angle, beta roll-like, gamma pitch-like, so each gets the
     range of its own physical axis (the original's pairing): k_abg = (1 / yaw width, 1 / roll width,
-    1 / pitch width), from duetwarp.env_config.orientation_reward_k (the paper's table lists alpha
+    1 / pitch width), from duetwarp.simulation.env_config.orientation_reward_k (the paper's table lists alpha
     +-0.45 pi, beta +-0.33 pi, gamma +-0.42 pi in roll/pitch/yaw order).
     """
     return wp.exp(-w * ee_pos_error_weighted(lpy, lpy_cmd, k_lpy) - ee_ori_error_weighted(abg, abg_cmd, k_abg))

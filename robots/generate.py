@@ -12,7 +12,7 @@ regenerates and checks its robot files) and writes, into ``robots/``:
   simulator loads), no floor, no ``<option>``;
 - ``arx5.xml``: the arm alone on a fixed base;
 - ``<name>_scene.xml``: the robot file included next to a floor, for native MuJoCo replay;
-- ``<name>.json``: the chosen numbers that ``duetwarp/robot_spec.py`` loads (one source of truth).
+- ``<name>.json``: the chosen numbers that ``duetwarp/tables/robot_spec.py`` loads (one source of truth).
 
 Every choice (rotor lumping, armature, camera mass, collision bits, ...) is documented in
 ``robots/README.md``. All quantities are SI (m, rad, kg, kg*m^2, N*m, N*m/rad, N*m*s/rad); frames

@@ -9,14 +9,14 @@ import pytest
 import torch
 import warp as wp
 
-from duetwarp import export as E
+from duetwarp.deployment import export as E
 from duetwarp.config import ModelConfig, TrainConfig
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
-from duetwarp.obs_layout import EE_STATE_COLUMNS
-from duetwarp.policy_io import load_policies
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.tables.obs_layout import EE_STATE_COLUMNS
+from duetwarp.learning.policy_io import load_policies
 from duetwarp.ppo.arm_fk import ArmOrientationFK, arm_chain
-from duetwarp.runner import Runner, load_checkpoint
+from duetwarp.learning.runner import Runner, load_checkpoint
 
 
 def _ee_6d(env: DuetEnv) -> torch.Tensor:
@@ -85,7 +85,7 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path, error: bool
     with pytest.raises(ValueError, match="needs --arm-fk-orientation"):
         TrainConfig(model=ModelConfig(arm_orientation_error=True)).validate()
     if error:
-        from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
+        from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, block_slots
 
         r11 = block_slots(ARM_OBS_LAYOUT)["ee_target_6d"].offset
         moved = obs.clone()
@@ -108,8 +108,8 @@ def test_orientation_error_is_the_rotation_from_the_ee_to_the_target() -> None:
     v = 0, c = 1."""
     from scipy.spatial.transform import Rotation
 
-    from duetwarp import metrics as M
-    from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
+    from duetwarp.tables import metrics as M
+    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, block_slots
 
     env = DuetEnv("go1_arx5", 16, device="cpu", stage=2, cfg=EnvConfig().replace(seed=5, randomize=True))
     v = env.torch()
@@ -230,7 +230,7 @@ def test_fk_position_equals_the_simulated_ee_point(robot: str) -> None:
     actions on a randomized robot; A1's 3 cm forward arm mount shows in it."""
     from scipy.spatial.transform import Rotation
 
-    from duetwarp.obs_layout import BASE_STATE_COLUMNS
+    from duetwarp.tables.obs_layout import BASE_STATE_COLUMNS
 
     n = 12
     env = DuetEnv(robot, n, device="cpu", stage=2, cfg=EnvConfig().replace(seed=5, randomize=True))
@@ -261,7 +261,7 @@ def test_fk_position_equals_the_simulated_ee_point(robot: str) -> None:
 def test_original_recipe_inputs_export_and_reload(tmp_path: Path) -> None:
     """A policy with the original recipe's inputs (arm: FK orientation + position; loco: the EE target) saves,
     reloads and exports (DeployPolicy, TorchScript, ONNX) to the in-process policies' leg and arm actions."""
-    from duetwarp.policy_io import loco_input
+    from duetwarp.learning.policy_io import loco_input
 
     cfg = TrainConfig(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
                       stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,

@@ -17,13 +17,13 @@ import warp as wp
 from scipy.spatial.transform import Rotation as Rot
 
 from cli_harness import run_main, script
-from duetwarp import metrics as M
-from duetwarp.baselines import BaselineConfig, ModelBasedPolicy
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
-from duetwarp.evaluation import EvalProtocol, run_batch
-from duetwarp.ik import ArmIK, arm_mjcf_path, ik_joint_limits, numpy_arm_fk
-from duetwarp.robot_spec import get_robot
+from duetwarp.tables import metrics as M
+from duetwarp.evaluation.baselines import BaselineConfig, ModelBasedPolicy
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.evaluation.protocol import EvalProtocol, run_batch
+from duetwarp.evaluation.ik import ArmIK, arm_mjcf_path, ik_joint_limits, numpy_arm_fk
+from duetwarp.tables.robot_spec import get_robot
 
 REPO = Path(__file__).resolve().parents[1]
 SPEC = get_robot("go1_arx5")
@@ -154,7 +154,7 @@ def test_inverse_dynamics_holds_static_arm_against_gravity() -> None:
 
 def test_scenarios_end_to_end_cli(tmp_path: Path) -> None:
     """evaluate.py --scenario extreme_poses (FB+IK, 1 rep) and height_transfer (AFB+ID, 1 trial) write their tables."""
-    from duetwarp.scenarios import run_scenario
+    from duetwarp.evaluation.scenarios import run_scenario
 
     ex = run_scenario("extreme_poses", None, baseline=BaselineConfig(kind="fb_ik", loco="pd_stand"), device="cpu",
                       reps=1)
@@ -189,7 +189,7 @@ def test_baseline_bad_input(args: list[str], needle: str, capsys, monkeypatch) -
 def test_baseline_judged_at_its_ik_thresholds() -> None:
     """A baseline's solvability_at_thr uses the thresholds its IK was given (RoboDuet's means), not its own mean
     errors: recomputed here from the per-sample errors."""
-    from duetwarp.evaluation import evaluate
+    from duetwarp.evaluation.protocol import evaluate
 
     cfg = BaselineConfig(kind="fb_ik", loco="pd_stand", ik_max_distance=0.2, ik_max_angle=0.9)
     r = evaluate(None, baseline=cfg, samples=4, num_envs=4, device="cpu", modes=("still",), keep_samples=True,
@@ -202,7 +202,7 @@ def test_baseline_judged_at_its_ik_thresholds() -> None:
 
 def test_thresholds_from_roboduet_results(tmp_path: Path) -> None:
     """The IK thresholds are read from a RoboDuet eval.json's still-mode mean D and zeta."""
-    from duetwarp.baselines import BaselineError, thresholds_from_results
+    from duetwarp.evaluation.baselines import BaselineError, thresholds_from_results
 
     f = tmp_path / "eval.json"
     f.write_text(json.dumps({"results": {"default": {"baseline": None, "modes": {"still": {
@@ -218,7 +218,7 @@ def test_thresholds_from_roboduet_results(tmp_path: Path) -> None:
 def test_baseline_table_shows_both_readings_and_their_gains() -> None:
     """report.baseline_table_markdown: strict and mean-error columns per mode, and the RoboDuet - FB+IK gain of
     each reading beside the paper's 14.83 (hand-computed)."""
-    from duetwarp.report import baseline_table_markdown
+    from duetwarp.evaluation.report import baseline_table_markdown
 
     rows = {"RoboDuet": {"still": {"solvability": (1.0, 0.0), "solvability_at_thr": (40.0, 0.0),
                                    "workspace": (0.1, 0.0), "self_collision": (10.0, 0.0)}},

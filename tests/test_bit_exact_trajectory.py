@@ -26,9 +26,9 @@ import torch
 import warp as wp
 
 from duetwarp.config import TrainConfig
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
-from duetwarp.runner import Runner
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.learning.runner import Runner
 
 REF_PATH = Path(__file__).parent / "data" / "bit_exact_reference.json"
 RECORD = os.environ.get("DUETWARP_RECORD_BIT_EXACT") == "1"

@@ -14,8 +14,8 @@ import torch
 from duetwarp.checkpoint import (CHECKPOINT_FORMAT, CheckpointError, checkpoint_kind, decode_arrays, encode_arrays,
                                  env_config_from_checkpoint, env_config_to_dict, load_checkpoint, require_kind,
                                  save_checkpoint)
-from duetwarp.env_config import EVALUATION_PROTOCOL, CommandRanges, EnvConfig, evaluation_env_config
-from duetwarp.sim import SimConfig
+from duetwarp.simulation.env_config import EVALUATION_PROTOCOL, CommandRanges, EnvConfig, evaluation_env_config
+from duetwarp.simulation.env_config import SimConfig
 
 
 def _payload(**extra) -> dict:
@@ -169,10 +169,10 @@ def test_export_takes_the_action_constants_from_the_checkpoint(tmp_path: Path) -
     """The deployable module scales arm actions by the checkpoint's stored arm_action_scale (0.5 here, default
     0.25): its arm targets move twice as far from the default pose as with --env-defaults."""
     from duetwarp.config import TrainConfig
-    from duetwarp.export import deploy_policy_from_checkpoint, sidecar
-    from duetwarp.obs_layout import ARM_OBS_DIM, LOCO_OBS_DIM
-    from duetwarp.policy_io import build_policies, policy_meta
-    from duetwarp.robot_spec import get_robot
+    from duetwarp.deployment.export import deploy_policy_from_checkpoint, sidecar
+    from duetwarp.tables.obs_layout import ARM_OBS_DIM, LOCO_OBS_DIM
+    from duetwarp.learning.policy_io import build_policies, policy_meta
+    from duetwarp.tables.robot_spec import get_robot
 
     torch.manual_seed(0)
     tcfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import warp as wp
 
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
-from duetwarp.rewards import TERM_NAMES
-from duetwarp.sim import SimConfig
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.tables.rewards import TERM_NAMES
+from duetwarp.simulation.env_config import SimConfig
 
 COLLISION = TERM_NAMES.index("collision")
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from duetwarp.cli import parse_dataclass
 from duetwarp.config import ModelConfig, PPOConfig, TrainConfig, flat_settings, is_cooperative, is_two_stage
-from duetwarp.policy_io import model_config_from_checkpoint
-from duetwarp.resume import inherit_settings
+from duetwarp.learning.policy_io import model_config_from_checkpoint
+from duetwarp.learning.resume import inherit_settings
 
 REPO = Path(__file__).resolve().parents[1]
 

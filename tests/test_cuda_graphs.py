@@ -15,7 +15,7 @@ def _make(graph: bool, model: str = "loco", seed: int = 0) -> PPO:
     torch.manual_seed(seed)
     if model == "unified":
         ac = UnifiedActorCritic(78, 102, normalize_obs=True)
-    elif model == "arm":  # std 0.1 and 2 tanh guidance outputs, as duetwarp.runner builds it
+    elif model == "arm":  # std 0.1 and 2 tanh guidance outputs, as duetwarp.learning.runner builds it
         ac = ActorCritic(31, 55, 8, init_std=0.1, tanh_last=2, normalize_obs=True)
     else:
         ac = ActorCritic(47, 71, 12, normalize_obs=True)

@@ -10,10 +10,10 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import CommandRanges, EnvConfig
-from duetwarp.metrics import euler_zyx_to_quat, included_angles, wrap_to_pi
-from duetwarp.rewards import TERM_INDEX, stage_weights
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import CommandRanges, EnvConfig
+from duetwarp.tables.metrics import euler_zyx_to_quat, included_angles, wrap_to_pi
+from duetwarp.tables.rewards import TERM_INDEX, stage_weights
 
 N = 16
 
@@ -267,7 +267,7 @@ def test_orientation_heuristic_term_and_weight_follow_the_env_state() -> None:
     """Stage 2: the orientation_heuristic column is (pitch - 0.4)^2 / (pitch + 0.3)^2 / 0 of the env's own base pitch
     and target-minus-base height (l sin p + 0.38 m - z_base), recomputed here in numpy; its weight is 0 by default
     (the paper's table) and the RewardConfig.stage2_reward_weights entry in both policies' rows when set."""
-    from duetwarp.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
+    from duetwarp.tables.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
 
     col = TERM_INDEX["orientation_heuristic"]
     off = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0, randomize=False))

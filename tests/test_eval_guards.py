@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import duetwarp.env
-import duetwarp.evaluation as EV
-import duetwarp.scenarios as SC
+import duetwarp.simulation.env
+import duetwarp.evaluation.protocol as EV
+import duetwarp.evaluation.scenarios as SC
 from cli_harness import run_main, script
-from duetwarp import export as E
-from duetwarp import sim2sim as S
-from duetwarp.report import ablation_table_markdown, extreme_pose_table_markdown, transfer_table_markdown
+from duetwarp.deployment import export as E
+from duetwarp.deployment import sim2sim as S
+from duetwarp.evaluation.report import ablation_table_markdown, extreme_pose_table_markdown, transfer_table_markdown
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "checkpoints" / "go1_arx5_roboduet.pt"
@@ -118,7 +118,7 @@ def test_evaluate_refuses_a_non_empty_out_before_the_env(extra: list[str], tmp_p
     """Every evaluate.py mode: a non-empty --out is one error line naming the folder and --overwrite, exit code 2,
     no env built, every file left as it was (the default eval_out/ of an earlier evaluation included)."""
     monkeypatch.setattr(EV, "DuetEnv", NoEnv)
-    monkeypatch.setattr(duetwarp.env, "DuetEnv", NoEnv)  # run_scenario imports it from there
+    monkeypatch.setattr(duetwarp.simulation.env, "DuetEnv", NoEnv)  # run_scenario imports it from there
     out = tmp_path / "eval_out"
     out.mkdir()
     (out / "eval.json").write_text('{"an": "earlier evaluation"}')
@@ -156,7 +156,7 @@ def test_evaluate_overwrite_replaces_its_own_outputs_only(tmp_path: Path, monkey
 
 
 def test_export_refuses_a_non_empty_out_unless_overwrite(tmp_path: Path, monkeypatch, capsys) -> None:
-    """python -m duetwarp.export into a non-empty folder (its default <checkpoint>_export too): one error line
+    """python -m duetwarp.deployment.export into a non-empty folder (its default <checkpoint>_export too): one error line
     naming the folder and --overwrite, before the export; --overwrite exports into it."""
     out = tmp_path / "exp"
     out.mkdir()
@@ -232,7 +232,7 @@ def test_evaluate_bad_sizes_and_values_are_one_line_before_the_env(args: list[st
     --ranges file that does not exist, a bad or unused baseline setting: one error line naming the flag (not the
     Python field: ik_max_distance, num_envs), exit 2, no env."""
     monkeypatch.setattr(EV, "DuetEnv", NoEnv)
-    monkeypatch.setattr(duetwarp.env, "DuetEnv", NoEnv)
+    monkeypatch.setattr(duetwarp.simulation.env, "DuetEnv", NoEnv)
     rc, lines, err = run_main(EVALUATE.main, ["--checkpoint", str(LEAN), "--device", "cpu", "--out",
                                               str(tmp_path / "ev"), *args], capsys)
     assert rc == 2, err[-2000:]
@@ -312,9 +312,9 @@ def test_scenario_records_only_its_settings_and_the_reps_it_ran(tmp_path: Path, 
 def test_play_bad_values_are_one_line_before_the_env(args: list[str], needle: str, monkeypatch, capsys) -> None:
     """play.py --duration nan ('cannot convert float NaN to integer' after the env was built before), a negative
     duration, an infinite spacing, no PNG frame: one error line naming the flag, before any env."""
-    from duetwarp.record import main as play_main
+    from duetwarp.playback.record import main as play_main
 
-    monkeypatch.setattr(duetwarp.env, "DuetEnv", NoEnv)
+    monkeypatch.setattr(duetwarp.simulation.env, "DuetEnv", NoEnv)
     traj = REPO / "examples" / "trajectories" / "reach_high.json"
     rc, lines, err = run_main(play_main, ["--checkpoint", str(LEAN), "--trajectory", str(traj), "--device", "cpu",
                                           *args], capsys)

@@ -12,12 +12,12 @@ import pytest
 import torch
 
 from cli_harness import run_main, script
-from duetwarp import metrics as M
+from duetwarp.tables import metrics as M
 from duetwarp.config import TrainConfig
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
-from duetwarp.evaluation import EvalProtocol, run_batch
-from duetwarp.runner import Runner
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.evaluation.protocol import EvalProtocol, run_batch
+from duetwarp.learning.runner import Runner
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -89,7 +89,7 @@ def test_a_run_cut_short_keeps_its_finished_modes(tiny_checkpoint: Path, tmp_pat
     """Interrupted in its move mode (Ctrl-C in the third batch), evaluate.py stops with one line and exit code 130
     and leaves eval.partial.json with the still mode equal to a complete run's still mode and no move mode; a
     complete run leaves eval.json and no partial file."""
-    from duetwarp import evaluation
+    from duetwarp.evaluation import protocol as evaluation
 
     argv = ["--samples", "6", "--num-envs", "3", "--device", "cpu", "--checkpoint", str(tiny_checkpoint)]
     full = tmp_path / "full"
@@ -176,7 +176,7 @@ def test_window_errors_match_numpy_metrics() -> None:
     """The device-side window errors of run_batch equal metrics.sample_errors (numpy, quaternions via scipy)."""
     from scipy.spatial.transform import Rotation
 
-    from duetwarp.evaluation import window_errors
+    from duetwarp.evaluation.protocol import window_errors
 
     rng = np.random.default_rng(3)
     T, n = 7, 50
@@ -209,8 +209,8 @@ def test_window_errors_match_numpy_metrics() -> None:
 
 def test_zero_shot_transfer_and_size_mismatch(tiny_checkpoint: Path, tmp_path: Path) -> None:
     """A Go1-trained checkpoint evaluates on Go2 (transfer table row); a checkpoint of other sizes fails clearly."""
-    from duetwarp.evaluation import evaluate
-    from duetwarp.report import transfer_table_markdown
+    from duetwarp.evaluation.protocol import evaluate
+    from duetwarp.evaluation.report import transfer_table_markdown
     from duetwarp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
     proto = EvalProtocol(reach_s=0.4, measure_s=0.2, push_s=0.2)

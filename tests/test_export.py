@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 import torch
 
-from duetwarp import export as E
+from duetwarp.deployment import export as E
 from duetwarp.config import TrainConfig
-from duetwarp.env_config import EnvConfig
-from duetwarp.robot_spec import get_robot
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.tables.robot_spec import get_robot
 from duetwarp.checkpoint import (CHECKPOINT_FORMAT, CheckpointError, env_config_to_dict, file_sha256,
                                  save_checkpoint)
-from duetwarp.env_config import EnvConfig
-from duetwarp.policy_io import build_policies, policy_meta
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.learning.policy_io import build_policies, policy_meta
 
 SPEC = get_robot("go1_arx5")
 ATOL = 1e-5

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from duetwarp import scenarios
-from duetwarp.report import height_transfer_table_markdown
+from duetwarp.evaluation import scenarios
+from duetwarp.evaluation.report import height_transfer_table_markdown
 
 
 def _result(success: int, relaxed: int) -> dict:
@@ -34,8 +34,8 @@ def test_scenario_counts_relaxed_holds(monkeypatch) -> None:
     """run_height_transfer (short phases, 2 envs) reports hold-level errors for every transition, and its relaxed
     count follows the relaxed thresholds: infinite ones count every trial that neither collided nor fell, zero ones
     none, and it is never below the strict count."""
-    from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.simulation.env_config import EnvConfig
 
     env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0, randomize=False))
 

@@ -106,8 +106,8 @@ def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:
 
     from duetwarp.config import TrainConfig
     from duetwarp.checkpoint import CHECKPOINT_FORMAT, env_config_to_dict, save_checkpoint
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.policy_io import build_policies, policy_meta
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.learning.policy_io import build_policies, policy_meta
 
     cfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")
     alg = build_policies("roboduet", torch.device("cpu"), cfg)
@@ -154,8 +154,8 @@ def test_solver_iterations_statistics_and_a_cpu_batch(tmp_path: Path, capsys) ->
     out = tmp_path / "niter.json"
     assert si.main(["--num-envs", "4", "--mode", "move", "--out", str(out)]) == 0
     res = json.loads(out.read_text())
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.evaluation import EvalProtocol
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.evaluation.protocol import EvalProtocol
 
     p = EvalProtocol()
     assert res["recorded_substeps_per_batch"] == round((p.reach_s + p.measure_s + p.push_s) / EnvConfig().policy_dt)

@@ -17,12 +17,12 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
 import kernel_harness as kh
-from duetwarp.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, EE_STATE_COLUMNS, LOCO_OBS_LAYOUT,
+from duetwarp.tables.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, EE_STATE_COLUMNS, LOCO_OBS_LAYOUT,
                                  PRIV_OBS_LAYOUT, block_slots, column_index)
-from duetwarp.rewards import REWARD_TERMS, TERM_INDEX
+from duetwarp.tables.rewards import REWARD_TERMS, TERM_INDEX
 
 N = 6
 DEV = "cpu"
@@ -250,7 +250,7 @@ def test_layout_helpers() -> None:
     assert slots["leg_qd"].offset == 12 and slots["leg_qd"].scales == (0.05,) * 12
     assert slots["commands"].offset == 26 and slots["commands"].scales == (2.0, 2.0, 0.25, 1.0, 1.0)
     assert slots["last_leg_action"].offset + 12 == DuetEnv.LOCO_OBS_DIM
-    from duetwarp.obs_layout import ObsBlock
+    from duetwarp.tables.obs_layout import ObsBlock
 
     with pytest.raises(ValueError, match="twice"):
         block_slots((ObsBlock("a", 1, 1.0, ""), ObsBlock("a", 2, 1.0, "")))
@@ -259,17 +259,17 @@ def test_layout_helpers() -> None:
 
 
 def test_policy_io_loads_without_the_simulator() -> None:
-    """duetwarp.policy_io (checkpoint weights <-> policies, used by ship, export and the native-MuJoCo replay) takes
+    """duetwarp.learning.policy_io (checkpoint weights <-> policies, used by ship, export and the native-MuJoCo replay) takes
     its sizes from the tables (obs_layout), which equal the env's and the kernels': importing it loads neither Warp
     nor Newton."""
     import subprocess
     import sys
 
-    code = ("import sys, duetwarp.policy_io; "
+    code = ("import sys, duetwarp.learning.policy_io; "
             "print(int('warp' in sys.modules), int('newton' in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["0", "0"]
-    from duetwarp import obs_layout as o
+    from duetwarp.tables import obs_layout as o
     from duetwarp.kernels import env_kernels as K
 
     for name in ("LOCO_OBS_DIM", "ARM_OBS_DIM", "PRIV_OBS_DIM", "LEG_ACTION_DIM", "ARM_ACTION_DIM"):
@@ -280,7 +280,7 @@ def test_policy_io_loads_without_the_simulator() -> None:
 def test_named_column_spans_cover_their_columns() -> None:
     """The Python readers' spans of commands and ee_state name exactly the columns the kernels' tables give them."""
     from duetwarp.kernels import env_kernels as K
-    from duetwarp.obs_layout import (CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS, EE_LPY, EE_ROT6D, EE_STATE_COLUMNS,
+    from duetwarp.tables.obs_layout import (CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS, EE_LPY, EE_ROT6D, EE_STATE_COLUMNS,
                                      column_span)
 
     assert COMMAND_COLUMNS[CMD_VELOCITY] == ("vx", "vy", "wz") and COMMAND_COLUMNS[CMD_BODY] == ("pitch", "roll")

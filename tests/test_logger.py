@@ -1,11 +1,11 @@
-"""duetwarp.logger: the console line's fields and one metrics.jsonl row per logged iteration (numbers only)."""
+"""duetwarp.learning.logger: the console line's fields and one metrics.jsonl row per logged iteration (numbers only)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from duetwarp.logger import TrainLogger, console_line, hms
+from duetwarp.learning.logger import TrainLogger, console_line, hms
 
 STATS = {"env_steps_per_s": 12345.6, "collect_s": 0.5, "learn_s": 0.25, "loco_reward": 0.0123, "arm_reward": -0.5,
          "episode_length_s": 9.87, "term/tracking_lin_vel": 0.4567, "term/ee_tracking": 0.1, "nan_resets": 2,

@@ -1,4 +1,4 @@
-"""Tests of duetwarp.metrics / paper_results / report against hand-computed cases and scipy references."""
+"""Tests of duetwarp.tables.metrics / paper_results / report against hand-computed cases and scipy references."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from duetwarp import metrics as M
-from duetwarp import paper_results as P
-from duetwarp import report as R
+from duetwarp.tables import metrics as M
+from duetwarp.tables import paper_results as P
+from duetwarp.evaluation import report as R
 
 PI = math.pi
 

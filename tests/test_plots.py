@@ -1,4 +1,4 @@
-"""duetwarp.plots: each plot writes a non-blank PNG from small synthetic inputs (and the real benchmark JSON)."""
+"""duetwarp.playback.plots: each plot writes a non-blank PNG from small synthetic inputs (and the real benchmark JSON)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from duetwarp.plots import PlotError, main, plot_throughput, plot_training, plot_workspace, workspace_points
+from duetwarp.playback.plots import PlotError, main, plot_throughput, plot_training, plot_workspace, workspace_points
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "results" / "suite_h100_2026-12-12.json"
@@ -120,7 +120,7 @@ def test_throughput_plot_real_and_synthetic(tmp_path: Path) -> None:
 
 
 def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """python -m duetwarp.plots {training|workspace|throughput} ... --out X.png; errors exit 2."""
+    """python -m duetwarp.playback.plots {training|workspace|throughput} ... --out X.png; errors exit 2."""
     run = _run_dir(tmp_path)
     assert main(["training", str(run), "--out", str(tmp_path / "t.png")]) == 0
     _check_png(tmp_path / "t.png")

@@ -419,7 +419,7 @@ def test_arm_entropy_coef_reaches_only_the_arm_learner() -> None:
     rewards and a zero-initialised critic the advantages vanish, so the bonus alone moves the arm's log-std: up
     under a positive coefficient (by Adam's step, whatever its size), not at all at coefficient 0."""
     from duetwarp.config import TrainConfig
-    from duetwarp.policy_io import build_policies
+    from duetwarp.learning.policy_io import build_policies
 
     def arm_log_std_step(arm_coef: float | None) -> tuple[CooperativePPO, torch.Tensor]:
         """(learner, change of the arm log-std) after one arm update on zero rewards."""

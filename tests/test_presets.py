@@ -27,7 +27,7 @@ def _train():
 
 def _resolved(argv: list[str], monkeypatch) -> TrainConfig:
     """The TrainConfig train.main(argv) would build a Runner from (the Runner is replaced by a stub that stops)."""
-    import duetwarp.runner as runner_mod
+    import duetwarp.learning.runner as runner_mod
 
     seen: dict[str, TrainConfig] = {}
 
@@ -157,7 +157,7 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
 def test_bad_preset_input_is_one_error_line(tmp_path: Path, capsys, monkeypatch) -> None:
     """Unknown preset, missing file, unknown key, bad value type, bad JSON, a continuation flag: one error line
     naming it, exit code 2, before any env is built."""
-    import duetwarp.runner as runner_mod
+    import duetwarp.learning.runner as runner_mod
 
     def no_runner(*a, **k):
         raise AssertionError("a Runner was built")
@@ -194,9 +194,9 @@ def test_a_run_records_its_preset(tmp_path: Path) -> None:
 
 
 def test_ship_writes_the_preset_name(tmp_path: Path) -> None:
-    """python -m duetwarp.ship copies the checkpoint config's preset (name and version) into the metadata JSON,
+    """python -m duetwarp.deployment.ship copies the checkpoint config's preset (name and version) into the metadata JSON,
     and leaves it out for a run without one."""
-    from duetwarp.ship import ship
+    from duetwarp.deployment.ship import ship
 
     train = _train()
     run = tmp_path / "run"
@@ -216,8 +216,8 @@ def test_shipped_roboduet_is_the_shipped_policys_settings() -> None:
     variant, env count and schedule, and every training setting of the checkpoint it was cut from
     (checkpoints/training/lean.pt: model flags, PPO, seed, rewards), the invocation-only ones aside."""
     from duetwarp.presets import resolve_preset
-    from duetwarp.resume import INVOCATION_FIELDS
-    from duetwarp.ship import read_metadata
+    from duetwarp.learning.resume import INVOCATION_FIELDS
+    from duetwarp.deployment.ship import read_metadata
 
     meta = read_metadata(REPO / "checkpoints" / "go1_arx5_roboduet.pt")  # also checks the weights' SHA-256
     assert meta is not None and meta["preset"] == "shipped_roboduet"

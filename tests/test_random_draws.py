@@ -20,8 +20,8 @@ import warp as wp
 from scipy import stats
 from scipy.spatial.transform import Rotation
 
-from duetwarp.env import DuetEnv
-from duetwarp.env_config import EnvConfig
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.simulation.env_config import EnvConfig
 from duetwarp.kernels import env_kernels as K
 
 N = 2048

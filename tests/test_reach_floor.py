@@ -9,9 +9,9 @@ import pytest
 from scipy.spatial.transform import Rotation as Rot
 
 from cli_harness import REPO, run_main, script
-from duetwarp.env_config import EnvConfig
-from duetwarp.ik import arm_mjcf_path, ik_joint_limits, numpy_arm_fk
-from duetwarp.robot_spec import get_robot
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.evaluation.ik import arm_mjcf_path, ik_joint_limits, numpy_arm_fk
+from duetwarp.tables.robot_spec import get_robot
 
 RF = script("reach_floor", REPO / "lab" / "analysis")
 SPEC = get_robot("go1_arx5")

@@ -12,7 +12,7 @@ import torch
 import warp as wp
 
 from duetwarp.config import ModelConfig, TrainConfig
-from duetwarp.env_config import CommandRanges, EnvConfig, orientation_reward_k
+from duetwarp.simulation.env_config import CommandRanges, EnvConfig, orientation_reward_k
 from duetwarp.recipes import (ORIGINAL_SWITCHES, UnknownRecipeError, apply_env_overrides, apply_recipe, env_overrides,
                               recipe_switches)
 
@@ -99,7 +99,7 @@ def test_orientation_reward_weights_follow_the_physical_axis(axis: str, row: str
 
 def test_env_uses_the_paired_weights() -> None:
     """DuetEnv's reward constants are orientation_reward_k of its command ranges."""
-    from duetwarp.env import DuetEnv
+    from duetwarp.simulation.env import DuetEnv
 
     env = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0))
     np.testing.assert_allclose(np.array(env.reward_params.k_abg), orientation_reward_k(env.cfg.commands.ranges), rtol=1e-6)
@@ -109,7 +109,7 @@ def test_env_uses_the_paired_weights() -> None:
 @pytest.fixture(scope="module")
 def noisy_env():
     """Stage-2 env with the original's reset pieces (arm reset noise, random episode phases), 64 envs."""
-    from duetwarp.env import DuetEnv
+    from duetwarp.simulation.env import DuetEnv
 
     cfg = EnvConfig().replace(seed=4, init_arm_joint_scale=(0.5, 1.5), random_initial_episode_step=True)
     return DuetEnv("go1_arx5", 64, device="cpu", stage=2, cfg=cfg)
@@ -123,7 +123,7 @@ def test_random_initial_episode_steps_are_spread(noisy_env) -> None:
     assert len(np.unique(steps)) > 50  # 64 draws of 1000 values
     # uniform: mean top/2 within 4 standard errors (std of U(0, top) = top / sqrt(12))
     assert abs(steps.mean() - top / 2) < 4 * top / math.sqrt(12 * len(steps))
-    from duetwarp.env import DuetEnv
+    from duetwarp.simulation.env import DuetEnv
 
     plain = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=4))
     assert (plain.episode_step.numpy() == 0).all()
@@ -148,7 +148,7 @@ def test_arm_reset_noise_is_default_times_uniform(noisy_env) -> None:
     assert r.min() >= 0.5 - 1e-5 and r.max() <= 1.5 + 1e-5 and r.std() > 0.2  # U(0.5, 1.5): std 0.289
     assert abs(r.mean() - 1.0) < 4 * 0.289 / math.sqrt(r.size)
     np.testing.assert_allclose(arm_q[:, ~moving], 0.0, atol=1e-6)  # default 0 stays 0 (multiplicative)
-    from duetwarp.env import DuetEnv
+    from duetwarp.simulation.env import DuetEnv
 
     plain = DuetEnv("go1_arx5", 4, device="cpu", stage=2, cfg=EnvConfig().replace(seed=4))
     qp = plain.sim.state_0.joint_q.numpy().reshape(4, lay.coord_count)[:, arm_coord]
@@ -158,7 +158,7 @@ def test_arm_reset_noise_is_default_times_uniform(noisy_env) -> None:
 def test_original_arm_smoothness_terms_against_numpy(noisy_env) -> None:
     """arm_action_rate, arm_action_smoothness_1/2 and arm_control_smoothness_1 of a random stage-2 rollout equal
     numpy on the actions and the arm PD targets clamp(default + 0.25 clip(a, 10), limits), recomputed here."""
-    from duetwarp.rewards import TERM_INDEX
+    from duetwarp.tables.rewards import TERM_INDEX
 
     env = noisy_env
     v = env.torch()
@@ -197,7 +197,7 @@ def test_reverse_pitch_kernel_cases() -> None:
     """reverse_pitch_kernel flags exactly the envs whose base pitches > 0.2 rad away from a target > 0.1 m below or
     above it, once 60 % of the hold has passed, in stage 2 only (independent table of cases)."""
     from duetwarp.kernels import env_kernels as K
-    from duetwarp.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
+    from duetwarp.tables.obs_layout import BASE_STATE_COLUMNS, EE_TARGET_COLUMNS
 
     frame, base_z = 0.38, 0.30
     # (pitch [rad], target height vs base [m], hold elapsed share, expected flag)
@@ -230,7 +230,7 @@ def test_reverse_pitch_termination_ends_episodes_in_the_env() -> None:
     pitch count as pitching away, every env ends once 60 % of its 100-step hold has passed, not before (the counter
     of a hold reads 0 steps elapsed at its first step, so the first termination is at step 61); with the switch off
     the same rollout does not end."""
-    from duetwarp.env import DuetEnv
+    from duetwarp.simulation.env import DuetEnv
 
     def rollout(on: bool) -> tuple[int, int]:
         cfg = EnvConfig().replace(seed=2, reverse_pitch_termination=on, reverse_pitch=-1.0, episode_length_s=20.0)
@@ -257,7 +257,7 @@ def test_reverse_pitch_termination_ends_episodes_in_the_env() -> None:
 
 # ---------------------------------------------------------------------------------------------- loco EE-target input
 def _loco_models():
-    from duetwarp.policy_io import build_policies
+    from duetwarp.learning.policy_io import build_policies
 
     plain = build_policies("roboduet", torch.device("cpu"), TrainConfig(cuda_graphs=False)).loco.actor_critic
     cfg = TrainConfig(cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
@@ -268,8 +268,8 @@ def _loco_models():
 def test_loco_target_widening_keeps_actions_and_values() -> None:
     """widen_loco_state puts a plain loco policy into the target-reading one with zero columns: same actions and
     values for any target, for a full learner state and a weights-only one; the widths follow the layout."""
-    from duetwarp.env import DuetEnv
-    from duetwarp.policy_io import LOCO_TARGET_DIM, loco_input, loco_sees_target, widen_loco_state
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.learning.policy_io import LOCO_TARGET_DIM, loco_input, loco_sees_target, widen_loco_state
     from duetwarp.ppo.algorithm import PPO
 
     plain, wide = _loco_models()
@@ -294,7 +294,7 @@ def test_loco_target_widening_keeps_actions_and_values() -> None:
 def test_runner_feeds_the_loco_its_target() -> None:
     """A run with --loco-ee-target feeds the loco actor [loco_obs | arm obs target blocks] and its critic
     [loco_obs | priv | target]; zeros in stage 1, the sampled target in stage 2."""
-    from duetwarp.runner import Runner
+    from duetwarp.learning.runner import Runner
 
     cfg = TrainConfig(device="cpu", num_envs=4, stage1_iterations=1, stage2_iterations=1, steps_per_env=2,
                       tensorboard=False, cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
@@ -315,8 +315,8 @@ def test_runner_feeds_the_loco_its_target() -> None:
 
 def test_export_passes_the_target_to_the_loco() -> None:
     """The exported pair gives a target-reading loco policy the arm obs' target columns (same as loco_input)."""
-    from duetwarp.export import CooperativeActors
-    from duetwarp.policy_io import build_policies, loco_input
+    from duetwarp.deployment.export import CooperativeActors
+    from duetwarp.learning.policy_io import build_policies, loco_input
 
     cfg = TrainConfig(cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
     alg = build_policies("roboduet", torch.device("cpu"), cfg)

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from duetwarp.record import ee_target_world, look_at_quat, main, play, stick_strip
-from duetwarp.scripted import Trajectory, TrajectoryError, load_trajectory, parse_trajectory
+from duetwarp.playback.record import ee_target_world, look_at_quat, main, play, stick_strip
+from duetwarp.playback.trajectories import Trajectory, TrajectoryError, load_trajectory, parse_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "checkpoints" / "training" / "lean.pt"

@@ -123,7 +123,7 @@ def test_model_files_only_as_the_shipped_policy_and_its_checkpoint(sizes: dict[s
 def test_training_checkpoint_moves_only_with_a_shipped_policy() -> None:
     """checkpoints/training/lean.pt is the checkpoint the shipped policy was cut from (its metadata's
     source_checkpoint_sha256): a chunk's lean.pt lands in .device/training/, and the committed one changes only when
-    `python -m duetwarp.ship` ships a new policy from it."""
+    `python -m duetwarp.deployment.ship` ships a new policy from it."""
     lean = REPO / "checkpoints" / "training" / "lean.pt"
     meta = json.loads((REPO / "checkpoints" / "go1_arx5_roboduet.json").read_text())
     if not lean.is_file():

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from duetwarp.robot_spec import DEFAULT_ROBOT, ROBOT_NAMES, RobotSpec, UnknownRobotError, get_robot
+from duetwarp.tables.robot_spec import DEFAULT_ROBOT, ROBOT_NAMES, RobotSpec, UnknownRobotError, get_robot
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS_DIR = REPO / "robots"

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import torch
 
-import duetwarp.runner as R
+import duetwarp.learning.runner as R
 from cli_harness import run_main, script
 from duetwarp.checkpoint import load_checkpoint
 
@@ -214,7 +214,7 @@ def test_a_real_divergence_exits_non_zero_without_a_checkpoint(tmp_path: Path, c
 # ------------------------------------------------------------------------------------------ 3. one trainer per run dir
 _HOLD_LOCK = r"""
 import sys, time
-from duetwarp.resume import RunLock
+from duetwarp.learning.resume import RunLock
 lock = RunLock.acquire(sys.argv[1])
 print("locked", flush=True)
 time.sleep(600)
@@ -255,7 +255,7 @@ def test_a_second_trainer_on_a_run_dir_is_refused_and_a_killed_ones_lock_does_no
     assert load_checkpoint(latest)["iteration"] == 2 and not (run / "run.lock").exists()
     # in process: a runner's learn() holds the lock; another runner of the folder is refused meanwhile
     from duetwarp.config import TrainConfig
-    from duetwarp.resume import RunDirBusyError
+    from duetwarp.learning.resume import RunDirBusyError
 
     cfg = dict(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
                run_dir=str(tmp_path / "b"), stage1_iterations=2, stage2_iterations=0)
@@ -334,7 +334,7 @@ def test_huge_env_count_is_refused_with_the_figure(capsys) -> None:
     """train.py --num-envs beyond the free memory: one error line with the estimate, before the env is built; the
     estimate itself scales with the env count and the rollout length."""
     import train
-    from duetwarp.runner import check_train_memory
+    from duetwarp.learning.runner import check_train_memory
 
     with pytest.raises(ValueError, match=r"--num-envs 1000 needs about 0\.\d GB on cpu"):
         check_train_memory(1000, 24, "cpu", free=10_000_000)

@@ -1,4 +1,4 @@
-"""Shipping a trained policy (duetwarp/ship.py): weights-only file + metadata JSON, used by evaluate.py by default."""
+"""Shipping a trained policy (duetwarp/deployment/ship.py): weights-only file + metadata JSON, used by evaluate.py by default."""
 
 from __future__ import annotations
 
@@ -11,12 +11,12 @@ import pytest
 import torch
 
 from cli_harness import REPO, run_main, script
-from duetwarp import export as E
-from duetwarp import ship as SH
+from duetwarp.deployment import export as E
+from duetwarp.deployment import ship as SH
 from duetwarp.config import TrainConfig
-from duetwarp.env import DuetEnv
-from duetwarp.policy_io import load_policies
-from duetwarp.runner import CheckpointError, Runner
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.learning.policy_io import load_policies
+from duetwarp.learning.runner import CheckpointError, Runner
 
 LEAN = REPO / "checkpoints" / "training" / "lean.pt"
 RESULTS = REPO / "benchmarks" / "results" / "training_go1_arx5_2026-12-16"
@@ -135,7 +135,7 @@ def test_evaluate_names_the_shipped_policy_and_refuses_a_stale_json(shipped, tmp
     out, meta = shipped
     evaluate = script("evaluate")
     monkeypatch.setattr(evaluate, "DEFAULT_CHECKPOINT", out)
-    import duetwarp.evaluation as EV
+    import duetwarp.evaluation.protocol as EV
 
     def stop(*a, **k):
         raise ValueError("stopped before the simulation")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from duetwarp.robot_spec import ROBOT_NAMES, get_robot
-from duetwarp.sim import DeviceUnavailableError, DuetSim, resolve_device
+from duetwarp.tables.robot_spec import ROBOT_NAMES, get_robot
+from duetwarp.simulation.physics import DeviceUnavailableError, DuetSim, resolve_device
 
 
 def _standing_height_band(spec) -> tuple[float, float]:

@@ -10,9 +10,9 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from duetwarp import sim2sim as S
-from duetwarp.env import DuetEnv
-from duetwarp.export import DeployPolicy, deploy_policy_from_checkpoint, policies_from_checkpoint
+from duetwarp.deployment import sim2sim as S
+from duetwarp.simulation.env import DuetEnv
+from duetwarp.deployment.export import DeployPolicy, deploy_policy_from_checkpoint, policies_from_checkpoint
 from duetwarp.checkpoint import load_checkpoint
 
 CKPT = Path(__file__).resolve().parents[1] / "checkpoints" / "training" / "lean.pt"

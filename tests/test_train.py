@@ -13,11 +13,11 @@ import torch
 
 from cli_harness import run_main, script
 from duetwarp.config import TrainConfig
-from duetwarp.env import DuetEnv
+from duetwarp.simulation.env import DuetEnv
 from duetwarp.ppo.distributed import free_port
-from duetwarp.env_config import CommandRanges, EnvConfig
-from duetwarp.rewards import stage_weights
-from duetwarp.runner import CheckpointError, Runner, load_checkpoint
+from duetwarp.simulation.env_config import CommandRanges, EnvConfig
+from duetwarp.tables.rewards import stage_weights
+from duetwarp.learning.runner import CheckpointError, Runner, load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 EASY = EnvConfig().replace(zero_command_share=0.1,
@@ -137,7 +137,7 @@ def test_cli_bad_input_one_line(args: list[str], needle: str, capsys) -> None:
 _DDP_SCRIPT = r"""
 import sys, torch
 from duetwarp.config import TrainConfig
-from duetwarp.runner import Runner
+from duetwarp.learning.runner import Runner
 out = sys.argv[1]
 cfg = TrainConfig(num_envs=8, device="cpu", run_dir=out + "/run", tensorboard=False, save_interval=10**6,
                   stage1_iterations=1, stage2_iterations=1, randomize=False)
@@ -206,7 +206,7 @@ def _blend_weights_seen(tmp_path: Path, **kw) -> list[np.ndarray]:
 
 def test_reward_blend_over_k_iterations(tmp_path: Path) -> None:
     """--blend-iterations 2: weights go stage-1 -> halfway -> stage-2 over the first stage-2 iterations."""
-    from duetwarp.rewards import blended_weights
+    from duetwarp.tables.rewards import blended_weights
 
     seen = _blend_weights_seen(tmp_path)
     np.testing.assert_allclose(seen[0], blended_weights(0.0), rtol=1e-6)
@@ -331,7 +331,7 @@ def test_init_loco_from_starts_stage_two_with_that_loco_policy_and_a_fresh_arm(t
 def test_orientation_heuristic_flag_sets_the_stage2_weight_through_the_blend(tmp_path: Path) -> None:
     """--orientation-heuristic: stage 1 unchanged, the blend reaches -1.0 halfway and the original's -2.0 in stage
     2 (both policies), every other weight as without the flag; without it the term's weight stays 0."""
-    from duetwarp.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX, blended_weights
+    from duetwarp.tables.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX, blended_weights
 
     col = TERM_INDEX["orientation_heuristic"]
     seen = _blend_weights_seen(tmp_path, orientation_heuristic=True)
@@ -349,7 +349,7 @@ def test_stage2_reward_weights_replace_table_weights_and_bad_entries_fail_in_one
     """--stage2-reward-weights arm_guidance=0 orientation_heuristic=-1: those two stage-2 columns change (for both
     policies), every other weight is the table's, stage 1 is untouched; an explicit orientation_heuristic entry
     wins over --orientation-heuristic; malformed, unknown or non-finite entries are one ValueError line each."""
-    from duetwarp.rewards import TERM_INDEX
+    from duetwarp.tables.rewards import TERM_INDEX
 
     cfg = _cfg(tmp_path, num_envs=4, stage1_iterations=1, stage2_iterations=1, orientation_heuristic=True,
                stage2_reward_weights=["arm_guidance=0", "orientation_heuristic=-1"])

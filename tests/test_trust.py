@@ -18,13 +18,13 @@ import pytest
 import torch
 
 from cli_harness import error_lines, script
-from duetwarp import export as E
-from duetwarp import plots as PL
-from duetwarp import sim2sim as S
+from duetwarp.deployment import export as E
+from duetwarp.playback import plots as PL
+from duetwarp.deployment import sim2sim as S
 from duetwarp.config import TrainConfig
-from duetwarp.record import main as play_main
-from duetwarp.report import ablation_table_markdown
-from duetwarp.runner import Runner, load_checkpoint
+from duetwarp.playback.record import main as play_main
+from duetwarp.evaluation.report import ablation_table_markdown
+from duetwarp.learning.runner import Runner, load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 TRAJ = REPO / "examples" / "trajectories" / "reach_high.json"
@@ -123,7 +123,7 @@ def test_interrupt_checkpoint_resumes_exactly(tmp_path: Path) -> None:
         for k in ("loco/surrogate", "loco/value", "arm/surrogate", "arm/value", "loco_reward", "arm_reward",
                   "term/tracking_lin_vel", "term/ee_tracking"):
             assert g[k] == pytest.approx(w[k], rel=1e-6, abs=1e-9), (g["iteration"], k)
-    from duetwarp.runner import StopAtBoundary
+    from duetwarp.learning.runner import StopAtBoundary
 
     _signal_at_step(b, 2, count=2)  # Ctrl-C twice: stop at once, nothing saved
     with pytest.raises(KeyboardInterrupt) as info:
@@ -170,7 +170,7 @@ def test_resume_takes_the_checkpoints_settings_and_checks_before_the_env(tiny_ru
                                                                          monkeypatch, capsys) -> None:
     """--resume alone takes robot/variant/env count/schedule from the checkpoint; a conflicting --num-envs,
     --robot or a finished schedule is one error line before any env is built."""
-    import duetwarp.runner as R
+    import duetwarp.learning.runner as R
 
     run = _copy_run(tiny_run, tmp_path)
     latest = str(run / "checkpoints" / "latest.pt")
@@ -195,7 +195,7 @@ def test_resume_takes_the_checkpoints_settings_and_checks_before_the_env(tiny_ru
     r = Runner(TrainConfig(device="cpu", resume=latest), quiet=True)  # library: a missing env count is taken too
     assert r.cfg.num_envs == 4 and r.iteration == 2
     # what the CLI takes: every training setting not given, never the invocation's own (device, run dir, ...)
-    from duetwarp.resume import inherit_settings
+    from duetwarp.learning.resume import inherit_settings
 
     ck = load_checkpoint(latest)
     cfg = TrainConfig(stage2_iterations=7, device="cpu", tensorboard=False)
@@ -235,7 +235,7 @@ def test_resume_cleans_temp_files_and_truncates_metrics_and_tensorboard(tiny_run
     assert steps == [1, 2], steps
     assert acc.Scalars("train/loco_reward")[1].value == pytest.approx(json.loads(rows[1])["loco_reward"], rel=1e-6)
     # a partial line of a killed writer is dropped too
-    from duetwarp.resume import clean_stale_tmp, truncate_metrics
+    from duetwarp.learning.resume import clean_stale_tmp, truncate_metrics
 
     m = tmp_path / "m.jsonl"
     m.write_text('{"iteration": 1}\n{"iteration": 2}\n{"iteration": 3}\n{"itera')
@@ -252,18 +252,18 @@ def _fail(*a, **k):
 def test_output_paths_are_checked_before_the_work(tiny_run: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     """An existing file where a folder goes, a path below a file, a folder where a file goes: one error line,
     exit code 2, before the command's work starts (train, evaluate, export, play, plots, sim2sim)."""
-    import duetwarp.evaluation
-    import duetwarp.record
-    import duetwarp.runner
+    import duetwarp.evaluation.protocol
+    import duetwarp.playback.record
+    import duetwarp.learning.runner
 
     ck = str(tiny_run / "checkpoints" / "latest.pt")
     afile = tmp_path / "file.txt"
     afile.write_text("x")
     below = afile / "sub" / "out"
-    monkeypatch.setattr(duetwarp.runner, "Runner", _fail)
-    monkeypatch.setattr(duetwarp.evaluation, "evaluate", _fail)
+    monkeypatch.setattr(duetwarp.learning.runner, "Runner", _fail)
+    monkeypatch.setattr(duetwarp.evaluation.protocol, "evaluate", _fail)
     monkeypatch.setattr(E, "export", _fail)
-    monkeypatch.setattr(duetwarp.record, "play", _fail)
+    monkeypatch.setattr(duetwarp.playback.record, "play", _fail)
     monkeypatch.setattr(S, "compare", _fail)
     cases = [
         (TRAIN.main, TINY + ["--run-dir", str(afile)], "--run-dir"),
@@ -305,7 +305,7 @@ def evaluated(tiny_run: Path, tmp_path_factory) -> tuple[Path, str]:
 
 
 def test_plots_workspace_reads_evaluates_eval_json(evaluated, tmp_path: Path, capsys) -> None:
-    """The README's `python -m duetwarp.plots workspace eval_out/eval.json` works on what evaluate.py writes."""
+    """The README's `python -m duetwarp.playback.plots workspace eval_out/eval.json` works on what evaluate.py writes."""
     out, _ = evaluated
     png = tmp_path / "ws.png"
     assert PL.main(["workspace", str(out / "eval.json"), "--out", str(png)]) == 0, capsys.readouterr().err
@@ -335,7 +335,7 @@ def test_one_seed_tables_print_no_spread_and_say_why_a_workspace_is_zero(evaluat
     res = json.loads((out / "eval.json").read_text())["results"]["default"]["modes"]["still"]
     if res["success"][0] == 0.0:
         assert res["workspace"][0] == 0.0 and "no successful sample" in cells["Workspace (m³)"]
-    from duetwarp.report import table_values
+    from duetwarp.evaluation.report import table_values
 
     metrics = {"vx": (0.01, 0.002), "workspace": (0.0, 0.0), "success": (0.0, 0.0)}
     one = ablation_table_markdown(table_values(metrics, 1), mode="still")
@@ -409,11 +409,11 @@ def test_sim2sim_refuses_an_export_of_another_checkpoint(tiny_run: Path, tmp_pat
 def test_bad_values_are_one_line_errors(tmp_path: Path, monkeypatch, capsys) -> None:
     """--max-iterations -1 / 0, a schedule of 0 iterations, --device tpu (train and evaluate), --seed without a
     value: one error line that names the flag, exit code 2, nothing trained or evaluated."""
-    import duetwarp.evaluation
-    import duetwarp.runner
+    import duetwarp.evaluation.protocol
+    import duetwarp.learning.runner
 
-    monkeypatch.setattr(duetwarp.runner.DuetEnv, "__init__", _fail)
-    monkeypatch.setattr(duetwarp.evaluation, "DuetEnv", _fail)
+    monkeypatch.setattr(duetwarp.learning.runner.DuetEnv, "__init__", _fail)
+    monkeypatch.setattr(duetwarp.evaluation.protocol, "DuetEnv", _fail)
     for argv, needle in ((["--max-iterations", "-1"], "--max-iterations must be >= 1"),
                          (["--max-iterations", "0"], "--max-iterations must be >= 1"),
                          (["--variant", "unified", "--stage2-iterations", "0"], "nothing to train"),
@@ -438,9 +438,9 @@ COMMANDS = {
     "train.py": lambda argv: TRAIN.main(argv),
     "evaluate.py": lambda argv: EVALUATE.main(argv),
     "play.py": play_main,
-    "python -m duetwarp.export": E.main,
-    "python -m duetwarp.sim2sim": S.main,
-    "python -m duetwarp.plots": PL.main,
+    "python -m duetwarp.deployment.export": E.main,
+    "python -m duetwarp.deployment.sim2sim": S.main,
+    "python -m duetwarp.playback.plots": PL.main,
 }
 
 
@@ -449,11 +449,11 @@ def test_every_command_parses_the_same_way(prog: str, capsys) -> None:
     """Each command: an unknown flag and a bad number are one 'error: ... (see PROG --help)' line with exit code
     2; --help lists --verbose."""
     fn = COMMANDS[prog]
-    head = {"python -m duetwarp.export": ["ck.pt"], "python -m duetwarp.sim2sim": ["ck.pt"],
-            "python -m duetwarp.plots": ["training", "run", "--out", "x.png"]}.get(prog, [])
+    head = {"python -m duetwarp.deployment.export": ["ck.pt"], "python -m duetwarp.deployment.sim2sim": ["ck.pt"],
+            "python -m duetwarp.playback.plots": ["training", "run", "--out", "x.png"]}.get(prog, [])
     number = {"train.py": "--num-envs", "evaluate.py": "--num-envs", "play.py": "--num-envs",
-              "python -m duetwarp.sim2sim": "--targets", "python -m duetwarp.export": None,
-              "python -m duetwarp.plots": None}[prog]
+              "python -m duetwarp.deployment.sim2sim": "--targets", "python -m duetwarp.deployment.export": None,
+              "python -m duetwarp.playback.plots": None}[prog]
     bad = [head + ["--bogus"]] + ([head + [number, "abc"]] if number else [])
     for argv in bad:
         with pytest.raises(SystemExit) as exc:

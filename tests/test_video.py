@@ -1,4 +1,4 @@
-"""Videos (duetwarp/video.py): projection against Newton's camera rays, MP4 / GIF frame counts after decoding, the
+"""Videos (duetwarp/playback/video.py): projection against Newton's camera rays, MP4 / GIF frame counts after decoding, the
 EE target drawn where the command puts it, play.py --video end to end (shipped checkpoint, CPU, 1 env)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from duetwarp.video import VideoError, frame_stride, parse_size, project_points
+from duetwarp.playback.video import VideoError, frame_stride, parse_size, project_points
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "checkpoints" / "go1_arx5_roboduet.pt"
@@ -43,7 +43,7 @@ def test_projection_matches_newton_rays() -> None:
     from newton.sensors import SensorCamera
     from scipy.spatial.transform import Rotation
 
-    from duetwarp.record import look_at_quat
+    from duetwarp.playback.record import look_at_quat
 
     w, h, fov = 64, 48, 0.75
     rays = SensorCamera.compute_camera_rays_pinhole(w, h, camera_fov=fov, device="cpu").numpy()
@@ -64,7 +64,7 @@ def test_projection_matches_newton_rays() -> None:
 def test_writer_frame_count_and_content(tmp_path: Path, suffix: str) -> None:
     """37 synthetic frames decode back as 37 frames of the same size; frame k's colour survives the codec."""
     _imageio()
-    from duetwarp.video import VideoWriter, count_frames
+    from duetwarp.playback.video import VideoWriter, count_frames
 
     size = (96, 64)
     path = tmp_path / f"v{suffix}"
@@ -87,9 +87,9 @@ def test_writer_frame_count_and_content(tmp_path: Path, suffix: str) -> None:
 
 def test_target_marker_drawn_where_the_command_is() -> None:
     """The red target disc is drawn at the projected target; moving the command moves the disc."""
-    from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.video import TARGET_RADIUS, FrameRenderer
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.playback.video import TARGET_RADIUS, FrameRenderer
 
     env = DuetEnv("go1_arx5", 1, device="cpu", cfg=EnvConfig().replace(randomize=False, push_interval_s=0.0), stage=2,
                   capture=False)
@@ -124,8 +124,8 @@ def test_target_marker_drawn_where_the_command_is() -> None:
 def test_play_video_end_to_end(tmp_path: Path) -> None:
     """play.py --video: 1 env, 1.2 s at 25 fps = 60 steps -> frames 0, 2, ..., 60 = 31 frames after decoding."""
     _imageio()
-    from duetwarp.record import main
-    from duetwarp.video import count_frames
+    from duetwarp.playback.record import main
+    from duetwarp.playback.video import count_frames
 
     out = tmp_path / "play.mp4"
     rc = main(["--checkpoint", str(CHECKPOINT), "--trajectory", str(ROOT / "examples" / "trajectories" / "reach_high.json"),
@@ -149,7 +149,7 @@ def test_scenario_videos_one_per_pose_and_transition(tmp_path: Path, capsys: pyt
     (13 s: pick 5, walk 2, stop 1, place 5), at 2 fps here; --video without --scenario is one error line."""
     _imageio()
     from cli_harness import run_main, script
-    from duetwarp.video import count_frames, record_scenario_videos
+    from duetwarp.playback.video import count_frames, record_scenario_videos
 
     rc, errors, _ = run_main(script("evaluate").main, ["--video", str(tmp_path / "v"), "--samples", "10", "--out",
                                                        str(tmp_path / "o")], capsys)

@@ -1,4 +1,4 @@
-"""The live browser viewer in process (duetwarp/viewer.py, no browser): the server is bound to 127.0.0.1 only by
+"""The live browser viewer in process (duetwarp/playback/viewer.py, no browser): the server is bound to 127.0.0.1 only by
 default, the gizmo / sliders / hotkeys / buttons change the command the env holds, scripted trajectories and reset,
 the EE follows a new target, and a rollout exports as self-contained HTML. Browser events are simulated by calling
 the callbacks viser registered (as its client messages do); tests/browser/ drives a real page."""
@@ -15,7 +15,7 @@ import pytest
 
 viser = pytest.importorskip("viser", reason="needs the viewer extra (pip install -e '.[viewer]'): viser not installed")
 
-from duetwarp.viewer import DEFAULT_HOST, LiveViewer, command_to_local, local_to_command  # noqa: E402
+from duetwarp.playback.viewer import DEFAULT_HOST, LiveViewer, command_to_local, local_to_command  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "checkpoints" / "go1_arx5_roboduet.pt"
@@ -195,8 +195,8 @@ def test_html_export(tmp_path: Path) -> None:
     """A 1 s rollout as one HTML file: viser's client with the recording inlined, no server needed."""
     import base64
 
-    from duetwarp.scripted import load_trajectory
-    from duetwarp.viewer import export_html
+    from duetwarp.playback.trajectories import load_trajectory
+    from duetwarp.playback.viewer import export_html
 
     tr = load_trajectory(ROOT / "examples" / "trajectories" / "reach_high.json")
     res = export_html(CHECKPOINT, tr, tmp_path / "r.html", device="cpu", duration=1.0, fps=25)

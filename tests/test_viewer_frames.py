@@ -1,5 +1,5 @@
-"""The browser viewer's command-frame math, key map and teleop state (duetwarp/viewer.py), the showcase
-trajectories (duetwarp/showcase.py) and play.py's new flags' bad input; none of it needs viser or imageio."""
+"""The browser viewer's command-frame math, key map and teleop state (duetwarp/playback/viewer.py), the showcase
+trajectories (duetwarp/playback/showcase.py) and play.py's new flags' bad input; none of it needs viser or imageio."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from duetwarp.metrics import EVAL_RANGES, euler_zyx_to_quat, lpy_to_xyz, quat_to_matrix
-from duetwarp.viewer import (KEY_MAP, Teleop, command_frame, command_range, command_to_local, key_map_markdown,
+from duetwarp.tables.metrics import EVAL_RANGES, euler_zyx_to_quat, lpy_to_xyz, quat_to_matrix
+from duetwarp.playback.viewer import (KEY_MAP, Teleop, command_frame, command_range, command_to_local, key_map_markdown,
                              local_to_command, tracking_errors)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,9 +98,9 @@ def test_key_map_and_teleop() -> None:
 
 def test_showcase_trajectories() -> None:
     """Extreme poses: each of the five held 6 s, default pose between; height transfer: the scenario's heights."""
-    from duetwarp.robot_spec import get_robot
-    from duetwarp.scenarios import EXTREME_POSES, SURFACE_HEIGHTS
-    from duetwarp.showcase import default_pose, showcase
+    from duetwarp.tables.robot_spec import get_robot
+    from duetwarp.evaluation.scenarios import EXTREME_POSES, SURFACE_HEIGHTS
+    from duetwarp.playback.showcase import default_pose, showcase
 
     spec = get_robot("go1_arx5")
     home = default_pose(spec)
@@ -121,7 +121,7 @@ def test_showcase_trajectories() -> None:
 
 def test_play_cli_new_flag_errors(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """play.py's --video/--viewer/--html bad input: one error line each, exit code 2, before any work."""
-    from duetwarp.record import main
+    from duetwarp.playback.record import main
 
     traj = str(ROOT / "examples" / "trajectories" / "reach_high.json")
     ck = str(ROOT / "checkpoints" / "training" / "lean.pt")

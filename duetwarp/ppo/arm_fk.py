@@ -25,8 +25,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from duetwarp.obs_layout import ARM_OBS_LAYOUT, block_slots
-from duetwarp.robot_spec import get_robot
+from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, block_slots
+from duetwarp.tables.robot_spec import get_robot
 
 FEATURE_DIM = 6
 """Width of the FK feature: two rotation-matrix columns [-]."""

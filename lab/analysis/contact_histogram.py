@@ -200,7 +200,7 @@ class ContactRecorder:
 
 def _collision_force() -> float:
     """The reward kernel's contact-force threshold [N] (RewardConfig.collision_force, passed to the kernel)."""
-    from duetwarp.env_config import EnvConfig
+    from duetwarp.simulation.env_config import EnvConfig
 
     return float(EnvConfig().rewards.collision_force)
 
@@ -209,9 +209,9 @@ def run_case(name: str, args, policy=None) -> dict[str, Any]:
     """Build an env for one case, run --steps steps, return the recorder summary."""
     import warp as wp
 
-    from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.sim import SimConfig
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.simulation.env_config import SimConfig
 
     stage = 2 if name.endswith("s2_walk") else 1
     sim = dataclasses.replace(SimConfig(), **{k: v for k, v in (("cone", args.cone), ("impratio", args.impratio))
@@ -296,9 +296,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         import torch
 
-        from duetwarp.evaluation import PolicyAdapter
+        from duetwarp.evaluation.protocol import PolicyAdapter
         from duetwarp.checkpoint import load_checkpoint
-        from duetwarp.sim import resolve_device
+        from duetwarp.simulation.physics import resolve_device
 
         ck = load_checkpoint(args.checkpoint)
         dev = resolve_device(args.device)
@@ -311,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         res = run_case(c, args, policy if c.startswith("policy") else None)
         results.append(res)
         print_table(res, args.top)
-    from duetwarp.sim import SimConfig
+    from duetwarp.simulation.env_config import SimConfig
 
     sim = dataclasses.replace(SimConfig(), **{k: v for k, v in (("cone", args.cone), ("impratio", args.impratio))
                                               if v is not None})

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from duetwarp import metrics as M
+from duetwarp.tables import metrics as M
 
 PI = float(np.pi)
 D_SUCCESS = 0.03
@@ -68,8 +68,8 @@ def default_ee_rotation(robot: str) -> np.ndarray:
     """The EE rotation (3, 3) in the yaw-only frame at the arm's default joint angles on a level trunk."""
     import torch
 
-    from duetwarp.evaluation import rot6d_to_matrix
-    from duetwarp.obs_layout import ARM_OBS_LAYOUT
+    from duetwarp.evaluation.protocol import rot6d_to_matrix
+    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT
     from duetwarp.ppo.arm_fk import ArmOrientationFK
 
     width = sum(b.size for b in ARM_OBS_LAYOUT)

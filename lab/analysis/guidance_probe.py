@@ -32,12 +32,12 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     [rad], mean base pitch [rad] and base height [m] over the second half of `steps` policy steps."""
     import torch
 
-    from duetwarp.env import DuetEnv
-    from duetwarp.obs_layout import BASE_STATE_COLUMNS, COMMAND_COLUMNS
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.tables.obs_layout import BASE_STATE_COLUMNS, COMMAND_COLUMNS
     from duetwarp.config import is_cooperative
-    from duetwarp.policy_io import act_deterministic, load_policies
+    from duetwarp.learning.policy_io import act_deterministic, load_policies
     from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
-    from duetwarp.env_config import evaluation_env_config
+    from duetwarp.simulation.env_config import evaluation_env_config
 
     ck = load_checkpoint(checkpoint)
     if not is_cooperative(str(ck.get("variant"))):
@@ -101,8 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {a.checkpoint}: no such file", file=sys.stderr)
         return 2
     from duetwarp.cli import configure_output
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.policy_io import CheckpointError
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.learning.policy_io import CheckpointError
 
     configure_output(a.verbose)
     try:

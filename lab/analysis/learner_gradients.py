@@ -119,7 +119,7 @@ def explained_variance(returns: np.ndarray, values: np.ndarray) -> float:
 def input_blocks(name: str, *, fk: bool, error: bool) -> list[tuple[str, int]]:
     """(block name, width) of a learner's actor input, in column order: its observation layout, then the arm's
     parameter-free features (FK orientation 6D, orientation error)."""
-    from duetwarp.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT
+    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT
     from duetwarp.ppo.arm_fk import ERROR_DIM, FEATURE_DIM
 
     blocks = [(b.name, b.size) for b in (ARM_OBS_LAYOUT if name == "arm" else LOCO_OBS_LAYOUT)]
@@ -149,7 +149,7 @@ def summarize(per_rollout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _action_names(name: str, robot: str, count: int) -> list[str]:
     """Column names of one learner's actions from the robot file's joint tables (the arm's last two: its pitch and
     roll guidance)."""
-    from duetwarp.robot_spec import get_robot
+    from duetwarp.tables.robot_spec import get_robot
 
     spec = get_robot(robot)
     names = list(spec.arm_joint_names) + ["guidance pitch", "guidance roll"] if name == "arm" else \
@@ -162,8 +162,8 @@ def _action_names(name: str, robot: str, count: int) -> list[str]:
 def measure(args: argparse.Namespace) -> dict:
     """Collect the rollouts and return the per-learner gradient statistics."""
     from duetwarp.config import TrainConfig
-    from duetwarp.resume import inherit_settings
-    from duetwarp.runner import Runner, load_checkpoint
+    from duetwarp.learning.resume import inherit_settings
+    from duetwarp.learning.runner import Runner, load_checkpoint
 
     ck = load_checkpoint(args.checkpoint)
     cfg = TrainConfig(device=args.device, num_envs=args.num_envs, seed=args.seed, init_from=str(args.checkpoint),

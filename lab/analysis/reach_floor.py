@@ -1,7 +1,7 @@
 """What the arm's kinematics allow on the evaluation's targets: the best D and zeta an arm pose can reach, per target.
 
 For each 6D target (the evaluation's own, read from an `evaluate.py --per-sample` file, or drawn from the
-evaluation ranges), a multi-seed Levenberg-Marquardt IK of the ARX5 chain (`duetwarp.ik.ArmIK`: the robot file's
+evaluation ranges), a multi-seed Levenberg-Marquardt IK of the ARX5 chain (`duetwarp.evaluation.ik.ArmIK`: the robot file's
 joint limits, no collisions, no ground, no dynamics) finds the arm pose that minimises
 ``D^2 + (w * zeta)^2`` for a weight w [m/rad], with the trunk held at one pose. Two bodies are tried:
 
@@ -59,7 +59,7 @@ def trunk_grid(stand_height: float, pitch_clip: tuple[float, float], roll_clip: 
 
 def trunk_body_q(n: int, pitch: float, roll: float, height: float) -> np.ndarray:
     """(n, 7) world trunk transforms (x, y, z, qx, qy, qz, qw) at the origin: R = Ry(pitch) Rx(roll), yaw 0."""
-    from duetwarp.metrics import euler_zyx_to_quat
+    from duetwarp.tables.metrics import euler_zyx_to_quat
 
     row = np.concatenate([[0.0, 0.0, height], euler_zyx_to_quat(roll, pitch, 0.0)])
     return np.tile(row, (n, 1)).astype(np.float32)
@@ -68,8 +68,8 @@ def trunk_body_q(n: int, pitch: float, roll: float, height: float) -> np.ndarray
 def load_targets(samples: str | None, count: int, seed: int) -> dict[str, np.ndarray]:
     """Targets in the yaw frame: xyz (n, 3) m, quat (n, 4) xyzw, height above the ground (n,) m, and the
     policy's per-sample err_D / err_zeta / self_collision when read from an evaluate.py --per-sample file."""
-    from duetwarp import metrics as M
-    from duetwarp.env_config import EnvConfig
+    from duetwarp.tables import metrics as M
+    from duetwarp.simulation.env_config import EnvConfig
 
     h0 = EnvConfig().commands.ee_frame_height
     if samples:
@@ -92,9 +92,9 @@ def solve_floor(targets: dict[str, np.ndarray], weights: list[float], *, robot: 
     chosen trunk pose index ``body_pose_w{w}`` and the grid ``trunk_grid`` (k, 3)."""
     import warp as wp
 
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.ik import ArmIK, IKConfig, ik_joint_limits
-    from duetwarp.robot_spec import get_robot
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.evaluation.ik import ArmIK, IKConfig, ik_joint_limits
+    from duetwarp.tables.robot_spec import get_robot
 
     spec = get_robot(robot)
     ec = EnvConfig()
@@ -135,8 +135,8 @@ def solve_floor(targets: dict[str, np.ndarray], weights: list[float], *, robot: 
 def summarize(targets: dict[str, np.ndarray], floor: dict[str, np.ndarray], weights: list[float]) -> str:
     """Markdown tables: per weight and body, mean D / zeta and the 3 cm / 5 deg share, on all targets and on the
     policy's collision-free ones beside the policy's own means; then zeta per target-height band.  The share
-    within 3 cm / 5 deg uses zeta (the success thresholds of duetwarp.metrics; theta <= zeta)."""
-    from duetwarp.metrics import SUCCESS_ANGLE, SUCCESS_DISTANCE
+    within 3 cm / 5 deg uses zeta (the success thresholds of duetwarp.tables.metrics; theta <= zeta)."""
+    from duetwarp.tables.metrics import SUCCESS_ANGLE, SUCCESS_DISTANCE
 
     has_policy = "err_D" in targets
     keep = ~targets["self_collision"].astype(bool) if has_policy and "self_collision" in targets else \

@@ -27,11 +27,11 @@ def measure(checkpoint: str, *, envs: int = 128, steps: int = 300, warmup: int =
     import torch
 
     from duetwarp.config import TrainConfig
-    from duetwarp.env import DuetEnv
-    from duetwarp.env_config import EnvConfig
-    from duetwarp.policy_io import load_policies, loco_input, loco_sees_target, write_cooperative_actions
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.simulation.env_config import EnvConfig
+    from duetwarp.learning.policy_io import load_policies, loco_input, loco_sees_target, write_cooperative_actions
     from duetwarp.recipes import apply_recipe
-    from duetwarp.rewards import TERM_NAMES, stage_weights
+    from duetwarp.tables.rewards import TERM_NAMES, stage_weights
     from duetwarp.checkpoint import load_checkpoint
 
     ck = load_checkpoint(checkpoint)

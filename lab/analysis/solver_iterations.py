@@ -2,7 +2,7 @@
 
 On CUDA, MJWarp runs its solver iterations in ``wp.capture_while`` until every world of the batch has converged
 (at most ``SimConfig.iterations``), so a substep costs what its slowest world needs: one world that never converges
-makes the whole batch run the cap. This diagnostic runs evaluation batches (``duetwarp.evaluation.run_batch``, the
+makes the whole batch run the cap. This diagnostic runs evaluation batches (``duetwarp.evaluation.protocol.run_batch``, the
 protocol of ``evaluate.py``) of the checkpoint's policy or a model-based baseline and records ``solver_niter`` of
 every world after every policy step, i.e. of the last of its ``decimation`` substeps (the step is one captured
 graph; a host copy per step, so the wall times here are not the evaluation's). Per batch it reports the mean
@@ -46,12 +46,12 @@ def run(checkpoint: str, *, baseline: str = "none", mode: str = "move", num_envs
     """Evaluation batches of num_envs targets (metrics.sample_commands, seed) with the solver's iterations recorded;
     returns {'cap', 'recorded_substeps_per_batch' (one per policy step), 'batches': [iteration_stats, wall_s,
     self_collision % per batch], ...}."""
-    from duetwarp import evaluation as E
-    from duetwarp import metrics as M
-    from duetwarp.baselines import BaselineConfig, thresholds_from_results
-    from duetwarp.env import DuetEnv
+    from duetwarp.evaluation import protocol as E
+    from duetwarp.tables import metrics as M
+    from duetwarp.evaluation.baselines import BaselineConfig, thresholds_from_results
+    from duetwarp.simulation.env import DuetEnv
     from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
-    from duetwarp.env_config import evaluation_env_config
+    from duetwarp.simulation.env_config import evaluation_env_config
 
     if num_envs < 1 or batches < 1:
         raise ValueError("--num-envs and --batches must be >= 1")
@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ik-thresholds", default=None, help="RoboDuet eval.json for the baselines' IK thresholds")
     ap.add_argument("--out", default=None, help="JSON file to write")
     a = ap.parse_args(argv)
-    from duetwarp.baselines import BaselineError
+    from duetwarp.evaluation.baselines import BaselineError
     from duetwarp.cli import CliError, check_output_file
     from duetwarp.checkpoint import CheckpointError
 

@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     if not LEAN.is_file():
         raise SystemExit("error: checkpoints/training/lean.pt is missing (the training workload starts from it)")
-    from duetwarp.policy_io import CheckpointError
+    from duetwarp.learning.policy_io import CheckpointError
 
     with tempfile.TemporaryDirectory() as tmp:
         try:

@@ -13,7 +13,7 @@ Prints the carry list of each call.
 pip's zipfile reads LZMA members): warp's wheel shrinks from 142 to 101 MiB, so the bundles need fewer calls.
 
 ``--device-slim`` also leaves out what no device call imports (DEVICE_SLIM_WHEELS, DEVICE_SLIM_MEMBERS: usd-core, which
-only `duetwarp/record.py` needs and Newton imports under try/except; MuJoCo's experimental studio; the examples and
+only `duetwarp/playback/record.py` needs and Newton imports under try/except; MuJoCo's experimental studio; the examples and
 tests of warp and newton), dropping their lines from each wheel's RECORD too: 150.9 -> 114.6 MiB on 2026-12-16, three
 calls instead of four.
 """
@@ -33,7 +33,7 @@ PART = re.compile(r"^(?P<wheel>.+\.whl)\.part\.(?P<n>\d+)$")
 
 
 DEVICE_SLIM_WHEELS = ("usd_core-",)
-"""Name prefixes of the wheels --device-slim leaves out (usd-core: USD export in duetwarp/record.py only)."""
+"""Name prefixes of the wheels --device-slim leaves out (usd-core: USD export in duetwarp/playback/record.py only)."""
 DEVICE_SLIM_MEMBERS = ("mujoco/experimental/", "warp/examples/", "warp/tests/", "newton/examples/", "newton/tests/")
 """Member path prefixes --device-slim leaves out of the kept wheels (nothing train.py / evaluate.py imports)."""
 

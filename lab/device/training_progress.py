@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from duetwarp.paper_results import paper_ablation_si
+from duetwarp.tables.paper_results import paper_ablation_si
 
 COLUMNS: tuple[tuple[str, str, str, float], ...] = (
     # (metric key, mode, header, scale to the table's unit)

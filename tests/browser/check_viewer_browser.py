@@ -48,7 +48,7 @@ if not CHECKPOINT.is_file():
 @pytest.fixture(scope="module")
 def running_viewer():
     """LiveViewer built and run (real time) in a background thread; yields it, stops it at the end."""
-    from duetwarp.viewer import LiveViewer
+    from duetwarp.playback.viewer import LiveViewer
 
     box: dict = {}
     ready, stop = threading.Event(), threading.Event()
@@ -141,8 +141,8 @@ def test_python_api_target_and_screenshot(running_viewer, page, tmp_path: Path) 
     follows; a screenshot shows the robot: robot-coloured pixels where its trunk projects, a non-blank picture."""
     from PIL import Image
 
-    from duetwarp.obs_layout import BASE_COL
-    from duetwarp.viewer import command_to_local
+    from duetwarp.tables.obs_layout import BASE_COL
+    from duetwarp.playback.viewer import command_to_local
 
     lv = running_viewer
     want = lv.teleop.home + np.array([0.08, -0.3, -0.35, 0.0, 0.2, 0.0])
@@ -195,8 +195,8 @@ def test_html_export_opens_without_a_server(browser, tmp_path: Path) -> None:
     """A 1 s rollout exported as HTML opens from file:// (no server running for it): the player draws a scene."""
     from PIL import Image
 
-    from duetwarp.scripted import load_trajectory
-    from duetwarp.viewer import export_html
+    from duetwarp.playback.trajectories import load_trajectory
+    from duetwarp.playback.viewer import export_html
 
     tr = load_trajectory(ROOT / "examples" / "trajectories" / "reach_high.json")
     res = export_html(CHECKPOINT, tr, tmp_path / "r.html", device="cpu", duration=1.0)

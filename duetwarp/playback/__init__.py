@@ -1,0 +1,1 @@
+"""Watching a policy: scripted trajectories, USD/PNG recording, video, the browser viewer and plots."""

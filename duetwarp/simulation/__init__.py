@@ -1,0 +1,1 @@
+"""The simulator: Newton/MuJoCo-Warp physics, the DuetEnv environment and its configuration."""
