@@ -11,7 +11,7 @@
 :class:`DeployPolicy` maps raw observations ``loco_obs [B, 47]`` and ``arm_obs [B, 31]`` (layouts in
 :mod:`duetwarp.tables.obs_layout`) to ``(leg_q_target [B, 12] rad, arm_q_target [B, 6] rad,
 guidance [B, 2] rad (pitch, roll command), leg_actions [B, 12], arm_actions [B, 8])`` exactly as
-``kernels/env_kernels.py::apply_actions_kernel`` does in stage 2 with zero motor offset.
+``kernels/env_actions.py::apply_actions_kernel`` does in stage 2 with zero motor offset.
 
 Guidance timing (the env's semantic, kept by every deployment): at policy step t both policies act on the
 observations of step t; the arm's guidance output of step t becomes the loco policy's pitch/roll command,

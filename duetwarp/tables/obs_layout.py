@@ -2,7 +2,7 @@
 
 Each observation layout is (name, size, scale, unit/frame) per block, in buffer order. It is saved with every
 checkpoint and export so evaluation, export and sim-to-sim replay read the layout instead of re-deriving it, and
-the kernels in ``kernels/env_kernels.py`` read each block's offset and scale from here (``block_slots``, through
+the kernels in ``kernels/env_*.py`` read each block's offset and scale from here (``block_slots``, through
 ``wp.static``), so moving, resizing or rescaling a block is a change of this table only. The column tuples name
 the columns of the env's per-env state buffers (``base_state``, ``ee_state``, ``commands``, ``ee_target``) the
 same way (``column_index``). ``tests/test_layout_tables.py`` checks every block against its physical quantity.

@@ -4,7 +4,7 @@ The env computes every term's *raw* value per env in one kernel, into the column
 ``term_values`` (the kernel looks each column up by the term's name, so the table order is the only column
 order; docs/EXTENDING.md says how to add a term); the reward of each policy is
 ``sum_i w[policy, i] * value_i * dt`` combined in the original's positive/negative form (see
-``kernels/env_kernels.py``). Weights live in a device array, so a stage switch (or a blend) writes
+``kernels/env_state.py``). Weights live in a device array, so a stage switch (or a blend) writes
 new numbers and never changes code or the captured graph.
 
 Stage 1 = the original's "pretrained" scales (walk-these-ways set without body-height tracking, plus
