@@ -91,3 +91,26 @@ def test_cuda_request_without_gpu_fails_clearly() -> None:
         pytest.skip("machine has a CUDA device")
     with pytest.raises(DeviceUnavailableError, match="no CUDA device"):
         resolve_device("cuda")
+
+
+def test_the_linesearch_cap_is_said_once_in_words(capsys) -> None:
+    """MJWarp's per-kernel print of the line-search cap is switched off at build time; a world flagged in the
+    overflow observable is reported once per process, in one line naming the cap and the world count."""
+    import numpy as np
+    from mujoco_warp import OverflowType
+
+    import duetwarp.simulation.physics as P
+    from duetwarp.tables.robot_spec import get_robot
+
+    sim = DuetSim(get_robot("go1_arx5"), 3, device="cpu")
+    bit = int(OverflowType.LS_ITERATIONS)
+    assert int(sim.solver.mjw_model.opt.warn_overflow) & bit == 0
+    assert int(sim.solver.mjw_model.opt.warn_overflow) & int(OverflowType.NEFC)  # the other warnings stay on
+    P._LINESEARCH_CAP_TOLD = False
+    assert sim.linesearch_cap_worlds() == 0 and not sim.report_linesearch_cap("start")
+    sim.overflow_obs.overflow.assign(np.array([bit, 0, bit | int(OverflowType.NEFC)], np.int32))
+    assert sim.linesearch_cap_worlds() == 2
+    assert sim.report_linesearch_cap("iteration 50") and not sim.report_linesearch_cap("iteration 100")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "20-iteration cap in 2 of 3 worlds (iteration 50)" in err[0]
+    P._LINESEARCH_CAP_TOLD = False

@@ -146,12 +146,13 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
         if t >= reach + meas:
             min_h = torch.minimum(min_h, base[:, BASE_COL["z"]])
     min_h = torch.where(ended, torch.zeros_like(min_h), min_h)
+    env.sim.report_linesearch_cap("evaluation batch")
     targets = (torch.as_tensor(a, dtype=torch.float64, device=dev) for a in (vel, lpy, M.quat_to_matrix(cmds["quat"])))
     errs = window_errors(win_vel, win_ee, *targets)
     flags = getattr(policy, "batch_flags", None)
     return {"errors": {k: e.cpu().numpy() for k, e in errs.items()}, "self_collision": (collided | ended).cpu().numpy(),
-            "min_base_height": min_h.cpu().numpy(), "final_lpy": win_ee[-1, :, 0:3].double().cpu().numpy(),
-            "final_rot": rot6d_to_matrix(win_ee[-1, :, 6:12].double()).cpu().numpy(),
+            "min_base_height": min_h.cpu().numpy(), "final_lpy": win_ee[-1, :, EE_LPY].double().cpu().numpy(),
+            "final_rot": rot6d_to_matrix(win_ee[-1, :, EE_ROT6D].double()).cpu().numpy(),
             "flags": flags() if flags is not None else {}}
 
 

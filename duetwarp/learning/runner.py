@@ -529,6 +529,8 @@ class Runner:
         """Console line, metrics.jsonl row and TensorBoard scalars of this iteration (rank 0: duetwarp.learning.logger)."""
         if self.logger is not None:
             self.logger.log(stats, self.iteration, self.stage)
+            if self.iteration % self.cfg.log_interval == 0:  # a sample of the last substep, at the console's pace
+                self.env.sim.report_linesearch_cap(f"iteration {self.iteration}")
 
     def _budget_spent(self, spent: bool) -> bool:
         """Whether the wall-clock budget is spent; under torchrun rank 0 decides for all (no rank stops alone)."""

@@ -7,6 +7,7 @@ joint, body or shape index by hand.
 from __future__ import annotations
 
 import re
+import sys
 import warnings
 from dataclasses import dataclass, field
 
@@ -14,9 +15,14 @@ import numpy as np
 import warp as wp
 
 import newton
+from mujoco_warp import OverflowType
 
 from duetwarp.simulation.env_config import SimConfig
 from duetwarp.tables.robot_spec import RobotSpec
+
+
+_LINESEARCH_CAP_TOLD = False
+"""Whether report_linesearch_cap has spoken in this process (it speaks once)."""
 
 
 class DeviceUnavailableError(RuntimeError):
@@ -249,6 +255,10 @@ class DuetSim:
             self.control = self.model.control()
             newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0)
             self.overflow_obs = self.solver.observables({self.solver.ObservableKind.OVERFLOW})
+            # MJWarp prints a line from inside its kernel each time a world's line search stops at its cap; that
+            # is said once, in words, by report_linesearch_cap instead (compile-time switch, before any kernel runs)
+            opt = self.solver.mjw_model.opt
+            opt.warn_overflow = int(opt.warn_overflow) & ~int(OverflowType.LS_ITERATIONS)
         self.graph = None
 
     # ------------------------------------------------------------------ stepping
@@ -270,6 +280,26 @@ class DuetSim:
                 fn()
             wp.synchronize_device(self.device)
         return cap.graph
+
+    def linesearch_cap_worlds(self) -> int:
+        """Worlds whose line search stopped at its ls_iterations cap in the last physics substep (host sync)."""
+        return int(np.count_nonzero(self.overflow_obs.overflow.numpy() & int(OverflowType.LS_ITERATIONS)))
+
+    def report_linesearch_cap(self, where: str) -> bool:
+        """Say once per process, in words, that the line search reached its cap (if it did in the last substep);
+        where names the moment ("iteration 50"). Returns whether it printed."""
+        global _LINESEARCH_CAP_TOLD
+        if _LINESEARCH_CAP_TOLD:
+            return False
+        worlds = self.linesearch_cap_worlds()
+        if not worlds:
+            return False
+        _LINESEARCH_CAP_TOLD = True
+        print(f"note: MuJoCo-Warp's line search stopped at its {self.cfg.ls_iterations}-iteration cap in {worlds} of "
+              f"{self.num_envs} worlds ({where}); the step uses its best point so far. Measured harmless: with the cap "
+              "at 50 the shipped policy's trajectories are identical (lab/analysis/linesearch_cap.py; "
+              "SimConfig.ls_iterations). Said once.", file=sys.stderr)
+        return True
 
     def overflow_count(self) -> int:
         """Number of worlds whose MJWarp constraint/contact buffers overflowed in the last step (host sync)."""
