@@ -140,7 +140,7 @@ def bench_train(robot: str, n: int, device: str | None, iterations: int, parts: 
     from duetwarp.config import TrainConfig
     from duetwarp.learning.runner import Runner
 
-    cfg = TrainConfig(robot=robot, variant="cooperated", num_envs=n, device=device or "auto",
+    cfg = TrainConfig.from_settings(robot=robot, variant="cooperated", num_envs=n, device=device or "auto",
                       run_dir="/tmp/duetwarp_bench", tensorboard=False, save_interval=10**9,
                       cuda_graphs=cuda_graphs, tf32=tf32)
     r = Runner(cfg, quiet=True)

@@ -178,14 +178,12 @@ class TrainConfig:
     """Write TensorBoard scalars to the run dir."""
     randomize: bool = True
     """Domain randomization (friction, added mass, motor strength, motor offset)."""
-    orientation_heuristic: bool = False
-    """Stage 2: add the original's orientation_heuristic reward (weight -2.0, both policies: base pitch 0.4 rad nose
-    down for EE targets more than 0.1 m below the base, 0.3 nose up for targets more than 0.4 m above it); off
-    follows the paper's reward table (docs/CONVENTIONS.md)."""
     stage2_reward_weights: list[str] = field(default_factory=list)
-    """Stage-2 raw reward weights replacing the table's, as NAME=WEIGHT (e.g. arm_guidance=0; names: the reward
-    table, duetwarp.tables.rewards.TERM_NAMES), for both policies that receive the term; an entry for
-    orientation_heuristic wins over --orientation-heuristic. For A/B tests of reward terms (docs/CONVENTIONS.md)."""
+    """Stage-2 raw reward weights replacing the table's, as NAME=WEIGHT (e.g. arm_guidance=0, or
+    orientation_heuristic=-2 for the original's shaping term: base pitch 0.4 rad nose down for EE targets more than
+    0.1 m below the base, 0.3 nose up for targets more than 0.4 m above it; names: the reward table,
+    duetwarp.tables.rewards.TERM_NAMES), for both policies that receive the term. The one form of reward-weight
+    overrides: presets and recipes write the same entries (docs/CONVENTIONS.md)."""
     recipe: str = "paper"
     """Training recipe (duetwarp/recipes.py): 'paper' follows the paper's text, 'original' the released code that
     produced the paper's numbers (no L1 guidance penalty, the loco sees the EE target, orientation heuristic, reverse-
@@ -235,12 +233,19 @@ class TrainConfig:
         total = self.switch_iteration + self.stage2_iterations
         return total if self.max_iterations is None else min(total, self.max_iterations)
 
-    def stage2_weight_overrides(self) -> dict[str, float]:
-        """{term: stage-2 raw weight} from --orientation-heuristic and --stage2-reward-weights (ValueError with one
-        line for an entry that is not NAME=WEIGHT, names no table term or gives a non-finite weight)."""
-        from duetwarp.tables.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX
+    @classmethod
+    def from_settings(cls, **settings: Any) -> "TrainConfig":
+        """A TrainConfig from settings by leaf name, the way flags and presets name them: the fields of the nested
+        sections given flat (``lr=1e-3``, ``arm_fk_orientation=True``) go into ``ppo`` / ``model``, the sections may
+        also be given whole (``ppo=PPOConfig(...)``). ``TrainConfig(...)`` itself takes its own fields only."""
+        return cls(**_route_flat_kwargs(cls, settings))
 
-        out = {"orientation_heuristic": ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT} if self.orientation_heuristic else {}
+    def stage2_weight_overrides(self) -> dict[str, float]:
+        """{term: stage-2 raw weight} from --stage2-reward-weights, later entries winning (ValueError with one line
+        for an entry that is not NAME=WEIGHT, names no table term or gives a non-finite weight)."""
+        from duetwarp.tables.rewards import TERM_INDEX
+
+        out: dict[str, float] = {}
         for entry in self.stage2_reward_weights:
             name, sep, value = str(entry).partition("=")
             try:
@@ -362,14 +367,3 @@ def _route_flat_kwargs(cls: type, kw: dict[str, Any]) -> dict[str, Any]:
 
 _NESTED: dict[str, type] = {"ppo": PPOConfig, "model": ModelConfig}
 """Nested config sections of TrainConfig (field name -> dataclass)."""
-
-_dataclass_init = TrainConfig.__init__
-
-
-def _train_config_init(self: TrainConfig, **kw: Any) -> None:
-    """TrainConfig(**settings): nested sections as objects (ppo=PPOConfig(...)) or their fields flat (lr=...)."""
-    _dataclass_init(self, **_route_flat_kwargs(TrainConfig, kw))
-
-
-_train_config_init.__doc__ = _dataclass_init.__doc__
-TrainConfig.__init__ = _train_config_init  # type: ignore[method-assign]

@@ -50,7 +50,7 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path, error: bool
     """With arm_fk_orientation the arm actor's MLP takes obs ++ FK(obs) (37 inputs; 41 with the orientation error
     too), a short CPU run saves and reloads it to the same actions, export/TorchScript/ONNX give those actions too,
     and unified refuses it (the error input without the FK one too)."""
-    cfg = TrainConfig(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
+    cfg = TrainConfig.from_settings(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
                       stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,
                       model=ModelConfig(arm_fk_orientation=True, arm_orientation_error=error))
     r = Runner(cfg, quiet=True)
@@ -81,9 +81,9 @@ def test_the_option_changes_only_the_arm_actor_input(tmp_path: Path, error: bool
         (out,) = E.run_exported(paths[key], lo, obs).values()
         torch.testing.assert_close(out[4], manual, atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="cooperative variants"):
-        TrainConfig(variant="unified", model=ModelConfig(arm_fk_orientation=True)).validate()
+        TrainConfig.from_settings(variant="unified", model=ModelConfig(arm_fk_orientation=True)).validate()
     with pytest.raises(ValueError, match="needs --arm-fk-orientation"):
-        TrainConfig(model=ModelConfig(arm_orientation_error=True)).validate()
+        TrainConfig.from_settings(model=ModelConfig(arm_orientation_error=True)).validate()
     if error:
         from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, block_slots
 
@@ -146,12 +146,12 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False,
                 variant="cooperated")
-    src = Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, **base), quiet=True)
+    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, **base), quiet=True)
     lean_path = src.learn().parent / "lean.pt"
     lean = load_checkpoint(lean_path)
     fk_cfg = dict(num_envs=8, stage2_iterations=4, init_from=str(lean_path), model=ModelConfig(arm_fk_orientation=True),
                   **base)
-    cont = Runner(TrainConfig(run_dir=str(tmp_path / "fk"), **fk_cfg), quiet=True)
+    cont = Runner(TrainConfig.from_settings(run_dir=str(tmp_path / "fk"), **fk_cfg), quiet=True)
     old_arm, new_arm = src.alg.arm.actor_critic, cont.alg.arm.actor_critic
     W_old, W_new = old_arm.actor[0].weight, new_arm.actor[0].weight
     A = DuetEnv.ARM_OBS_DIM
@@ -176,14 +176,14 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
     again = load_policies(ck).arm.actor_critic
     assert again.actor[0].in_features == A + 6
     with pytest.raises(CheckpointError, match="--arm-fk-orientation"):
-        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            init_from=str(out.parent / "lean.pt"), **base), quiet=True)
     # an exact --resume needs the same actor: both mismatches are one-line errors before the env is built
     with pytest.raises(CheckpointError, match="feeds its arm actor the FK orientation"):
-        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8, resume=str(out),
+        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8, resume=str(out),
                            **base), quiet=True)
     with pytest.raises(CheckpointError, match="trained without --arm-fk-orientation"):
-        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            resume=str(lean_path.parent / "latest.pt"), model=ModelConfig(arm_fk_orientation=True),
                            **base), quiet=True)
 
@@ -197,11 +197,11 @@ def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path:
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
     fk = ModelConfig(arm_fk_orientation=True)
-    src = Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, model=fk, **base),
+    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, model=fk, **base),
                  quiet=True)
     lean_path = src.learn().parent / "lean.pt"
     both = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True)
-    cont = Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
+    cont = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
                               init_from=str(lean_path), model=both, **base), quiet=True)
     W_old, W_new = src.alg.arm.actor_critic.actor[0].weight, cont.alg.arm.actor_critic.actor[0].weight
     A = DuetEnv.ARM_OBS_DIM + 6
@@ -216,10 +216,10 @@ def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path:
     assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A:]) > 0
     assert load_checkpoint(out)["config"]["model"]["arm_orientation_error"] is True
     with pytest.raises(CheckpointError, match="continue it with --arm-orientation-error"):
-        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            init_from=str(out.parent / "lean.pt"), model=fk, **base), quiet=True)
     with pytest.raises(CheckpointError, match="trained without --arm-orientation-error"):
-        Runner(TrainConfig(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            resume=str(lean_path.parent / "latest.pt"), model=both, **base), quiet=True)
 
 
@@ -263,7 +263,7 @@ def test_original_recipe_inputs_export_and_reload(tmp_path: Path) -> None:
     reloads and exports (DeployPolicy, TorchScript, ONNX) to the in-process policies' leg and arm actions."""
     from duetwarp.learning.policy_io import loco_input
 
-    cfg = TrainConfig(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
+    cfg = TrainConfig.from_settings(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
                       stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,
                       model=ModelConfig(arm_fk_orientation=True, arm_fk_position=True, loco_ee_target=True))
     r = Runner(cfg, quiet=True)

@@ -109,7 +109,7 @@ def env_trajectory() -> dict:
 def runner_run(tmp_path: Path) -> dict:
     """2 stage-1 + 2 stage-2 iterations of the roboduet variant with 16 envs (12 steps, 2 epochs x 2 minibatches,
     to keep CI fast); hash of the final policies."""
-    cfg = TrainConfig(num_envs=16, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False,
+    cfg = TrainConfig.from_settings(num_envs=16, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False,
                       save_interval=10**6, seed=0, stage1_iterations=2, stage2_iterations=2, steps_per_env=12,
                       epochs=2, mini_batches=2)
     r = Runner(cfg, quiet=True)

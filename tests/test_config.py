@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import pytest
+
 from duetwarp.cli import parse_dataclass
 from duetwarp.config import ModelConfig, PPOConfig, TrainConfig, flat_settings, is_cooperative, is_two_stage
 from duetwarp.learning.policy_io import model_config_from_checkpoint
@@ -21,9 +23,9 @@ def test_variant_predicates() -> None:
 
 
 def test_flat_keywords_reach_the_nested_sections() -> None:
-    cfg = TrainConfig(lr=1e-3, epochs=2, normalize_obs=True, seed=3)
+    cfg = TrainConfig.from_settings(lr=1e-3, epochs=2, normalize_obs=True, seed=3)
     assert cfg.ppo == PPOConfig(lr=1e-3, epochs=2) and cfg.model == ModelConfig(normalize_obs=True) and cfg.seed == 3
-    assert TrainConfig(ppo=PPOConfig(clip=0.1), clip=0.3).ppo.clip == 0.3
+    assert TrainConfig.from_settings(ppo=PPOConfig(clip=0.1), clip=0.3).ppo.clip == 0.3
     assert dataclasses.replace(cfg, seed=4).ppo.lr == 1e-3
 
 
@@ -38,11 +40,11 @@ def test_cli_keeps_the_flat_flag_names() -> None:
 
 
 def test_resume_settings_from_nested_and_flat_configs() -> None:
-    nested = dataclasses.asdict(TrainConfig(lr=2e-4, epochs=3, normalize_obs=True))
+    nested = dataclasses.asdict(TrainConfig.from_settings(lr=2e-4, epochs=3, normalize_obs=True))
     flat = flat_settings(nested)
     assert "ppo" not in flat and flat["lr"] == 2e-4 and flat["normalize_obs"] is True
     for stored in (nested, flat):  # a checkpoint of this code, one of the flat-config code before it
-        cfg = TrainConfig(epochs=7)
+        cfg = TrainConfig.from_settings(epochs=7)
         taken = inherit_settings(cfg, {"config": stored, "robot": "go1_arx5", "variant": "roboduet",
                                        "num_envs": 8}, given={"epochs"})
         assert (cfg.ppo.lr, cfg.ppo.epochs, cfg.model.normalize_obs, cfg.num_envs) == (2e-4, 7, True, 8)
@@ -70,3 +72,34 @@ def test_model_config_of_a_flat_checkpoint() -> None:
     ck = torch.load(REPO / "checkpoints/training/lean.pt", map_location="cpu", weights_only=False)
     assert "model" in ck["config"]
     assert model_config_from_checkpoint(ck) == ModelConfig(**ck["config"]["model"])
+
+
+def test_train_config_has_its_real_signature_and_from_settings_takes_leaf_names() -> None:
+    """TrainConfig's __init__ is the dataclass's own (what an IDE shows): its fields, the sections whole; flat leaf
+    names of the sections go through TrainConfig.from_settings, which routes them (and refuses an unknown one)."""
+    import inspect
+
+    params = inspect.signature(TrainConfig).parameters
+    assert "ppo" in params and "model" in params and "lr" not in params and "arm_fk_orientation" not in params
+    with pytest.raises(TypeError):
+        TrainConfig(lr=1e-3)
+    cfg = TrainConfig.from_settings(lr=1e-3, arm_fk_orientation=True, num_envs=8)
+    assert cfg.ppo.lr == 1e-3 and cfg.model.arm_fk_orientation and cfg.num_envs == 8
+    with pytest.raises(TypeError):
+        TrainConfig.from_settings(no_such_setting=1)
+
+
+def test_an_old_orientation_heuristic_flag_resumes_as_its_weight_entry() -> None:
+    """A checkpoint config of before 2026-12-24 with orientation_heuristic=True continues with the entry it stood
+    for (orientation_heuristic=-2.0) unless the run already names that term; a False flag adds nothing."""
+    from duetwarp.learning.resume import inherit_settings
+
+    for stored, want in (({"orientation_heuristic": True}, ["orientation_heuristic=-2.0"]),
+                         ({"orientation_heuristic": True, "stage2_reward_weights": ["arm_guidance=0"]},
+                          ["orientation_heuristic=-2.0", "arm_guidance=0"]),
+                         ({"orientation_heuristic": True, "stage2_reward_weights": ["orientation_heuristic=-1"]},
+                          ["orientation_heuristic=-1"]),
+                         ({"orientation_heuristic": False}, [])):
+        cfg = TrainConfig()
+        inherit_settings(cfg, {"config": stored}, given=())
+        assert cfg.stage2_reward_weights == want, stored

@@ -32,7 +32,7 @@ def _make_checkpoint(tmp: Path, variant: str, *, normalize: bool, seed: int = 0,
                      ) -> tuple[Path, object]:
     """Checkpoint of a fresh learner (optionally fitted normalizer / saturating heads), like Runner's payload."""
     torch.manual_seed(seed)
-    cfg = TrainConfig(variant=variant, normalize_obs=normalize, num_envs=1, device="cpu")
+    cfg = TrainConfig.from_settings(variant=variant, normalize_obs=normalize, num_envs=1, device="cpu")
     alg = build_policies(variant, torch.device("cpu"), cfg)
     models = [alg.loco.actor_critic, alg.arm.actor_critic] if variant in E.COOPERATIVE_VARIANTS else [alg.actor_critic]
     with torch.no_grad():

@@ -424,7 +424,7 @@ def test_arm_entropy_coef_reaches_only_the_arm_learner() -> None:
     def arm_log_std_step(arm_coef: float | None) -> tuple[CooperativePPO, torch.Tensor]:
         """(learner, change of the arm log-std) after one arm update on zero rewards."""
         torch.manual_seed(0)
-        cfg = TrainConfig(variant="roboduet", num_envs=8, device="cpu", entropy_coef=0.01,
+        cfg = TrainConfig.from_settings(variant="roboduet", num_envs=8, device="cpu", entropy_coef=0.01,
                           arm_entropy_coef=arm_coef, cuda_graphs=False)
         cfg.validate()
         coop = build_policies("roboduet", torch.device("cpu"), cfg)
@@ -458,9 +458,9 @@ def test_arm_entropy_coef_is_checked() -> None:
     from duetwarp.config import TrainConfig
 
     with pytest.raises(ValueError, match="--arm-entropy-coef must be >= 0"):
-        TrainConfig(variant="roboduet", arm_entropy_coef=-0.1).validate()
+        TrainConfig.from_settings(variant="roboduet", arm_entropy_coef=-0.1).validate()
     with pytest.raises(ValueError, match="cooperative variants"):
-        TrainConfig(variant="unified", arm_entropy_coef=0.0).validate()
+        TrainConfig.from_settings(variant="unified", arm_entropy_coef=0.0).validate()
 
 
 # --------------------------------------------------------------------------- distributed (gloo)

@@ -235,6 +235,9 @@ def test_shipped_roboduet_is_the_shipped_policys_settings() -> None:
     ours = {f.name: getattr(owner, f.name) for owner, f in leaf_fields(cfg)}
     assert stored["model"] == {k: ours[k] for k in stored["model"]}  # the model flags
     for key, value in flat_settings(stored).items():
+        if key == "orientation_heuristic":  # the retired flag (now a stage2_reward_weights entry): off in that run
+            assert value is False
+            continue
         if key not in INVOCATION_FIELDS:
             want = CUDA_DEFAULT_ENVS if key == "num_envs" and ours[key] is None else ours[key]
             assert want == value, key

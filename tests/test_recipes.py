@@ -260,7 +260,7 @@ def _loco_models():
     from duetwarp.learning.policy_io import build_policies
 
     plain = build_policies("roboduet", torch.device("cpu"), TrainConfig(cuda_graphs=False)).loco.actor_critic
-    cfg = TrainConfig(cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
+    cfg = TrainConfig.from_settings(cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
     wide = build_policies("roboduet", torch.device("cpu"), cfg).loco.actor_critic
     return plain, wide
 
@@ -296,7 +296,7 @@ def test_runner_feeds_the_loco_its_target() -> None:
     [loco_obs | priv | target]; zeros in stage 1, the sampled target in stage 2."""
     from duetwarp.learning.runner import Runner
 
-    cfg = TrainConfig(device="cpu", num_envs=4, stage1_iterations=1, stage2_iterations=1, steps_per_env=2,
+    cfg = TrainConfig.from_settings(device="cpu", num_envs=4, stage1_iterations=1, stage2_iterations=1, steps_per_env=2,
                       tensorboard=False, cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
     r = Runner(cfg, quiet=True)
     v = r.views
@@ -318,7 +318,7 @@ def test_export_passes_the_target_to_the_loco() -> None:
     from duetwarp.deployment.export import CooperativeActors
     from duetwarp.learning.policy_io import build_policies, loco_input
 
-    cfg = TrainConfig(cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
+    cfg = TrainConfig.from_settings(cuda_graphs=False, model=ModelConfig(loco_ee_target=True))
     alg = build_policies("roboduet", torch.device("cpu"), cfg)
     actors = CooperativeActors(alg.loco.actor_critic, alg.arm.actor_critic).eval()
     g = torch.Generator().manual_seed(2)

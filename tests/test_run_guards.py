@@ -125,7 +125,7 @@ def test_boundary_learner_settings_are_accepted() -> None:
     from duetwarp.config import TrainConfig
 
     for kw in ({"gamma": 1.0}, {"lam": 0.0}, {"lam": 1.0}, {"entropy_coef": 0.0}):
-        TrainConfig(**kw).validate()
+        TrainConfig.from_settings(**kw).validate()
 
 
 def _poison_update(monkeypatch, at_call: int, what: str = "param") -> None:
@@ -191,7 +191,7 @@ def test_save_refuses_non_finite_parameters(tmp_path: Path) -> None:
     """Runner.save (periodic, final, Ctrl-C) never writes a checkpoint with a NaN in it."""
     from duetwarp.config import TrainConfig
 
-    r = R.Runner(TrainConfig(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
+    r = R.Runner(TrainConfig.from_settings(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
                              run_dir=str(tmp_path / "run"), stage1_iterations=1, stage2_iterations=0), quiet=True)
     r.iterate()
     with torch.no_grad():
@@ -259,7 +259,7 @@ def test_a_second_trainer_on_a_run_dir_is_refused_and_a_killed_ones_lock_does_no
 
     cfg = dict(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
                run_dir=str(tmp_path / "b"), stage1_iterations=2, stage2_iterations=0)
-    a = R.Runner(TrainConfig(**cfg), quiet=True)
+    a = R.Runner(TrainConfig.from_settings(**cfg), quiet=True)
     seen = []
     orig = a.iterate
 
@@ -267,7 +267,7 @@ def test_a_second_trainer_on_a_run_dir_is_refused_and_a_killed_ones_lock_does_no
         """Runner.iterate that first tries to start a second runner of the same run dir."""
         if not seen:
             with pytest.raises(RunDirBusyError, match=f"pid {os.getpid()}"):
-                R.Runner(TrainConfig(**cfg, overwrite=True), quiet=True)
+                R.Runner(TrainConfig.from_settings(**cfg, overwrite=True), quiet=True)
             seen.append(1)
         return orig()
 

@@ -123,9 +123,9 @@ def test_a_shipped_policy_cannot_be_trained_on(shipped, tmp_path: Path) -> None:
     out, _ = shipped
     base = dict(num_envs=16, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0)
     with pytest.raises(CheckpointError, match="shipped policy .*lean.pt"):
-        Runner(TrainConfig(init_from=str(out), **base), quiet=True)
+        Runner(TrainConfig.from_settings(init_from=str(out), **base), quiet=True)
     with pytest.raises(CheckpointError, match="lean"):
-        Runner(TrainConfig(resume=str(out), **base), quiet=True)
+        Runner(TrainConfig.from_settings(resume=str(out), **base), quiet=True)
 
 
 def test_evaluate_names_the_shipped_policy_and_refuses_a_stale_json(shipped, tmp_path: Path, monkeypatch,

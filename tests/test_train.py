@@ -30,7 +30,7 @@ def _cfg(tmp_path: Path, **kw) -> TrainConfig:
     base = dict(num_envs=32, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, save_interval=10**6,
                 seed=0, randomize=False)
     base.update(kw)
-    return TrainConfig(**base)
+    return TrainConfig.from_settings(**base)
 
 
 def test_stage1_learning_increases_reward(tmp_path: Path) -> None:
@@ -139,7 +139,7 @@ import sys, torch
 from duetwarp.config import TrainConfig
 from duetwarp.learning.runner import Runner
 out = sys.argv[1]
-cfg = TrainConfig(num_envs=8, device="cpu", run_dir=out + "/run", tensorboard=False, save_interval=10**6,
+cfg = TrainConfig.from_settings(num_envs=8, device="cpu", run_dir=out + "/run", tensorboard=False, save_interval=10**6,
                   stage1_iterations=1, stage2_iterations=1, randomize=False)
 r = Runner(cfg, quiet=True)
 r.iterate(); r.iterate()
@@ -328,13 +328,14 @@ def test_init_loco_from_starts_stage_two_with_that_loco_policy_and_a_fresh_arm(t
         Runner(_cfg(tmp_path / "c", robot="a1_arx5", init_loco_from=str(lean)), quiet=True)
 
 
-def test_orientation_heuristic_flag_sets_the_stage2_weight_through_the_blend(tmp_path: Path) -> None:
-    """--orientation-heuristic: stage 1 unchanged, the blend reaches -1.0 halfway and the original's -2.0 in stage
-    2 (both policies), every other weight as without the flag; without it the term's weight stays 0."""
+def test_orientation_heuristic_weight_sets_the_stage2_weight_through_the_blend(tmp_path: Path) -> None:
+    """--stage2-reward-weights orientation_heuristic=-2: stage 1 unchanged, the blend reaches -1.0 halfway and the
+    original's -2.0 in stage 2 (both policies), every other weight as without it; without it the term's weight
+    stays 0."""
     from duetwarp.tables.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX, blended_weights
 
     col = TERM_INDEX["orientation_heuristic"]
-    seen = _blend_weights_seen(tmp_path, orientation_heuristic=True)
+    seen = _blend_weights_seen(tmp_path, stage2_reward_weights=[f"orientation_heuristic={ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT}"])
     assert ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT == -2.0
     np.testing.assert_allclose(seen[1][:, col], [-1.0, -1.0], rtol=1e-6)
     np.testing.assert_allclose(seen[2][:, col], [-2.0, -2.0], rtol=1e-6)
@@ -347,12 +348,12 @@ def test_orientation_heuristic_flag_sets_the_stage2_weight_through_the_blend(tmp
 
 def test_stage2_reward_weights_replace_table_weights_and_bad_entries_fail_in_one_line(tmp_path: Path) -> None:
     """--stage2-reward-weights arm_guidance=0 orientation_heuristic=-1: those two stage-2 columns change (for both
-    policies), every other weight is the table's, stage 1 is untouched; an explicit orientation_heuristic entry
-    wins over --orientation-heuristic; malformed, unknown or non-finite entries are one ValueError line each."""
+    policies), every other weight is the table's, stage 1 is untouched; a later entry for a term wins over an earlier
+    one; malformed, unknown or non-finite entries are one ValueError line each."""
     from duetwarp.tables.rewards import TERM_INDEX
 
-    cfg = _cfg(tmp_path, num_envs=4, stage1_iterations=1, stage2_iterations=1, orientation_heuristic=True,
-               stage2_reward_weights=["arm_guidance=0", "orientation_heuristic=-1"])
+    cfg = _cfg(tmp_path, num_envs=4, stage1_iterations=1, stage2_iterations=1,
+               stage2_reward_weights=["orientation_heuristic=-2", "arm_guidance=0", "orientation_heuristic=-1"])
     assert cfg.stage2_weight_overrides() == {"arm_guidance": 0.0, "orientation_heuristic": -1.0}
     r = Runner(cfg, quiet=True)
     np.testing.assert_allclose(r.env.weights.numpy(), stage_weights(1))

@@ -85,7 +85,7 @@ def test_second_resume_continues_in_the_checkpoints_run_dir(tiny_run: Path, tmp_
 # ------------------------------------------------------------------------------------------ 2. exact Ctrl-C checkpoint
 def _small_cfg(run_dir: Path, **kw) -> TrainConfig:
     """4 envs x 4 steps, 1 + 4 iterations, no periodic checkpoints."""
-    return TrainConfig(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", run_dir=str(run_dir),
+    return TrainConfig.from_settings(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", run_dir=str(run_dir),
                        tensorboard=False, save_interval=10**6, stage1_iterations=2, stage2_iterations=3,
                        randomize=False, **kw)
 

@@ -91,6 +91,12 @@ def inherit_settings(cfg: Any, ck: dict[str, Any], given: Iterable[str]) -> dict
     from duetwarp.config import flat_settings, leaf_fields
 
     stored = flat_settings(dict(ck.get("config") or {}))  # nested sections (ppo, model) or an older flat config
+    if stored.pop("orientation_heuristic", False):  # before 2026-12-24 a flag; now the weight entry it stood for
+        from duetwarp.tables.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT
+
+        weights = list(stored.get("stage2_reward_weights") or [])
+        if not any(str(w).startswith("orientation_heuristic=") for w in weights):
+            stored["stage2_reward_weights"] = [f"orientation_heuristic={ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT}"] + weights
     for key in ("robot", "variant", "num_envs"):
         if ck.get(key) is not None:
             stored[key] = ck[key]

@@ -164,7 +164,7 @@ class Runner:
         ecfg = env_cfg or EnvConfig()
         ecfg = ecfg.replace(seed=seed, randomize=cfg.randomize)
         ecfg = apply_env_overrides(ecfg, env_overrides(cfg.recipe, cfg.recipe_without))  # --recipe (recipes.py)
-        overrides = cfg.stage2_weight_overrides()  # --orientation-heuristic, --stage2-reward-weights
+        overrides = cfg.stage2_weight_overrides()  # --stage2-reward-weights (presets and recipes included)
         if overrides:
             ecfg = ecfg.replace(stage2_reward_weights=tuple(sorted(overrides.items())))
         self.env_cfg = ecfg

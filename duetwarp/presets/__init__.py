@@ -215,7 +215,7 @@ def resolve_preset(name: str, **overrides: Any) -> Any:
     from duetwarp.config import TrainConfig
     from duetwarp.recipes import apply_recipe
 
-    cfg = TrainConfig(**overrides)
+    cfg = TrainConfig.from_settings(**overrides)
     applied = apply_preset(cfg, load_preset(name), set(overrides))
     apply_recipe(cfg, applied | set(overrides))
     return cfg

@@ -142,7 +142,7 @@ class RewardConfig:
     """Weight w of the position part of r_chi (the original: 3)."""
     stage2_reward_weights: tuple[tuple[str, float], ...] = ()
     """Stage-2 raw weights replacing the reward table's, ((term, weight), ...), for both policies that receive the
-    term (``train.py --stage2-reward-weights``; ``--orientation-heuristic`` is ("orientation_heuristic", -2.0))."""
+    term (``train.py --stage2-reward-weights``, resolved from its NAME=WEIGHT entries by the runner)."""
     orientation_heuristic_dz: tuple[float, float] = (-0.1, 0.4)
     """orientation_heuristic: the EE target counts as below / above the base when its height minus the base's
     is under the first / over the second value [m] (the original's headupdown_thres 0.1, and 0.1 + 0.3)."""

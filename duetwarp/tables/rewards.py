@@ -14,7 +14,7 @@ uses 0.7 for v_xy — we follow the paper), and the EE tracking, arm smoothness 
 switch on. Terms the paper does not list keep the original's stage-2 values. Original-only stage-2
 terms the paper does not list are in the table at stage-2 weight 0, and the original recipe
 (``train.py --recipe original``, duetwarp.recipes) gives them the original's weights: orientation_heuristic (-2.0; also
-train.py --orientation-heuristic) and the arm copies of action_rate / action_smoothness_1/2 plus the guidance's
+train.py --stage2-reward-weights orientation_heuristic=-2) and the arm copies of action_rate / action_smoothness_1/2 plus the guidance's
 arm_control_smoothness_1 (-0.1 / -0.5 / -0.5 / -0.1, which replace the paper's r_smooth = |a_{t-1} - a_t|^2 over the
 8 arm actions). arm_control_limits is left out (the guidance is clipped instead). Both policies receive every term
 except velocity tracking, which only the loco policy gets (as the original); r_chi is in both.
@@ -86,7 +86,7 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("orientation_heuristic", 0.0, 0.0,
                doc="(pitch - 0.4)^2 if the EE target is > 0.1 m below the base, (pitch + 0.3)^2 if > 0.4 m above, else 0;"
                    " base Z-Y-X pitch [rad^2]; the original's stage-2 shaping, off (weight 0) unless"
-                   " given a stage-2 weight (train.py --orientation-heuristic: -2.0)"),
+                   " given a stage-2 weight (train.py --stage2-reward-weights orientation_heuristic=-2)"),
     RewardTerm("arm_action_rate", 0.0, 0.0,
                doc="sum_arm_joints (a_t - a_{t-1})^2 over the 6 raw joint actions [-]; the original's stage-2"
                    " arm_action_rate (-0.1), off in the paper recipe (duetwarp.recipes)"),
