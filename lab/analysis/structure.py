@@ -25,6 +25,8 @@ def modules(repo: Path) -> dict[str, Path]:
     for base, prefix in ((repo / "duetwarp", ("duetwarp",)), (repo / "kernels", ("duetwarp", "kernels"))):
         for f in sorted(base.rglob("*.py")):
             rel = f.relative_to(base).with_suffix("").parts
+            if prefix == ("duetwarp",) and rel[0] in ("kernels", "robots"):  # the symlinks to the top-level folders
+                continue
             parts = prefix + (rel[:-1] if rel[-1] == "__init__" else rel)
             out[".".join(parts)] = f
     return out
