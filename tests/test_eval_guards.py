@@ -312,7 +312,7 @@ def test_scenario_records_only_its_settings_and_the_reps_it_ran(tmp_path: Path, 
 def test_play_bad_values_are_one_line_before_the_env(args: list[str], needle: str, monkeypatch, capsys) -> None:
     """play.py --duration nan ('cannot convert float NaN to integer' after the env was built before), a negative
     duration, an infinite spacing, no PNG frame: one error line naming the flag, before any env."""
-    from duetwarp.playback.record import main as play_main
+    from duetwarp.playback.play_cli import main as play_main
 
     monkeypatch.setattr(duetwarp.simulation.env, "DuetEnv", NoEnv)
     traj = REPO / "examples" / "trajectories" / "reach_high.json"

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from duetwarp.playback.record import ee_target_world, look_at_quat, main, play, stick_strip
+from duetwarp.playback.play_cli import main
+from duetwarp.playback.record import ee_target_world, look_at_quat, play, stick_strip
 from duetwarp.playback.trajectories import Trajectory, TrajectoryError, load_trajectory, parse_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]

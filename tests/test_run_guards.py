@@ -334,7 +334,7 @@ def test_huge_env_count_is_refused_with_the_figure(capsys) -> None:
     """train.py --num-envs beyond the free memory: one error line with the estimate, before the env is built; the
     estimate itself scales with the env count and the rollout length."""
     import train
-    from duetwarp.learning.runner import check_train_memory
+    from duetwarp.learning.checks import check_train_memory
 
     with pytest.raises(ValueError, match=r"--num-envs 1000 needs about 0\.\d GB on cpu"):
         check_train_memory(1000, 24, "cpu", free=10_000_000)

@@ -22,7 +22,7 @@ from duetwarp.deployment import export as E
 from duetwarp.playback import plots as PL
 from duetwarp.deployment import sim2sim as S
 from duetwarp.config import TrainConfig
-from duetwarp.playback.record import main as play_main
+from duetwarp.playback.play_cli import main as play_main
 from duetwarp.evaluation.report import ablation_table_markdown
 from duetwarp.learning.runner import Runner, load_checkpoint
 

@@ -124,7 +124,7 @@ def test_target_marker_drawn_where_the_command_is() -> None:
 def test_play_video_end_to_end(tmp_path: Path) -> None:
     """play.py --video: 1 env, 1.2 s at 25 fps = 60 steps -> frames 0, 2, ..., 60 = 31 frames after decoding."""
     _imageio()
-    from duetwarp.playback.record import main
+    from duetwarp.playback.play_cli import main
     from duetwarp.playback.video import count_frames
 
     out = tmp_path / "play.mp4"

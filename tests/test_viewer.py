@@ -15,7 +15,8 @@ import pytest
 
 viser = pytest.importorskip("viser", reason="needs the viewer extra (pip install -e '.[viewer]'): viser not installed")
 
-from duetwarp.playback.viewer import DEFAULT_HOST, LiveViewer, command_to_local, local_to_command  # noqa: E402
+from duetwarp.playback.teleop import command_to_local, local_to_command  # noqa: E402
+from duetwarp.playback.viewer import DEFAULT_HOST, LiveViewer  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "checkpoints" / "go1_arx5_roboduet.pt"

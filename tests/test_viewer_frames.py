@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from duetwarp.tables.metrics import EVAL_RANGES, euler_zyx_to_quat, lpy_to_xyz, quat_to_matrix
-from duetwarp.playback.viewer import (KEY_MAP, Teleop, command_frame, command_range, command_to_local, key_map_markdown,
+from duetwarp.playback.teleop import (KEY_MAP, Teleop, command_frame, command_range, command_to_local, key_map_markdown,
                              local_to_command, tracking_errors)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,7 +121,7 @@ def test_showcase_trajectories() -> None:
 
 def test_play_cli_new_flag_errors(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """play.py's --video/--viewer/--html bad input: one error line each, exit code 2, before any work."""
-    from duetwarp.playback.record import main
+    from duetwarp.playback.play_cli import main
 
     traj = str(ROOT / "examples" / "trajectories" / "reach_high.json")
     ck = str(ROOT / "checkpoints" / "training" / "lean.pt")

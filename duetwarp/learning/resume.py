@@ -358,6 +358,15 @@ def write_run_config(run_dir: str | os.PathLike, payload: dict[str, Any], resume
     return path
 
 
-__all__ = ["INVOCATION_FIELDS", "LOCK_NAME", "RUN_ENTRIES", "RunDirError", "RunDirBusyError", "RunLock",
+__all__ = ["INVOCATION_FIELDS", "jsonable", "LOCK_NAME", "RUN_ENTRIES", "RunDirError", "RunDirBusyError", "RunLock",
            "check_new_run_dir", "clear_run", "inherit_settings", "checkpoint_run_dir", "clean_stale_tmp",
            "prune_checkpoints", "truncate_metrics", "resume_record", "write_run_config"]
+
+
+def jsonable(x: Any) -> Any:
+    """Tuples to lists recursively, for config.json."""
+    if isinstance(x, dict):
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    return x

@@ -34,28 +34,9 @@ from duetwarp.recipes import apply_env_overrides, env_overrides
 from duetwarp.tables.rewards import TERM_NAMES, blended_weights
 from duetwarp.tables.robot_spec import get_robot
 from duetwarp.simulation.physics import resolve_device
-
-
-
-ROLLOUT_FLOATS_PER_STEP = 450
-"""float32 numbers the two learners store per env and step of a rollout: both actors' and critics' inputs (loco
-56 + 80, arm 40 + 79 at most), actions, their means and stds (3 x 20), log-probs, values, returns, advantages and
-rewards (~20), and the update's minibatch copies of about half of it."""
-
-
-def check_train_memory(num_envs: int, steps_per_env: int, device: str, *, free: int | None = None) -> None:
-    """ValueError (one line with the figures, naming --num-envs) when the env (evaluation.ENV_BYTES_PER_ENV per env)
-    and the rollout storage (ROLLOUT_FLOATS_PER_STEP float32 per env and step) would need more than the free memory
-    of the device (the host's MemAvailable on the CPU); free overrides the measured figure (tests). An estimate: no
-    figure, no refusal."""
-    from duetwarp.evaluation.protocol import ENV_BYTES_PER_ENV, available_memory
-
-    need = num_envs * (ENV_BYTES_PER_ENV + 4 * ROLLOUT_FLOATS_PER_STEP * steps_per_env)
-    free = available_memory(device) if free is None else free
-    if free is not None and need > free:
-        raise ValueError(f"--num-envs {num_envs} needs about {need / 1e9:,.1f} GB on {device} (the env "
-                         f"~{ENV_BYTES_PER_ENV // 1000} kB and the rollout ~{4 * ROLLOUT_FLOATS_PER_STEP * steps_per_env // 1000}"
-                         f" kB per env), more than its {free / 1e9:,.1f} GB free; use fewer envs")
+from duetwarp.learning.checks import (_check_fk_input, _check_same_policy, check_resumable, check_train_memory,
+                                     continuation_seed, nonfinite_entry)
+from duetwarp.learning.host_rng import host_rng_states, restore_host_rng
 
 
 class StopAtBoundary(KeyboardInterrupt):
@@ -66,29 +47,6 @@ class DivergenceError(RuntimeError):
     """Training produced non-finite (NaN / inf) losses or parameters; one-line message naming the iteration and the
     learner (loco, arm or unified). Raised by Runner.iterate after such an update and by Runner.save instead of
     writing such a checkpoint."""
-
-
-def nonfinite_entry(tree: Any, prefix: str = "") -> str | None:
-    """Key path ("loco.optimizer.state.3.exp_avg") of the first floating tensor with a NaN or inf in a nested
-    dict / list of tensors (a checkpoint's policies), or None if all are finite."""
-    if isinstance(tree, torch.Tensor):
-        return prefix if tree.is_floating_point() and not bool(torch.isfinite(tree).all()) else None
-    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(tree, (list, tuple)) else ()
-    for key, value in items:
-        found = nonfinite_entry(value, f"{prefix}.{key}" if prefix else str(key))
-        if found is not None:
-            return found
-    return None
-
-
-def check_resumable(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
-    """CheckpointError unless a loaded checkpoint is a full one matching cfg's robot, variant and env count."""
-    require_kind(ck, path, ("full",), "--resume")
-    _check_same_policy(ck, cfg, path)
-    _check_fk_input(ck, cfg, path, resume=True)
-    if cfg.num_envs is not None and ck["num_envs"] != cfg.num_envs:
-        raise CheckpointError(f"checkpoint {path} was trained with {ck['num_envs']} envs; "
-                              f"pass --num-envs {ck['num_envs']} (or leave it out) to resume it exactly")
 
 
 class Runner:
@@ -379,11 +337,6 @@ class Runner:
         payload["env_state"] = self.env.get_state()
         return payload
 
-    def _rng_states(self) -> dict[str, Any]:
-        """Host RNG states of torch (CPU and CUDA), numpy and Python."""
-        return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None}
-
     def lean_payload(self) -> dict[str, Any]:
         """Checkpoint without the env state (a few MB): policies, optimizers, normalizers, lr, schedule position,
         RNG states, env steps and training time. Continue from it with --init-from (fresh env, not bit-exact);
@@ -400,7 +353,7 @@ class Runner:
             "env_config": env_config_to_dict(self.env_cfg),
             "meta": policy_meta(self.cfg.robot, self.cfg.variant),
             "policies": self.alg.state_dict(),
-            "rng": self._rng_states(),
+            "rng": host_rng_states(),
             "env_steps": self.env_steps,
             "train_seconds": self.train_seconds,
         }
@@ -435,7 +388,7 @@ class Runner:
         self._restore_learner(ck)
         if ck.get("world_size", 1) == self.world:
             self.env.set_state(ck["env_state"])
-        self._restore_rng(ck["rng"])
+        restore_host_rng(ck["rng"])
         if not self.cfg.run_dir:
             self.run_dir = resume_io.checkpoint_run_dir(path, ck) or self.run_dir
         self._resumed = {"path": str(path), "iteration": self.iteration, "stage": int(ck["stage"])}
@@ -448,17 +401,6 @@ class Runner:
         self.alg.load_state_dict(ck["policies"])
         self.env_steps = int(ck.get("env_steps", 0))
         self.train_seconds = float(ck.get("train_seconds", 0.0))
-
-    @staticmethod
-    def _restore_rng(rng: dict[str, Any]) -> None:
-        """Host RNG states saved by _rng_states (CUDA ones only where CUDA is present)."""
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
-        random.setstate(rng["python"])
-        if rng.get("cuda") is not None and torch.cuda.is_available():
-            n = min(len(rng["cuda"]), torch.cuda.device_count())
-            for i in range(n):
-                torch.cuda.set_rng_state(rng["cuda"][i], i)
 
     def _continue_from(self, ck: dict[str, Any]) -> None:
         """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset; a run
@@ -491,7 +433,7 @@ class Runner:
             policies["loco"] = self._widen_loco(policies["loco"])
             ck = {**ck, "policies": policies}
         self._restore_learner(ck)
-        self._restore_rng(ck["rng"])
+        restore_host_rng(ck["rng"])
         if self.stage == 2 and self.cfg.blend_iterations > 0 and self.cfg.two_stage:
             self._update_schedule()
 
@@ -637,7 +579,7 @@ class Runner:
         cleared = resume_io.clear_run(self.run_dir) if self._overwrite_pending else []
         self._overwrite_pending = False  # once: a second learn() of this runner continues its own run
         train = dataclasses.asdict(cfg)
-        payload = {"train": train, "env": _jsonable(dataclasses.asdict(self.env_cfg)),
+        payload = {"train": train, "env": resume_io.jsonable(dataclasses.asdict(self.env_cfg)),
                    "meta": policy_meta(cfg.robot, cfg.variant), "device": self.device, "world_size": self.world}
         record = None if self._resumed is None else resume_io.resume_record(self._resumed, train, self.device,
                                                                              self.world)
@@ -654,43 +596,3 @@ class Runner:
                 print(f"removed {len(stale)} stale checkpoint temp file(s) of a killed run", file=sys.stderr)
             if cut:
                 print(f"metrics.jsonl: dropped {cut} row(s) after iteration {self.iteration}", file=sys.stderr)
-
-
-def continuation_seed(seed: int, iteration: int) -> int:
-    """Seed of a run continued with --init-from at `iteration`: a fresh env stream unlike the start's."""
-    return int((seed * 1_000_003 + 7_919 * (iteration + 1)) % (2**31 - 1))
-
-
-def _check_same_policy(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike) -> None:
-    """CheckpointError unless the checkpoint's robot and variant are this run's."""
-    for key in ("robot", "variant"):
-        if ck[key] != getattr(cfg, key):
-            raise CheckpointError(f"checkpoint {path} is for {key} '{ck[key]}', "
-                                  f"but this run uses '{getattr(cfg, key)}'")
-
-
-def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike, *, resume: bool = False) -> None:
-    """CheckpointError if the checkpoint's arm actor reads the FK orientation (or orientation-error) input and this
-    run's does not, or (for an exact --resume) the other way round; --init-from widens an actor without it instead."""
-    ck_model = model_config_from_checkpoint(ck)
-    for flag, ck_on, run_on, what in (
-            ("--arm-fk-orientation", ck_model.arm_fk_orientation, cfg.model.arm_fk_orientation, "the FK orientation"),
-            ("--arm-orientation-error", ck_model.arm_orientation_error, cfg.model.arm_orientation_error,
-             "the orientation error"),
-            ("--arm-fk-position", ck_model.arm_fk_position, cfg.model.arm_fk_position, "the FK EE position"),
-            ("--loco-ee-target", ck_model.loco_ee_target, cfg.model.loco_ee_target, "the EE target")):
-        if ck_on and not run_on:
-            who = "loco policy" if flag == "--loco-ee-target" else "arm actor"
-            raise CheckpointError(f"checkpoint {path} feeds its {who} {what}: continue it with {flag}")
-        if resume and run_on and not ck_on:
-            raise CheckpointError(f"checkpoint {path} was trained without {flag}: resume it without the flag, or add "
-                                  "the input with --init-from")
-
-
-def _jsonable(x: Any) -> Any:
-    """Tuples to lists recursively for JSON."""
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    return x

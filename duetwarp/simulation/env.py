@@ -17,7 +17,8 @@ import warp as wp
 import newton
 from newton.sensors import SensorContact
 
-from duetwarp.simulation.env_config import EnvConfig, orientation_reward_k
+from duetwarp.simulation.env_config import EnvConfig
+from duetwarp.simulation.launch_params import action_params, command_params, reset_params, reward_params
 from duetwarp.kernels import env_kernels as K
 from duetwarp.tables.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS,
                                  EE_STATE_COLUMNS, EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT)
@@ -160,40 +161,8 @@ class DuetEnv:
         self.motor_strength = wp.array(np.ones(n, np.float32))
         self._group_buffers()
 
-        cfg = self.cfg
-        rp = K.RewardParams()
-        rp.dt = self.dt
-        rp.sigma_neg = cfg.rewards.reward_sigma_neg
-        rp.lin_vel_sigma = cfg.rewards.lin_vel_sigma
-        rp.ang_vel_sigma = cfg.rewards.ang_vel_sigma
-        rp.contact_force_sigma = cfg.rewards.contact_force_sigma
-        rp.contact_vel_sigma = cfg.rewards.contact_vel_sigma
-        rp.soft_dof_pos_limit = cfg.rewards.soft_dof_pos_limit
-        rp.foot_contact_force = cfg.rewards.foot_contact_force
-        rp.collision_force = cfg.rewards.collision_force
-        rp.foot_clearance = cfg.rewards.foot_clearance
-        rp.stance_length = cfg.rewards.stance_length
-        rp.stance_width = cfg.rewards.stance_width
-        rp.gait_frequency = cfg.rewards.gait_frequency
-        rp.ee_tracking_w = cfg.rewards.ee_tracking_w
-        r = cfg.commands.ranges
-        rp.k_lpy = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.l, r.p, r.y)))
-        rp.k_abg = wp.vec3(*orientation_reward_k(r))
-        rp.frame_height = self.cfg.commands.ee_frame_height
-        rp.heuristic_dz = wp.vec2(*cfg.rewards.orientation_heuristic_dz)
-        rp.heuristic_pitch = wp.vec2(*cfg.rewards.orientation_heuristic_pitch)
-        rp.guidance_scale = cfg.actions.guidance_scale
-        self.reward_params = rp
-
-        cp = K.CommandParams()
-        cp.vx, cp.vy, cp.wz = wp.vec2(*r.vx), wp.vec2(*r.vy), wp.vec2(*r.wz)
-        cp.pitch, cp.roll = wp.vec2(*r.pitch), wp.vec2(*r.roll)
-        cp.l, cp.p, cp.y = wp.vec2(*r.l), wp.vec2(*r.p), wp.vec2(*r.y)
-        cp.ee_roll, cp.ee_pitch, cp.ee_yaw = wp.vec2(*r.alpha), wp.vec2(*r.beta), wp.vec2(*r.gamma)
-        cp.vel_period = max(1, int(round(self.cfg.commands.vel_resample_s / self.dt)))
-        cp.ee_hold = wp.vec2(self.cfg.commands.ee_resample_s[0] / self.dt, self.cfg.commands.ee_resample_s[1] / self.dt)
-        cp.zero_share = self.cfg.commands.zero_command_share
-        self.command_params = cp
+        self.reward_params = reward_params(self.cfg, self.dt)
+        self.command_params = command_params(self.cfg, self.dt)
 
     def _group_buffers(self) -> None:
         """The launch structs of the kernels: references to (views of) the buffers above, grouped by role (no new
@@ -224,18 +193,8 @@ class DuetEnv:
         log.episode_sums, log.finished_sums = self.episode_sums, self.finished_sums
         log.finished_count, log.finished_length = self.finished_count, self.finished_length
         self.episode_log = log
-        ap = K.ActionParams()
-        ap.leg_scale, ap.arm_scale, ap.clip_actions = self.leg_scale, cfg.actions.arm_action_scale, cfg.actions.clip_actions
-        ap.guidance_scale = cfg.actions.guidance_scale
-        ap.pitch_clip, ap.roll_clip = wp.vec2(*cfg.actions.guidance_pitch_clip), wp.vec2(*cfg.actions.guidance_roll_clip)
-        self.action_params = ap
-        rs = K.ResetParams()
-        rs.init_height = float(self.spec.init_base_height)
-        rs.init_joint_scale = wp.vec2(*cfg.resets.init_joint_scale)
-        rs.init_arm_joint_scale = wp.vec2(*cfg.resets.init_arm_joint_scale)
-        rs.init_base_vel = cfg.resets.init_base_vel
-        rs.motor_offset = wp.vec2(*cfg.resets.motor_offset_range)
-        self.reset_params = rs
+        self.action_params = action_params(cfg, self.leg_scale)
+        self.reset_params = reset_params(cfg, self.spec.init_base_height)
 
     def _sim_arrays(self, state) -> "K.SimArrays":
         """The Newton arrays of ``state`` (state_0 and state_1 swap every substep), model and control as a struct."""
