@@ -243,22 +243,9 @@ class TrainConfig:
     def stage2_weight_overrides(self) -> dict[str, float]:
         """{term: stage-2 raw weight} from --stage2-reward-weights, later entries winning (ValueError with one line
         for an entry that is not NAME=WEIGHT, names no table term or gives a non-finite weight)."""
-        from duetwarp.tables.rewards import TERM_INDEX
+        from duetwarp.tables.rewards import parse_weight_overrides
 
-        out: dict[str, float] = {}
-        for entry in self.stage2_reward_weights:
-            name, sep, value = str(entry).partition("=")
-            try:
-                weight = float(value) if sep else float("nan")
-            except ValueError:
-                weight = float("nan")
-            if not sep or not math.isfinite(weight):
-                raise ValueError(f"--stage2-reward-weights {entry!r}: expected NAME=WEIGHT with a finite weight")
-            if name not in TERM_INDEX:
-                raise ValueError(f"--stage2-reward-weights {entry!r}: no reward term {name!r} (terms: "
-                                 f"{', '.join(TERM_INDEX)})")
-            out[name] = weight
-        return out
+        return parse_weight_overrides(self.stage2_reward_weights)
 
     def validate(self) -> None:
         """Raise ValueError with one clear line for an invalid setting."""

@@ -328,3 +328,20 @@ def test_export_passes_the_target_to_the_loco() -> None:
     changed = ao.clone()
     changed[:, 12:21] += 1.0
     assert not torch.allclose(actors(lo, changed)[0], legs)  # it reads the target
+
+
+def test_reward_weight_overrides_have_one_reader() -> None:
+    """The command line's NAME=WEIGHT strings and EnvConfig's (name, weight) pairs go through one parser with the same
+    result and the same one-line refusals."""
+    from duetwarp.tables.rewards import parse_weight_overrides
+
+    assert parse_weight_overrides(["arm_guidance=0", "orientation_heuristic=-2", "arm_guidance=-1"]) == \
+        parse_weight_overrides((("arm_guidance", 0.0), ("orientation_heuristic", -2.0), ("arm_guidance", -1.0))) == \
+        {"arm_guidance": -1.0, "orientation_heuristic": -2.0}
+    for bad in (["no_term=1"], (("no_term", 1.0),)):
+        with pytest.raises(ValueError, match="no reward term"):
+            parse_weight_overrides(bad)
+    with pytest.raises(ValueError, match="finite weight"):
+        EnvConfig().replace(stage2_reward_weights=(("arm_guidance", float("inf")),)).validate()
+    with pytest.raises(ValueError, match="NAME=WEIGHT"):
+        TrainConfig(stage2_reward_weights=["arm_guidance"]).stage2_weight_overrides()

@@ -312,11 +312,9 @@ class EnvConfig:
             lo, hi = getattr(getattr(self, section), name)
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"invalid range {name}=({lo}, {hi}): need finite low <= high")
-        from duetwarp.tables.rewards import TERM_INDEX
+        from duetwarp.tables.rewards import parse_weight_overrides
 
-        for name, weight in rw.stage2_reward_weights:
-            if name not in TERM_INDEX or not math.isfinite(float(weight)):
-                raise ValueError(f"stage2_reward_weights: ({name!r}, {weight}) needs a reward term and a finite weight")
+        parse_weight_overrides(rw.stage2_reward_weights)  # the one reader of the overrides (one-line ValueError)
         lo, hi = rw.orientation_heuristic_dz
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise ValueError(f"invalid orientation_heuristic_dz=({lo}, {hi}): need finite low <= high")

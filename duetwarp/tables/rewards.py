@@ -22,7 +22,8 @@ except velocity tracking, which only the loco policy gets (as the original); r_c
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,6 +113,30 @@ TERM_COUNT: int = len(REWARD_TERMS)
 
 ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT: float = -2.0
 """The original's stage-2 raw weight of orientation_heuristic (``Cfg.hybrid.reward_scales``)."""
+
+
+def parse_weight_overrides(entries: Iterable[str | tuple[str, float]]) -> dict[str, float]:
+    """The one reader of stage-2 reward-weight overrides: ``NAME=WEIGHT`` strings (``train.py
+    --stage2-reward-weights``, presets, recipes) or ``(name, weight)`` pairs (``EnvConfig.rewards``) -> {term: raw
+    weight}, a later entry for a term winning; ValueError with one line for an entry that is not NAME=WEIGHT, names
+    no table term or gives a non-finite weight."""
+    out: dict[str, float] = {}
+    for entry in entries:
+        if isinstance(entry, str):
+            name, sep, value = entry.partition("=")
+            try:
+                weight = float(value) if sep else float("nan")
+            except ValueError:
+                weight = float("nan")
+        else:
+            name, weight, sep = str(entry[0]), float(entry[1]), "="
+        if not sep or not math.isfinite(weight):
+            raise ValueError(f"--stage2-reward-weights {entry!r}: expected NAME=WEIGHT with a finite weight")
+        if name not in TERM_INDEX:
+            raise ValueError(f"--stage2-reward-weights {entry!r}: no reward term {name!r} (terms: "
+                             f"{', '.join(TERM_INDEX)})")
+        out[name] = weight
+    return out
 
 
 def stage_weights(stage: int, *, stage2_overrides: Mapping[str, float] | None = None) -> np.ndarray:
