@@ -190,3 +190,5 @@ def test_export_takes_the_action_constants_from_the_checkpoint(tmp_path: Path) -
     assert stored.arm_scale == 0.5 and default.arm_scale == 0.25
     meta = sidecar(ck, get_robot("go1_arx5"), "sha")
     assert meta["env_config"]["actions"]["arm_action_scale"] == 0.5 and meta["env_config_source"] == "checkpoint"
+    assert (meta["robot"], meta["variant"]) == ("go1_arx5", "roboduet")
+    assert meta["model"] == dataclasses.asdict(tcfg.model)  # the inputs the actors were built with

@@ -270,6 +270,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
         "format": "duetwarp-deploy-1",
         "robot": spec.name,
         "variant": ck["variant"],
+        "model": dataclasses.asdict(model_config_from_checkpoint(ck)),
         "cooperative": cooperative,
         "iteration": int(ck.get("iteration", -1)),
         "stage": int(ck.get("stage", -1)),
