@@ -215,10 +215,10 @@ def _main(args: EvalArgs, ns) -> int:
     configure_output(ns.verbose)
     from duetwarp.config import VARIANT_LABELS
     from duetwarp.evaluation.protocol import (CPU_SECONDS_PER_SAMPLE, check_memory, default_num_envs, evaluate,
-                                     format_duration)
+                                              format_duration)
     from duetwarp.tables.paper_results import ROBOTS
     from duetwarp.evaluation.report import (ablation_table_markdown, table_values, transfer_table_markdown, write_json,
-                                 write_text_atomic)
+                                            write_text_atomic)
     from duetwarp.tables.robot_spec import ROBOT_NAMES, UnknownRobotError, get_robot
     from duetwarp.checkpoint import CheckpointError, file_sha256
     from duetwarp.simulation.physics import DeviceUnavailableError, resolve_device

@@ -21,7 +21,7 @@ from duetwarp.simulation.env import DuetEnv
 from duetwarp.simulation.env_config import EnvConfig
 import kernel_harness as kh
 from duetwarp.tables.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, EE_STATE_COLUMNS, LOCO_OBS_LAYOUT,
-                                 PRIV_OBS_LAYOUT, block_slots, column_index)
+                                        PRIV_OBS_LAYOUT, block_slots, column_index)
 from duetwarp.tables.rewards import REWARD_TERMS, TERM_INDEX
 
 N = 6
@@ -280,8 +280,8 @@ def test_policy_io_loads_without_the_simulator() -> None:
 def test_named_column_spans_cover_their_columns() -> None:
     """The Python readers' spans of commands and ee_state name exactly the columns the kernels' tables give them."""
     from duetwarp.kernels import env_kernels as K
-    from duetwarp.tables.obs_layout import (CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS, EE_LPY, EE_ROT6D, EE_STATE_COLUMNS,
-                                     column_span)
+    from duetwarp.tables.obs_layout import (CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS, EE_LPY, EE_ROT6D,
+                                            EE_STATE_COLUMNS, column_span)
 
     assert COMMAND_COLUMNS[CMD_VELOCITY] == ("vx", "vy", "wz") and COMMAND_COLUMNS[CMD_BODY] == ("pitch", "roll")
     assert (CMD_VELOCITY.start, CMD_BODY.start) == (K.CMD["vx"], K.CMD["pitch"])

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from duetwarp.tables.metrics import EVAL_RANGES, euler_zyx_to_quat, lpy_to_xyz, quat_to_matrix
-from duetwarp.playback.teleop import (KEY_MAP, Teleop, command_frame, command_range, command_to_local, key_map_markdown,
-                             local_to_command, tracking_errors)
+from duetwarp.playback.teleop import (KEY_MAP, Teleop, command_frame, command_range, command_to_local,
+                                      key_map_markdown, local_to_command, tracking_errors)
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -39,7 +39,7 @@ from duetwarp.tables.obs_layout import (ARM_OBS_DIM, ARM_OBS_LAYOUT, LOCO_OBS_DI
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 from duetwarp.tables.robot_spec import RobotSpec, get_robot
 from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointError, load_policies,
-                                loco_sees_target, model_config_from_checkpoint)
+                                         loco_sees_target, model_config_from_checkpoint)
 from duetwarp.checkpoint import env_config_from_checkpoint, env_config_to_dict, file_sha256, load_checkpoint
 
 INPUT_NAMES: tuple[str, ...] = ("loco_obs", "arm_obs")

@@ -324,7 +324,7 @@ def scenario_main(args, ck_path, baseline, progress) -> int:
 
     from duetwarp.config import VARIANT_LABELS
     from duetwarp.evaluation.report import (extreme_pose_table_markdown, height_transfer_table_markdown, write_json,
-                                 write_text_atomic)
+                                            write_text_atomic)
     from duetwarp.tables.robot_spec import UnknownRobotError
     from duetwarp.checkpoint import CheckpointError, file_sha256
     from duetwarp.simulation.physics import DeviceUnavailableError

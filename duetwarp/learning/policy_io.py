@@ -16,8 +16,8 @@ import torch
 from duetwarp.checkpoint import CheckpointError
 from duetwarp.config import ModelConfig, TrainConfig, check_variant, flat_settings, is_cooperative
 from duetwarp.tables import obs_layout as sizes
-from duetwarp.tables.obs_layout import (ARM_JOINT_ACTIONS, ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS, PRIV_OBS_LAYOUT,
-                                 layout_as_dict, loco_target_columns)
+from duetwarp.tables.obs_layout import (ARM_JOINT_ACTIONS, ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS,
+                                        PRIV_OBS_LAYOUT, layout_as_dict, loco_target_columns)
 from duetwarp.ppo.algorithm import PPO, CooperativePPO
 from duetwarp.ppo.arm_fk import ArmOrientationFK, feature_dim, widen_learner_state
 from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic

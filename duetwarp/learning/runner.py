@@ -25,9 +25,9 @@ from duetwarp.simulation.env_config import EnvConfig
 from duetwarp.learning.logger import TrainLogger
 from duetwarp.checkpoint import (CHECKPOINT_FORMAT, CheckpointError, encode_checkpoint, env_config_to_dict,
                                  load_checkpoint, require_kind, write_atomic)
-from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, build_policies,
-                                loco_target_dim, model_config_from_checkpoint, policy_meta, widen_loco_state,
-                                write_cooperative_actions, write_unified_actions)
+from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, build_policies, loco_target_dim,
+                                         model_config_from_checkpoint, policy_meta, widen_loco_state,
+                                         write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
 from duetwarp.ppo.arm_fk import feature_blocks, feature_dim, widen_learner_state
 from duetwarp.recipes import apply_env_overrides, env_overrides
@@ -35,7 +35,7 @@ from duetwarp.tables.rewards import TERM_NAMES, blended_weights
 from duetwarp.tables.robot_spec import get_robot
 from duetwarp.simulation.physics import resolve_device
 from duetwarp.learning.checks import (_check_fk_input, _check_same_policy, check_resumable, check_train_memory,
-                                     continuation_seed, nonfinite_entry)
+                                      continuation_seed, nonfinite_entry)
 from duetwarp.learning.host_rng import host_rng_states, restore_host_rng
 
 

@@ -21,7 +21,7 @@ from duetwarp.simulation.env_config import EnvConfig
 from duetwarp.simulation.launch_params import action_params, command_params, reset_params, reward_params
 from duetwarp.kernels import env_kernels as K
 from duetwarp.tables.obs_layout import (ARM_OBS_LAYOUT, BASE_STATE_COLUMNS, CMD_BODY, CMD_VELOCITY, COMMAND_COLUMNS,
-                                 EE_STATE_COLUMNS, EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT)
+                                        EE_STATE_COLUMNS, EE_TARGET_COLUMNS, LOCO_OBS_LAYOUT, PRIV_OBS_LAYOUT)
 from duetwarp.tables.rewards import TERM_COUNT, TERM_NAMES, stage_weights
 from duetwarp.tables.robot_spec import RobotSpec, get_robot
 from duetwarp.simulation.physics import DuetSim

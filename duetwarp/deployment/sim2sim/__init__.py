@@ -38,13 +38,14 @@ import numpy as np
 from duetwarp.deployment.export import deploy_policy_from_checkpoint
 from duetwarp.tables.robot_spec import get_robot
 from duetwarp.checkpoint import CheckpointError, env_config_from_checkpoint, file_sha256, load_checkpoint
-from duetwarp.deployment.sim2sim.mujoco_side import (MjIndex, MujocoReplay, build_mujoco_model, check_policy_file,  # noqa: F401
-                                          policy_from_file, run_mujoco)
-from duetwarp.deployment.sim2sim.newton_side import (copy_newton_state, initial_obs_difference, make_newton_env,  # noqa: F401
-                                          newton_qpos, reset_newton, run_newton, sim2sim_env_config)
-from duetwarp.deployment.sim2sim.protocol import (ERROR_KEYS, GAIT_FREQUENCY, TARGET_KEYS, TARGETS, PolicyFn,  # noqa: F401
-                                       Sim2SimProtocol, aggregate, euler_zyx_to_mat, fixed_targets, gait_clock,
-                                       included_angles_of, lpy_of_point, quat_wxyz_to_rpy, rot6d_to_mat, rot_6d, rot_z)
+from duetwarp.deployment.sim2sim.mujoco_side import (MjIndex, MujocoReplay, build_mujoco_model, check_policy_file,
+                                                     policy_from_file, run_mujoco)
+from duetwarp.deployment.sim2sim.newton_side import (copy_newton_state, initial_obs_difference, make_newton_env,
+                                                     newton_qpos, reset_newton, run_newton, sim2sim_env_config)
+from duetwarp.deployment.sim2sim.protocol import (ERROR_KEYS, GAIT_FREQUENCY, TARGET_KEYS, TARGETS, PolicyFn,
+                                                  Sim2SimProtocol, aggregate, euler_zyx_to_mat, fixed_targets,
+                                                  gait_clock, included_angles_of, lpy_of_point, quat_wxyz_to_rpy,
+                                                  rot6d_to_mat, rot_6d, rot_z)
 
 
 def compare(checkpoint: str | Path, *, n_targets: int | None = 6, proto: Sim2SimProtocol | None = None,

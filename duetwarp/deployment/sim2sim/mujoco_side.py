@@ -19,8 +19,9 @@ from duetwarp.simulation.env_config import EnvConfig
 from duetwarp.deployment.export import OUTPUT_NAMES
 from duetwarp.tables.robot_spec import RobotSpec
 from duetwarp.checkpoint import CheckpointError, file_sha256
-from duetwarp.deployment.sim2sim.protocol import (GAIT_FREQUENCY, PolicyFn, Sim2SimProtocol, euler_zyx_to_mat, gait_clock,
-                                       lpy_of_point, quat_wxyz_to_rpy, record_steps, rot_6d, rot_z, summarize_run)
+from duetwarp.deployment.sim2sim.protocol import (GAIT_FREQUENCY, PolicyFn, Sim2SimProtocol, euler_zyx_to_mat,
+                                                  gait_clock, lpy_of_point, quat_wxyz_to_rpy, record_steps, rot_6d,
+                                                  rot_z, summarize_run)
 
 
 # ----------------------------------------------------------------------------------------------
