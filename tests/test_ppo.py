@@ -466,10 +466,12 @@ def test_arm_entropy_coef_is_checked() -> None:
 # --------------------------------------------------------------------------- distributed (gloo)
 
 
-def _ddp_worker(rank: int, world: int, port: int, out_dir: str) -> None:
-    """One rank: different init seed and data; after one update saves its parameters."""
+def _ddp_worker(rank: int, world: int, out_dir: str) -> None:
+    """One rank: different init seed and data; after one update saves its parameters. The ranks meet through a
+    file store in out_dir (no port picked in advance, which another process could take first)."""
     torch.set_num_threads(1)
-    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    dist.init_process_group("gloo", init_method=f"file://{os.path.join(out_dir, 'rendezvous')}", rank=rank,
+                            world_size=world)
     try:
         torch.manual_seed(100 + rank)
         ac = ActorCritic(4, 5, 2, hidden=(16, 16), normalize_obs=True)
@@ -493,7 +495,7 @@ def test_two_rank_gloo_update_keeps_parameters_identical() -> None:
     """Two gloo ranks with different init and data hold identical parameters after an update."""
     world = 2
     with tempfile.TemporaryDirectory() as d:
-        mp.spawn(_ddp_worker, args=(world, free_port(), d), nprocs=world, join=True)
+        mp.spawn(_ddp_worker, args=(world, d), nprocs=world, join=True)
         r0, r1 = (torch.load(os.path.join(d, f"rank{r}.pt")) for r in range(world))
     assert torch.equal(r0["init"], r1["init"])          # broadcast from rank 0
     assert not torch.equal(r0["init"], r0["final"])     # the update did something
