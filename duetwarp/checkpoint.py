@@ -301,6 +301,15 @@ def _from_dict(cls: type, data: dict[str, Any], where: str) -> Any:
     return cls(**kwargs)
 
 
+def env_config_source(ck: dict[str, Any] | None, env_defaults: bool) -> str:
+    """Where an evaluation's or export's env config came from, for its report: "checkpoint" (the config it trained
+    with), "defaults" (--env-defaults, or no checkpoint: a model-based baseline) or "defaults (checkpoint has
+    none)" (a format-1 file)."""
+    if ck is None or env_defaults:
+        return "defaults"
+    return "checkpoint" if ck.get(ENV_CONFIG_KEY) is not None else "defaults (checkpoint has none)"
+
+
 _warned: set[str] = set()
 
 
@@ -339,5 +348,5 @@ def env_config_from_checkpoint(ck: dict[str, Any], *, source: str | os.PathLike 
 
 __all__ = ["CHECKPOINT_FORMAT", "CONTENT_HASH_KEY", "ENV_CONFIG_KEY", "KINDS", "NDARRAY_TAG", "READ_FORMATS",
            "CheckpointError", "checkpoint_kind", "content_hash", "decode_arrays", "encode_arrays", "encode_checkpoint",
-           "env_config_from_checkpoint", "env_config_to_dict", "file_sha256", "load_checkpoint", "require_kind",
+           "env_config_from_checkpoint", "env_config_source", "env_config_to_dict", "file_sha256", "load_checkpoint", "require_kind",
            "save_checkpoint", "write_atomic"]

@@ -186,7 +186,8 @@ def test_export_takes_the_action_constants_from_the_checkpoint(tmp_path: Path) -
     with torch.no_grad():
         a, b = stored(lo, ao)[1] - stored.default_arm_q, default(lo, ao)[1] - default.default_arm_q
     inside = (b.abs() > 1e-4) & ((default(lo, ao)[1] - default.arm_q_upper).abs() > 1e-3)
-    assert torch.allclose(a[inside], 2.0 * b[inside], atol=1e-5) or not inside.any()
+    assert int(inside.sum()) > 3  # enough arm targets strictly inside the limits to compare
+    assert torch.allclose(a[inside], 2.0 * b[inside], atol=1e-5)
     assert stored.arm_scale == 0.5 and default.arm_scale == 0.25
     meta = sidecar(ck, get_robot("go1_arx5"), "sha")
     assert meta["env_config"]["actions"]["arm_action_scale"] == 0.5 and meta["env_config_source"] == "checkpoint"

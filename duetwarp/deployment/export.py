@@ -40,7 +40,8 @@ from duetwarp.ppo.models import ActorCritic, UnifiedActorCritic
 from duetwarp.tables.robot_spec import RobotSpec, get_robot
 from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, CheckpointError, load_policies,
                                          loco_sees_target, model_config_from_checkpoint)
-from duetwarp.checkpoint import env_config_from_checkpoint, env_config_to_dict, file_sha256, load_checkpoint
+from duetwarp.checkpoint import (env_config_from_checkpoint, env_config_source, env_config_to_dict, file_sha256,
+                                 load_checkpoint)
 
 INPUT_NAMES: tuple[str, ...] = ("loco_obs", "arm_obs")
 """Names of the exported module's inputs (ONNX input names, sidecar keys)."""
@@ -257,13 +258,12 @@ def load_deploy_policy(path: str | Path, env_cfg: EnvConfig | None = None) -> tu
 # ----------------------------------------------------------------------------------------------
 # sidecar + files
 # ----------------------------------------------------------------------------------------------
-def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg: EnvConfig | None = None
-            ) -> dict[str, Any]:
+def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg: EnvConfig | None = None, *,
+            env_defaults: bool = False) -> dict[str, Any]:
     """JSON-ready description of the exported module (joints, gains, limits, scales, layouts, wiring); the env
-    settings from env_cfg, else from the env config the checkpoint trained with."""
-    source = "given" if env_cfg is not None else (
-        "checkpoint" if ck.get("env_config") is not None else "defaults (checkpoint has none)")
-    cfg = env_cfg if env_cfg is not None else env_config_from_checkpoint(ck, quiet=True)
+    settings from env_cfg, else from the env config the checkpoint trained with (env_defaults: today's defaults)."""
+    source = "given" if env_cfg is not None else env_config_source(ck, env_defaults)
+    cfg = env_cfg if env_cfg is not None else env_config_from_checkpoint(ck, env_defaults=env_defaults, quiet=True)
     leg_scale = [cfg.actions.leg_action_scale * (cfg.actions.hip_scale_reduction if j % 3 == 0 else 1.0) for j in range(12)]
     cooperative = is_cooperative(ck["variant"])
     return {
@@ -345,9 +345,9 @@ def export(checkpoint: str | Path, out_dir: str | Path | None = None, *, verify:
     checkpoint = Path(checkpoint)
     require_onnx()
     ck = load_checkpoint(checkpoint)
-    if env_cfg is None:
-        env_cfg = env_config_from_checkpoint(ck, source=checkpoint, env_defaults=env_defaults)
-    policy = deploy_policy_from_checkpoint(ck, env_cfg)
+    policy = deploy_policy_from_checkpoint(
+        ck, env_cfg if env_cfg is not None else env_config_from_checkpoint(ck, source=checkpoint,
+                                                                          env_defaults=env_defaults))
     spec = get_robot(str(ck["robot"]))
     out = Path(out_dir) if out_dir is not None else checkpoint.with_name(checkpoint.stem + "_export")
     out.mkdir(parents=True, exist_ok=True)
@@ -359,9 +359,7 @@ def export(checkpoint: str | Path, out_dir: str | Path | None = None, *, verify:
         torch.jit.script(policy).save(str(paths["torchscript"]))
         torch.onnx.export(policy, example, str(paths["onnx"]), dynamo=False, opset_version=17,
                           input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES), dynamic_axes=axes)
-    meta = sidecar(ck, spec, file_sha256(checkpoint), env_cfg)
-    meta["env_config_source"] = "defaults" if env_defaults else ("checkpoint" if ck.get("env_config") is not None
-                                                                 else "defaults (checkpoint has none)")
+    meta = sidecar(ck, spec, file_sha256(checkpoint), env_cfg, env_defaults=env_defaults)
     meta["files"] = {k: {"name": p.name, "sha256": file_sha256(p)} for k, p in paths.items() if k != "sidecar"}
     if verify:
         meta["verification"] = verify_export(policy, paths["torchscript"], paths["onnx"])

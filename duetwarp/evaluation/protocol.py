@@ -17,7 +17,7 @@ from duetwarp.tables.obs_layout import BASE_COL, BASE_VEL_COLS, EE_LPY, EE_ROT6D
 from duetwarp.simulation.env import DuetEnv
 from duetwarp.simulation.env_config import EnvConfig, evaluation_env_config  # noqa: F401  (EnvConfig: old import path)
 from duetwarp.learning.policy_io import CheckpointError, PolicyAdapter  # noqa: F401  (CheckpointError: old import path)
-from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
+from duetwarp.checkpoint import env_config_from_checkpoint, env_config_source, load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -166,14 +166,6 @@ def build_policy(env: DuetEnv, ck: dict | None, baseline=None) -> Callable:
 
     actor = loco_actor_from_checkpoint(ck, dev) if baseline.loco == "checkpoint" else None
     return ModelBasedPolicy(env, baseline, actor)
-
-
-def env_config_source(ck: dict | None, env_defaults: bool) -> str:
-    """Where an evaluation's env config came from, for its report: "checkpoint" (the config it trained with),
-    "defaults" (--env-defaults or a model-based baseline without a checkpoint) or "defaults (checkpoint has none)"."""
-    if ck is None or env_defaults:
-        return "defaults"
-    return "checkpoint" if ck.get("env_config") is not None else "defaults (checkpoint has none)"
 
 
 def load_policy_source(checkpoint: str | None, baseline, robot: str | None) -> tuple[dict | None, str]:

@@ -256,7 +256,8 @@ def run_scenario(name: str, checkpoint: str | None, *, baseline=None, robot: str
     from duetwarp.simulation.env import DuetEnv
     from duetwarp.checkpoint import env_config_from_checkpoint
     from duetwarp.simulation.env_config import evaluation_env_config
-    from duetwarp.evaluation.protocol import build_policy, env_config_source, load_policy_source
+    from duetwarp.checkpoint import env_config_source
+    from duetwarp.evaluation.protocol import build_policy, load_policy_source
     from duetwarp.simulation.physics import resolve_device
 
     if name not in SCENARIOS:
