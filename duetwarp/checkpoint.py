@@ -318,19 +318,10 @@ def env_config_from_checkpoint(ck: dict[str, Any], *, source: str | os.PathLike 
     """The EnvConfig a loaded checkpoint's run trained with (its ``env_config`` entry). A file without one (format 1)
     or env_defaults=True (``--env-defaults``): this version's EnvConfig defaults with the run's recipe applied, the
     former with a one-line warning per file (defaults may have changed since it was trained)."""
-    from duetwarp.simulation.env_config import SETTING_SECTION, EnvConfig
+    from duetwarp.simulation.env_config import EnvConfig
 
     data = ck.get(ENV_CONFIG_KEY)
     if data is not None and not env_defaults:
-        if not set(data) <= {f.name for f in dataclasses.fields(EnvConfig)} and set(data) <= set(SETTING_SECTION):
-            nested: dict[str, Any] = {}  # flat leaf names (format 2 as written before EnvConfig had sections)
-            for name, value in data.items():
-                section = SETTING_SECTION[name]
-                if section:
-                    nested.setdefault(section, {})[name] = value
-                else:
-                    nested[name] = value
-            data = nested
         return _from_dict(EnvConfig, data, f"checkpoint {source}")
     if data is None and not env_defaults and not quiet and str(source) not in _warned:
         _warned.add(str(source))
