@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_harness import script
 
 REPO = Path(__file__).resolve().parents[1]
 SIMULATOR = ("warp", "newton", "mujoco_warp", "duetwarp.simulation.env", "duetwarp.simulation.physics",
@@ -21,55 +22,24 @@ LIGHT = ("duetwarp.tables", "duetwarp.ppo", "duetwarp.checkpoint", "duetwarp.con
 """Modules (or whole packages) that must stay free of the simulator."""
 
 
-def _module_file(name: str) -> Path | None:
-    """Source file of a duetwarp module name (package: its __init__.py), None outside duetwarp."""
-    if not name.startswith("duetwarp"):
-        return None
-    parts = name.split(".")
-    if parts[:2] == ["duetwarp", "kernels"]:
-        base = REPO / "kernels" / Path(*parts[2:])
-    else:
-        base = REPO / Path(*parts)
-    for cand in (base.with_suffix(".py"), base / "__init__.py"):
-        if cand.is_file():
-            return cand
-    return None
-
-
-def _top_level_imports(path: Path, name: str) -> set[str]:
-    """Modules a file imports when it is imported: module-level statements only (a function's own imports run
-    later and are checked by the runtime test). 'from pkg import mod' counts pkg.mod when that is a module."""
-    tree = ast.parse(path.read_text())
-    out: set[str] = set()
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    for node in tree.body:
-        nodes = [node]
-        if isinstance(node, (ast.If, ast.Try)):  # guarded imports at module level still run
-            nodes = [n for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
-        for n in nodes:
-            if isinstance(n, ast.Import):
-                out.update(a.name for a in n.names)
-            elif isinstance(n, ast.ImportFrom):
-                mod = n.module or ""
-                if n.level:
-                    base = package.split(".")[: len(package.split(".")) - (n.level - 1)]
-                    mod = ".".join(base + ([mod] if mod else []))
-                out.add(mod)
-                out.update(f"{mod}.{a.name}" for a in n.names if _module_file(f"{mod}.{a.name}") is not None)
-    return out
+STRUCTURE = script("structure", REPO / "lab" / "analysis")
+"""lab/analysis/structure.py: the one reader of the library's import graph (modules, module-level imports)."""
+MODULES: dict[str, Path] = STRUCTURE.modules(REPO)
+"""Every duetwarp module (kernels/ as duetwarp.kernels) -> its file."""
 
 
 def import_closure(name: str) -> dict[str, str]:
     """{module: the module that first imported it} of everything a duetwarp module imports at import time,
-    transitively (parents of a dotted module included, as Python imports them)."""
+    transitively (parents of a dotted module included, as Python imports them; a function's own imports run later
+    and are checked by the runtime test)."""
     seen: dict[str, str] = {name: ""}
     todo = [name]
     while todo:
         cur = todo.pop()
-        path = _module_file(cur)
+        path = MODULES.get(cur)
         if path is None:
             continue
-        for mod in _top_level_imports(path, cur):
+        for mod in STRUCTURE.module_imports(path, cur, set(MODULES), external=True):
             parts = mod.split(".")
             for i in range(1, len(parts) + 1):
                 m = ".".join(parts[:i])
@@ -80,17 +50,9 @@ def import_closure(name: str) -> dict[str, str]:
 
 
 def _light_modules() -> list[str]:
-    """Every module of LIGHT (packages expanded to their files)."""
-    out = []
-    for name in LIGHT:
-        path = _module_file(name)
-        assert path is not None, name
-        if path.name == "__init__.py":
-            for f in sorted(path.parent.rglob("*.py")):
-                rel = f.relative_to(REPO).with_suffix("")
-                out.append(".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts))
-        else:
-            out.append(name)
+    """Every module of LIGHT (packages expanded to their modules)."""
+    out = sorted(m for m in MODULES if any(m == n or m.startswith(n + ".") for n in LIGHT))
+    assert all(any(m == n or m.startswith(n + ".") for m in out) for n in LIGHT), LIGHT
     return out
 
 

@@ -32,8 +32,10 @@ def modules(repo: Path) -> dict[str, Path]:
     return out
 
 
-def module_imports(path: Path, name: str, known: set[str]) -> set[str]:
-    """duetwarp modules a file imports at module level (relative imports resolved)."""
+def module_imports(path: Path, name: str, known: set[str], *, external: bool = False) -> set[str]:
+    """duetwarp modules (of known) a file imports when it is imported: module-level statements, guarded ones
+    (if / try) included, relative imports resolved, ``from pkg import mod`` counted as pkg.mod where that is a
+    module; external: also the other modules it names (warp, newton.solvers, ...)."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     out: set[str] = set()
     for node in ast.parse(path.read_text()).body:
@@ -41,13 +43,17 @@ def module_imports(path: Path, name: str, known: set[str]) -> set[str]:
                   [m for m in ast.walk(node) if isinstance(m, (ast.Import, ast.ImportFrom))]
                   if isinstance(node, (ast.If, ast.Try)) else []):
             if isinstance(n, ast.Import):
-                cands = [a.name for a in n.names]
+                named = [a.name for a in n.names]
+                cands = named
             else:
                 mod = n.module or ""
                 if n.level:
                     mod = ".".join(package.split(".")[: len(package.split(".")) - n.level + 1] + ([mod] if mod else []))
+                named = [mod]
                 cands = [mod] + [f"{mod}.{a.name}" for a in n.names]
             out.update(c for c in cands if c in known)
+            if external:
+                out.update(c for c in named if c and not c.startswith("duetwarp"))
     return out
 
 
