@@ -65,7 +65,9 @@ def encode_arrays(tree: Any) -> Any:
     if isinstance(tree, list):
         return [encode_arrays(v) for v in tree]
     if isinstance(tree, (np.ndarray, np.generic)):
-        arr = np.array(tree, order="C")  # a C-contiguous copy, 0-d for a scalar (ascontiguousarray would make it 1-d)
+        # no copy where the array is already C-contiguous (the env state is a fresh host copy): the tensor shares its
+        # memory; a scalar becomes a 0-d array (ascontiguousarray would make it 1-d)
+        arr = np.ascontiguousarray(tree) if isinstance(tree, np.ndarray) and tree.ndim else np.array(tree)
         if arr.dtype == object:
             raise CheckpointError("a checkpoint cannot store numpy object arrays (only numeric and bool arrays)")
         return {NDARRAY_TAG: torch.from_numpy(arr)}
@@ -76,7 +78,7 @@ def decode_arrays(tree: Any) -> Any:
     """Inverse of encode_arrays: every {NDARRAY_TAG: tensor} back to a numpy array (same dtype, shape, bytes)."""
     if isinstance(tree, dict):
         if len(tree) == 1 and NDARRAY_TAG in tree and isinstance(tree[NDARRAY_TAG], torch.Tensor):
-            return tree[NDARRAY_TAG].numpy().copy()
+            return tree[NDARRAY_TAG].numpy()  # shares the loaded tensor's memory (nothing else holds it)
         return {k: decode_arrays(v) for k, v in tree.items()}
     if isinstance(tree, tuple):
         return tuple(decode_arrays(v) for v in tree)
