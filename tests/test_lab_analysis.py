@@ -184,3 +184,49 @@ def test_recipe_reward_factors_weigh_one_rollout_both_ways() -> None:
     assert t["tracking_lin_vel"]["paper_arm"] is None  # positive term, and not in the arm's reward
     for key in ("all_negative_paper_arm", "all_negative_original_arm"):
         assert 0.0 < res[key] <= 1.0
+
+
+def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Path, capsys) -> None:
+    """lab/analysis/ab_compare.py on two hand-made arms: chunk rows in training order (not by folder name) with the
+    evaluation means, chunk-to-chunk steps, every N-th metrics row of the last chunk, the chunks' markdown files
+    landed and no checkpoint; the cooperation slope is low-target minus high-target base pitch; an existing output
+    folder, a single arm or a malformed --arm is one error line."""
+    ab = script("ab_compare", ANALYSIS)
+
+    def arm(name: str, zetas: tuple[float, ...]) -> Path:
+        for k, z in enumerate(zetas):
+            d = tmp_path / name / f"x{9 - k}"  # folder names sort against the training order
+            (d / "eval").mkdir(parents=True)
+            it = 600 + 100 * (k + 1)
+            (d / "progress.json").write_text(json.dumps({"iteration": it, "env_steps": 1000 * (it - 600)}))
+            modes = {m: {"D": [0.1 + k, 0.0], "zeta": [z + (m == "move"), 0.0], "survival": [99.0, 0.0],
+                         "self_collision": [5.0, 0.0]} for m in ("still", "move")}
+            (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+            (d / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "arm/std_tanh": 0.1,
+                                                                 "term/ee_tracking": i / 1e3}) + "\n"
+                                                     for i in range(601, it + 1)))
+            (d / "lean.pt").write_bytes(b"x")
+            (d / "note.md").write_text(f"{name} {k}\n")
+        return tmp_path / name
+
+    a, b = arm("a", (1.3, 1.0)), arm("b", (1.2, 0.8))
+    out = tmp_path / "out"
+    rc, err, _ = run_main(ab.main, ["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(out), "--metrics-every", "10"],
+                          capsys)
+    assert rc == 0 and not err
+    text = (out / "summary.md").read_text()
+    assert "| a | x9 | 700 | 0 | 0.100 | 0.100 | 1.300 | 2.300 |" in text
+    assert "| b | x8 | 800 | 0 | 1.100 | 1.100 | 0.800 | 1.800 |" in text
+    assert "| a | x9 → x8 | -0.300 / -0.300 | +1.000 / +1.000 |" in text
+    rows = [json.loads(ln) for ln in __import__("gzip").open(out / "b" / "metrics_every10.jsonl.gz", "rt")]
+    assert [r["iteration"] for r in rows] == list(range(601, 801, 10))
+    assert (out / "a" / "x8" / "note.md").read_text() == "a 1\n" and (out / "a" / "x8" / "eval.json").is_file()
+    assert not list(out.rglob("*.pt")) and (out / "curves.png").stat().st_size > 1000
+    probe_rows = [{"p": -1.2, "h": -0.1, "pitch": 0.3}, {"p": 0.0, "h": 0.4, "pitch": 0.1},
+                  {"p": 0.8, "h": 0.8, "pitch": -0.1}]
+    assert ab.cooperation_slope(probe_rows) == pytest.approx(0.4)
+    for argv, msg in ((["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(out)], "exists already"),
+                      (["--arm", f"a={a}", "--out", str(tmp_path / "o2")], "two or more"),
+                      (["--arm", str(a), "--arm", f"b={b}", "--out", str(tmp_path / "o3")], "NAME=DIR")):
+        rc, err, _ = run_main(ab.main, argv, capsys)
+        assert rc == 2 and len(err) == 1 and msg in err[0]

@@ -330,6 +330,65 @@ def test_land_chunk_lands_a_hand_made_chunk_output(tmp_path: Path) -> None:
     assert "ab_b" not in (res / "progress.md").read_text()
 
 
+def test_land_chunk_starts_a_new_run_on_a_metrics_grid(tmp_path: Path) -> None:
+    """LAND_RUN + LAND_NEW=1 start a new run folder with LAND_METRICS_EVERY: only rows on that grid are landed, the
+    grid is remembered (landing.json) for the next chunk, whose continuation must start one grid step on; an eval file
+    above 1 MiB goes to .device/eval/ instead of the committed folder; LAND_NEW=1 on an existing folder is refused,
+    and a refused new run leaves no folder behind."""
+    import gzip
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "lab" / "device").mkdir(parents=True)
+    shutil.copy(DEVICE / "training_progress.py", repo / "lab" / "device")
+    run = "benchmarks/results/training_new"
+    res = repo / run
+    modes = {m: {k: [0.5, 0.0] for k in ("D", "zeta", "survival", "workspace")} for m in ("still", "move")}
+
+    def chunk(folder: str, its: range, upto: int, big: bool = False) -> Path:
+        o = tmp_path / folder
+        (o / "eval").mkdir(parents=True)
+        (o / "lean.pt").write_bytes(folder.encode())
+        (o / "metrics.jsonl").write_text("".join(json.dumps({"iteration": i, "loss": i}) + "\n" for i in its))
+        (o / "progress.json").write_text(json.dumps({"iteration": upto, "stage": 2, "env_steps": 1e5 * upto,
+                                                     "train_seconds": 1.0 * upto, "device": "cpu"}))
+        (o / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+        if big:
+            (o / "eval" / "samples_go1_arx5_still.npz").write_bytes(b"\0" * (1024 * 1024 + 1))
+        return o
+
+    env = {**os.environ, "LAND_REPO": str(repo), "LAND_PYTHON": sys.executable, "LAND_RUN": run}
+
+    def land(src: Path, name: str, **extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", str(DEVICE / "land_chunk.sh"), str(src), name], capture_output=True,
+                              text=True, env={**env, **extra}, timeout=120)
+
+    no_run = land(chunk("c0", range(1, 4), 3), "chunk01")
+    assert no_run.returncode == 2 and "LAND_NEW=1" in no_run.stderr and not res.exists()
+    bad = tmp_path / "bad"
+    shutil.copytree(tmp_path / "c0", bad)
+    (bad / "metrics.jsonl").write_text("not json\n")
+    refused = land(bad, "chunk01", LAND_NEW="1", LAND_METRICS_EVERY="5")
+    assert refused.returncode != 0 and not res.exists()
+    r = land(chunk("c1", range(601, 613), 612, big=True), "chunk01", LAND_NEW="1", LAND_METRICS_EVERY="5")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((res / "landing.json").read_text()) == {"metrics_every": 5}
+    assert [x["iteration"] for x in map(json.loads, gzip.open(res / "metrics.jsonl.gz", "rt"))] == [605, 610]
+    assert not (res / "chunk01" / "eval" / "samples_go1_arx5_still.npz").exists()
+    assert (repo / ".device" / "eval" / "training_new" / "chunk01" / "samples_go1_arx5_still.npz").stat().st_size > 2**20
+    assert (res / "chunk01" / "eval" / "eval.json").is_file() and "| chunk01 |" in (res / "progress.md").read_text()
+    # the next chunk (a resumed run: its file repeats the landed rows) lands on the same grid without the env var
+    r2 = land(chunk("c2", range(601, 626), 624), "chunk02")
+    assert r2.returncode == 0, r2.stderr
+    assert [x["iteration"] for x in map(json.loads, gzip.open(res / "metrics.jsonl.gz", "rt"))] == [605, 610, 615,
+                                                                                                    620]
+    assert (repo / ".device" / "training" / "lean.pt").read_bytes() == b"c2"
+    gap = land(chunk("c3", range(640, 650), 649), "chunk03")
+    assert gap.returncode != 0 and "a gap" in gap.stderr and not (res / "chunk03").exists()
+    again = land(chunk("c4", range(1, 4), 3), "chunk09", LAND_NEW="1")
+    assert again.returncode == 2 and "exists already" in again.stderr
+
+
 def test_prebuild_pack_only_packs_an_existing_cache_without_workloads(tmp_path: Path, capsys) -> None:
     """--pack CACHE_DIR (a GPU machine's cache after a run) packs its cubins and metas, not its CUDA sources, under
     their relative paths; a missing folder, or one without cubins, is an error, not an empty archive."""

@@ -1,0 +1,277 @@
+"""An A/B of training recipes side by side: per-chunk evaluations, the cooperation probe, learning curves.
+
+Each arm is a folder of chunk folders (`c1`, `c2`, ... or `chunk01`, ...: one `lab/device/train_chunk.sh` output
+each, in training order) holding `progress.json`, `eval/eval.json` (the paper's protocol on that chunk's lean
+checkpoint), `metrics.jsonl` (the run's every-iteration metrics; a resumed chunk's file repeats the earlier rows),
+and optionally `lean.pt`. This script lands the arms in one result folder and writes what decides the A/B:
+
+    python lab/analysis/ab_compare.py --arm paper=/tmp/ab/paper --arm original=/tmp/ab/original \\
+        --out benchmarks/results/ab_recipe_h200_2026-12-24 [--probe] [--metrics-every 5]
+
+- `summary.md`: per arm and chunk, env-steps, D [m], zeta [rad], survival and self-collision [%] in both modes
+  (20,000-sample evaluations, still / move); the step from each chunk to the next (the checkpoint-to-checkpoint
+  swing the difference between the arms has to beat); and, with `--probe`, the guidance probe of each arm's last
+  chunk (`guidance_probe.py`: base pitch [rad] and height [m] per target latitude) with its cooperation slope,
+  base pitch for the lowest target minus base pitch for the highest (0 for a body that ignores the target's height).
+- `curves.png`: zeta and D of the evaluations, and training curves (the EE-tracking reward term, the guidance
+  noise `arm/std_tanh`) against env-steps.
+- `<arm>/<chunk>/`: each chunk's progress.json, eval.json, table.md, logs and any markdown analysis already in the
+  chunk folder (guidance probe, error breakdown, height transfer); `<arm>/metrics_every<N>.jsonl.gz`: every N-th
+  iteration of the last chunk's metrics (docs/RESULTS_POLICY.md: no file above 1 MiB). No checkpoint is copied.
+
+It refuses an existing output folder (nothing is overwritten).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+"""Repository root."""
+sys.path.insert(0, str(REPO))  # source checkout without install
+
+METRICS: tuple[tuple[str, str, float, str], ...] = (
+    # (eval key, header, scale, format)
+    ("D", "D [m]", 1.0, "{:.3f}"),
+    ("zeta", "ζ [rad]", 1.0, "{:.3f}"),
+    ("survival", "survival [%]", 1.0, "{:.2f}"),
+    ("self_collision", "self-collision [%]", 1.0, "{:.1f}"),
+)
+"""Evaluation metrics of the summary table, each as still / move."""
+
+MODES: tuple[str, ...] = ("still", "move")
+"""Evaluation modes (docs/CONVENTIONS.md)."""
+
+COPIED: tuple[str, ...] = ("progress.json", "train.log", "chunk.log", "eval.log")
+"""Files of a chunk folder landed as they are (besides eval/eval.json, eval/table.md and *.md)."""
+
+
+def chunk_dirs(arm_dir: Path) -> list[Path]:
+    """An arm's chunk folders in training order (by their progress.json's iteration); ValueError when none."""
+    dirs = [d for d in arm_dir.iterdir() if d.is_dir() and (d / "progress.json").is_file()]
+    if not dirs:
+        raise ValueError(f"{arm_dir}: no chunk folders (subfolders with progress.json)")
+    return sorted(dirs, key=lambda d: json.loads((d / "progress.json").read_text())["iteration"])
+
+
+def read_chunk(d: Path) -> dict[str, Any]:
+    """One chunk: its name, progress.json fields and the evaluation's per-mode metric means (None: no eval)."""
+    prog = json.loads((d / "progress.json").read_text())
+    ev = d / "eval" / "eval.json"
+    modes = None
+    if ev.is_file():
+        res = json.loads(ev.read_text())["results"]["default"]["modes"]
+        modes = {m: {k: float(v[0]) for k, v in res[m].items()} for m in MODES if m in res}
+    return {"name": d.name, "iteration": int(prog["iteration"]), "env_steps": int(prog["env_steps"]),
+            "train_seconds": float(prog.get("train_seconds", 0.0)), "device": prog.get("device", ""), "modes": modes}
+
+
+def cooperation_slope(rows: list[dict[str, float]]) -> float:
+    """Base pitch [rad] for the lowest probed target minus that for the highest (positive: the body pitches nose
+    down for low targets and up for high ones, as RoboDuet's cooperation does; 0: the body ignores the height)."""
+    lo = min(rows, key=lambda r: r["h"])
+    hi = max(rows, key=lambda r: r["h"])
+    return lo["pitch"] - hi["pitch"]
+
+
+def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]]) -> str:
+    """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, and the probe table."""
+    head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
+    lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    steps: list[str] = []
+    for arm, chunks in arms.items():
+        prev = None
+        for c in chunks:
+            if c["modes"] is None:
+                continue
+            cells = [arm, c["name"], str(c["iteration"]), f"{c['env_steps'] / 1e6:.0f}"]
+            for key, _, scale, fmt in METRICS:
+                cells += [fmt.format(c["modes"][m][key] * scale) if m in c["modes"] else "–" for m in MODES]
+            lines.append("| " + " | ".join(cells) + " |")
+            if prev is not None:
+                d = {m: c["modes"][m]["zeta"] - prev["modes"][m]["zeta"] for m in MODES}
+                dd = {m: c["modes"][m]["D"] - prev["modes"][m]["D"] for m in MODES}
+                steps.append(f"| {arm} | {prev['name']} → {c['name']} | {d['still']:+.3f} / {d['move']:+.3f} | "
+                             f"{dd['still']:+.3f} / {dd['move']:+.3f} |")
+            prev = c
+    if steps:
+        lines += ["", "Chunk-to-chunk steps (the swing a difference between the arms has to beat):", "",
+                  "| arm | chunks | Δζ still / move [rad] | ΔD still / move [m] |", "|---|---|---|---|"] + steps
+    if probes:
+        names = list(probes)
+        lines += ["", "## Cooperation: what the body does for low and high targets (guidance_probe.py, last chunk)",
+                  "", "Deterministic actions, zero velocity command, l = 0.55 m, 8 longitudes per latitude; base pitch "
+                  "positive = nose down.", "",
+                  "| target p [rad] | target height [m] | " + " | ".join(
+                      f"{a}: guidance cmd [rad] | {a}: base pitch [rad] | {a}: base height [m]" for a in names) + " |",
+                  "|---|---|" + "---|---|---|" * len(names)]
+        for i, r in enumerate(probes[names[0]]):
+            cells = [f"{r['p']:+.1f}", f"{r['h']:+.2f}"]
+            for a in names:
+                q = probes[a][i]
+                cells += [f"{q['cmd']:+.3f}", f"{q['pitch']:+.3f}", f"{q['z']:.3f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", "Cooperation slope (base pitch for the lowest target minus that for the highest, rad): "
+                  + ", ".join(f"{a} {cooperation_slope(probes[a]):+.3f}" for a in names) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def read_metrics(path: Path) -> list[dict[str, Any]]:
+    """The rows of a metrics.jsonl, one per iteration (a repeated iteration keeps its last row), in order."""
+    rows: dict[int, dict[str, Any]] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            rows[int(r.get("iteration", -1))] = r
+    return [rows[i] for i in sorted(rows)]
+
+
+def plot(arms: dict[str, list[dict[str, Any]]], metrics: dict[str, list[dict[str, Any]]], out: Path,
+         *, steps_per_iteration: dict[str, float]) -> None:
+    """curves.png: evaluation zeta and D (still solid, move dashed) and two training curves, against env-steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    for i, (arm, chunks) in enumerate(arms.items()):
+        color = f"C{i}"
+        ev = [c for c in chunks if c["modes"] is not None]
+        x = [c["env_steps"] / 1e6 for c in ev]
+        for j, (key, title) in enumerate((("zeta", "ζ [rad] (evaluation)"), ("D", "D [m] (evaluation)"))):
+            for m, style in zip(MODES, ("-", "--")):
+                ax[0, j].plot(x, [c["modes"][m][key] for c in ev], style, marker="o", color=color, label=f"{arm} {m}")
+            ax[0, j].set_title(title)
+        rows = metrics.get(arm, [])
+        if rows:
+            it0 = rows[0]["iteration"]
+            xs = [(r["iteration"] - it0 + 1) * steps_per_iteration[arm] / 1e6 for r in rows]
+            for j, (key, title) in enumerate((("term/ee_tracking", "EE-tracking reward term (training)"),
+                                              ("arm/std_tanh", "guidance noise arm/std_tanh (training)"))):
+                ys = [r.get(key, float("nan")) for r in rows]
+                ax[1, j].plot(xs, ys, color=color, lw=0.6, label=arm)
+                ax[1, j].set_title(title)
+    for a in ax.flat:
+        a.set_xlabel("env-steps [M]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = out.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(out)
+
+
+def land(arm: str, dirs: list[Path], out: Path, *, metrics_every: int) -> None:
+    """Copy an arm's chunk summaries into out/<arm>/ and every metrics_every-th metrics row of its last chunk."""
+    for d in dirs:
+        dst = out / arm / d.name
+        dst.mkdir(parents=True)
+        for f in COPIED:
+            if (d / f).is_file():
+                shutil.copy2(d / f, dst / f)
+        for f in ("eval.json", "table.md"):
+            if (d / "eval" / f).is_file():
+                shutil.copy2(d / "eval" / f, dst / f)
+        for f in d.glob("*.md"):
+            shutil.copy2(f, dst / f.name)
+    last = dirs[-1] / "metrics.jsonl"
+    if last.is_file():
+        rows = read_metrics(last)
+        with gzip.open(out / arm / f"metrics_every{metrics_every}.jsonl.gz", "wt") as f:
+            for r in rows[::metrics_every]:
+                f.write(json.dumps(r) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: land the arms, write summary.md and curves.png."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--arm", action="append", required=True, metavar="NAME=DIR",
+                    help="an arm: its name and its folder of chunk folders (give two or more)")
+    ap.add_argument("--out", required=True, help="result folder to create (refused if it exists)")
+    ap.add_argument("--probe", action="store_true",
+                    help="run guidance_probe.py on each arm's last lean.pt (CPU, ~1 min each)")
+    ap.add_argument("--metrics-every", type=int, default=5, help="keep every N-th iteration's metrics row")
+    ap.add_argument("--device", default="cpu", help="device of the probe")
+    a = ap.parse_args(argv)
+    arms_in: dict[str, Path] = {}
+    for spec in a.arm:
+        name, sep, folder = spec.partition("=")
+        if not sep or not name or not folder:
+            print(f"error: --arm {spec!r}: expected NAME=DIR", file=sys.stderr)
+            return 2
+        if name in arms_in:
+            print(f"error: --arm {name} given twice", file=sys.stderr)
+            return 2
+        if not Path(folder).is_dir():
+            print(f"error: --arm {name}: {folder}: no such folder", file=sys.stderr)
+            return 2
+        arms_in[name] = Path(folder)
+    if len(arms_in) < 2:
+        print("error: an A/B needs two or more --arm", file=sys.stderr)
+        return 2
+    if a.metrics_every < 1:
+        print("error: --metrics-every must be >= 1", file=sys.stderr)
+        return 2
+    out = Path(a.out)
+    if out.exists():
+        print(f"error: {out} exists already (nothing overwritten)", file=sys.stderr)
+        return 2
+    try:
+        dirs = {arm: chunk_dirs(p) for arm, p in arms_in.items()}
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if a.probe:
+        missing = [arm for arm, ds in dirs.items() if not (ds[-1] / "lean.pt").is_file()]
+        if missing:
+            print(f"error: --probe: no lean.pt in the last chunk of {', '.join(missing)}", file=sys.stderr)
+            return 2
+    arms = {arm: [read_chunk(d) for d in ds] for arm, ds in dirs.items()}
+    probes: dict[str, list[dict[str, float]]] = {}
+    if a.probe:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from guidance_probe import markdown, probe
+
+        from duetwarp.cli import configure_output
+        from duetwarp.simulation.env_config import EnvConfig
+
+        configure_output(False)
+        for arm, ds in dirs.items():
+            probes[arm] = probe(str(ds[-1] / "lean.pt"), device=a.device)
+            (ds[-1] / "guidance_probe.md").write_text(markdown(probes[arm], EnvConfig().actions.guidance_pitch_clip))
+    metrics = {arm: read_metrics(ds[-1] / "metrics.jsonl") for arm, ds in dirs.items()
+               if (ds[-1] / "metrics.jsonl").is_file()}
+    spi: dict[str, float] = {}
+    for arm, chunks in arms.items():
+        rows = metrics.get(arm, [])
+        first_it = rows[0]["iteration"] if rows else 0
+        span = chunks[-1]["iteration"] - first_it + 1
+        spi[arm] = chunks[-1]["env_steps"] / span if span > 0 else 0.0
+    tmp = out.with_name(out.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    for arm, ds in dirs.items():
+        land(arm, ds, tmp, metrics_every=a.metrics_every)
+    if probes:
+        (tmp / "probes.json").write_text(json.dumps(probes, indent=1) + "\n")
+    text = summary_markdown(arms, probes)
+    (tmp / "summary.md").write_text(text)
+    plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
+    tmp.rename(out)
+    print(text, end="")
+    print(f"wrote {out}/ (summary.md, curves.png, {', '.join(arms)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
