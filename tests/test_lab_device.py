@@ -460,3 +460,46 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     over = sh(*tool, "size", str(big), check=False)
     assert over.returncode == 1 and "over 64 MiB" in over.stderr
     assert "of 64" in sh(*tool, "size").stdout
+
+
+def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_path: Path) -> None:
+    """lab/device/ab_chunk.sh with a stand-in train_chunk.sh: each arm runs with its own TRAIN_FLAGS and, where given,
+    its own INIT / INIT_LOCO / EVAL_FLAGS (the common ones otherwise); its lean checkpoint comes back as <arm>.lean.pt
+    beside <arm>.tar.gz of the rest; a bad arm name is refused before anything runs. lab/device/ab_unpack.sh turns
+    the files into DEST/<arm>/<chunk>/ with lean.pt, and refuses to unpack over an existing chunk folder."""
+    import shutil
+    import tarfile
+
+    repo = tmp_path / "repo"
+    (repo / "lab" / "device").mkdir(parents=True)
+    shutil.copy(DEVICE / "ab_chunk.sh", repo / "lab" / "device")
+    (repo / "lab" / "device" / "train_chunk.sh").write_text(
+        '#!/usr/bin/env bash\nprintf "%s|%s|%s|%s" "$TRAIN_FLAGS" "${INIT:-}" "${INIT_LOCO:-}" "${EVAL_FLAGS:-}" '
+        '> "$OUT/settings.txt"\nprintf "lean of %s" "$RUN" > "$OUT/lean.pt"\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    env = {**os.environ, "OUT": str(out), "AB_ARMS": "main abl", "INIT": "none", "INIT_LOCO": "prior.pt",
+           "EVAL_FLAGS": "--per-sample", "AB_FLAGS_abl": "--recipe original --recipe-without x",
+           "AB_INIT_main": ".device/training/lean.pt", "AB_EVAL_FLAGS_abl": "--seed 1"}
+    r = subprocess.run(["bash", str(repo / "lab" / "device" / "ab_chunk.sh")], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    settings = {}
+    for arm in ("main", "abl"):
+        with tarfile.open(out / f"{arm}.tar.gz") as tar:
+            settings[arm] = tar.extractfile("./settings.txt").read().decode()
+            assert "./lean.pt" not in tar.getnames()
+        assert (out / f"{arm}.lean.pt").read_text() == f"lean of /tmp/ab_{arm}"
+    assert settings["main"] == "|.device/training/lean.pt|prior.pt|--per-sample"
+    assert settings["abl"] == "--recipe original --recipe-without x|none|prior.pt|--seed 1"
+    bad = subprocess.run(["bash", str(repo / "lab" / "device" / "ab_chunk.sh")], capture_output=True, text=True,
+                         env={**env, "AB_ARMS": "ok no-dash", "OUT": str(tmp_path / "nope")}, timeout=60)
+    assert bad.returncode == 2 and "no-dash" in bad.stderr
+    dest = tmp_path / "ab"
+    unpack = ["bash", str(DEVICE / "ab_unpack.sh"), str(out), str(dest), "c1"]
+    u = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
+    assert u.returncode == 0, u.stderr
+    assert (dest / "abl" / "c1" / "lean.pt").read_text() == "lean of /tmp/ab_abl"
+    assert (dest / "main" / "c1" / "settings.txt").is_file()
+    again = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and "exists already" in again.stderr

@@ -1,25 +1,37 @@
 #!/usr/bin/env bash
-# Both arms of an A/B of training settings as one GPU call: two lab/device/train_chunk.sh runs at the same time on
-# the same GPU (equal wall time, so equal GPU share: the comparison is per GPU-minute, the currency of the training
-# budget), one compile overhead instead of two. Each arm gets its own run folder and output folder; when an arm is
-# done its outputs (lean.pt, metrics, progress, logs, 20k-sample evaluation) are packed into $OUT/<arm>.tar.gz, so
-# the call stays within the 8 files it may bring back and an arm that finishes before the time limit still lands.
+# The arms of an A/B of training settings as one GPU call: lab/device/train_chunk.sh runs at the same time on the
+# same GPU (equal wall time, so equal GPU share: the comparison is per GPU-minute, the currency of the training
+# budget), one compile overhead instead of several. Each arm gets its own run folder and output folder; when an arm
+# is done its lean checkpoint goes to $OUT/<arm>.lean.pt and everything else it wrote (metrics, progress, logs,
+# 20k-sample evaluation, per-sample arrays) to $OUT/<arm>.tar.gz, so an arm that finishes before the time limit
+# still lands and up to 4 arms fit the 8 files a call brings back (16 MiB each, 64 MiB in all: ~9 MiB + ~10 MiB an
+# arm with --per-sample, ~9 + ~3 without). lab/device/ab_unpack.sh turns a call's files into chunk folders.
 # Run it after the wheel bundles are installed (see train_chunk.sh's header). Settings (environment):
-#   AB_ARMS   names of the arms ("off fk")
+#   AB_ARMS   names of the arms ("off fk"; letters, digits and _)
 #   AB_FLAGS_<arm>  TRAIN_FLAGS of that arm (e.g. AB_FLAGS_fk=--arm-fk-orientation; empty if unset)
-#   everything train_chunk.sh reads (CHUNK_MINUTES, ENVS, INIT, INIT_LOCO, EVAL_SAMPLES, ...) applies to both arms.
-# A second call on the same machine resumes both arms exactly (their run folders /tmp/ab_<arm> are still there).
+#   AB_INIT_<arm>, AB_INIT_LOCO_<arm>, AB_EVAL_FLAGS_<arm>  that arm's INIT, INIT_LOCO, EVAL_FLAGS (default: the
+#     common ones), e.g. the main run's continuation (INIT=.device/training/lean.pt) beside new arms from a loco prior
+#   everything train_chunk.sh reads (CHUNK_MINUTES, ENVS, INIT, INIT_LOCO, EVAL_SAMPLES, ...) applies to every arm.
+# A second call on the same machine resumes every arm exactly (their run folders /tmp/ab_<arm> are still there).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 final_out=$OUT
 for arm in ${AB_ARMS:-off fk}; do
-  flags_var="AB_FLAGS_$arm"
+  [[ "$arm" =~ ^[A-Za-z0-9_]+$ ]] || { echo "error: arm name '$arm': letters, digits and _ only" >&2; exit 2; }
+done
+for arm in ${AB_ARMS:-off fk}; do
+  flags_var="AB_FLAGS_$arm" init_var="AB_INIT_$arm" loco_var="AB_INIT_LOCO_$arm" eval_var="AB_EVAL_FLAGS_$arm"
   (
     export OUT="/tmp/ab_out_$arm" RUN="/tmp/ab_$arm" TRAIN_FLAGS="${!flags_var:-}"
+    [ -n "${!init_var:-}" ] && export INIT="${!init_var}"
+    [ -n "${!loco_var:-}" ] && export INIT_LOCO="${!loco_var}"
+    [ -n "${!eval_var:-}" ] && export EVAL_FLAGS="${!eval_var}"
     rm -rf "$OUT" && mkdir -p "$OUT"
     bash lab/device/train_chunk.sh > "$OUT/chunk.log" 2>&1
+    [ -f "$OUT/lean.pt" ] && mv "$OUT/lean.pt" "$final_out/$arm.lean.pt"
     tar -czf "$final_out/$arm.tar.gz" -C "$OUT" .
-    echo "== $arm (${TRAIN_FLAGS:-no extra flags})"; tail -16 "$OUT/chunk.log"
+    echo "== $arm (${TRAIN_FLAGS:-no extra flags}; INIT=${INIT:-} INIT_LOCO=${INIT_LOCO:-})"; tail -16 "$OUT/chunk.log"
   ) &
 done
 wait
+ls -la "$final_out"

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Keep a device call within its 64 MiB (working tree + carried paths): the committed result archives under
-# benchmarks/results (*.gz, *.npz, metrics.jsonl, side runs' policy *.pt; ~20 MB by 2026-12-21, growing with every
-# landed chunk) are not needed on the GPU machine, so take them out of the working tree for the calls and bring them
-# back from git after.
+# benchmarks/results (*.gz, *.npz, metrics.jsonl, side runs' policy *.pt, and the JSON summaries: ~23 MB by
+# 2026-12-24, growing with every landed chunk) and the viewer's self-contained HTML pages (docs/media/*.html, 4.5 MB)
+# are not needed by a training or evaluation call, so take them out of the working tree for the calls and bring them
+# back from git after (the test suite wants them: restore before running tests on the GPU machine).
 #   bash lab/device/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
 #   bash lab/device/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
 #   bash lab/device/device_tree.sh restore          bring the missing ones back from HEAD (git checkout)
@@ -11,7 +12,9 @@
 # index, so a `git commit -a` made while slim does not record them as deleted (restore clears the mark).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-archives() { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt)$|/metrics\.jsonl$' || true; }
+archives() {  # result archives and JSON summaries, and the viewer's HTML pages: nothing a training call reads
+  { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt|json)$|/metrics\.jsonl$'; git ls-files docs/media | grep -E '\.html$'; } || true
+}
 case "${1:-}" in
   size)
     shift
