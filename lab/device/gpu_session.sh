@@ -3,12 +3,12 @@
 # (bash ../shared/device/prepare-wheels.sh tyro==1.0.17 trimesh==5.2.4 usd-core==26.8 docstring-parser typeguard shtab).
 # A call carries at most 64 MiB, working tree included (~25 MiB by 2026-12-20, ~14 after `bash
 # lab/device/device_tree.sh slim`, which takes the committed result archives out until `... restore`), so re-cut the
-# bundles first: `python lab/device/rebundle.py --device-slim --dst .device/s --max-mib 39.5` writes .device/s1..s3
+# bundles first: `python lab/device/rebundle.py --device-slim --dst .device/t --max-mib 46` writes .device/t1..t3
 # (LZMA members, less usd-core and the unimported examples/tests/studio; `--lzma --max-mib 38` keeps everything in
 # four, .device/c1..c4). Calls 1..N-1:
-# `mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/` with carry [".device/sK"], back to back (a machine goes back
+# `mkdir -p /tmp/dw && cp .device/tK/* /tmp/dw/` with carry [".device/tK"], back to back (a machine goes back
 # after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
-#   cp .device/sN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
+#   cp .device/tN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
 #   cat "$w".part.* > "$w"; done && python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site
 #   /tmp/dw/*.whl; cd - && bash lab/device/gpu_session.sh ...   (or bash lab/device/train_chunk.sh; start that call
 #   with `export CALL_T0=$(date +%s);` so the chunk stops training in time to land its checkpoint and evaluation)

@@ -9,8 +9,8 @@
 #      < 16 MiB), and kcache.tar.xz when this machine compiled modules (the 8th); lab/device/training_progress.py
 #      turns the chunks into a table and a plot, lab/device/land_chunk.sh lands them all.
 # Carrying it: the tree (committed checkpoints included) is ~21 MiB, too much beside prepare-wheels.sh's 49-55 MiB
-# bundles, so re-cut them first: `python lab/device/rebundle.py --device-slim --dst .device/s --max-mib 39.5`
-# (.device/s1..s3). Call K copies its bundle (`mkdir -p /tmp/dw && cp .device/sK/* /tmp/dw/`, carry [".device/sK"]);
+# bundles, so re-cut them first: `python lab/device/rebundle.py --device-slim --dst .device/t --max-mib 46`
+# (.device/t1..t3). Call K copies its bundle (`mkdir -p /tmp/dw && cp .device/tK/* /tmp/dw/`, carry [".device/tK"]);
 # the last call also reassembles, installs and runs this script (the full lines: lab/device/gpu_session.sh's header).
 # A kernel cache prebuilt on the CPU (lab/device/prebuild_kernel_cache.py -> .device/kcache.tar.xz, carried with the
 # last bundle call) saves the cold compile; the log's last line counts the modules loaded cached / compiled.
