@@ -139,8 +139,9 @@ class TrainConfig:
     resume: Optional[str] = None
     """Checkpoint to continue from exactly (model, optimizers, normalizers, env state, RNG states)."""
     overwrite: bool = False
-    """Start a new run in a --run-dir that holds an earlier run: its config.json, metrics.jsonl, checkpoints/ and tb/
-    are deleted first (other files stay). Without it a new run refuses a non-empty run dir. Excludes --resume."""
+    """Start a new run in a --run-dir that holds an earlier run: its config.json, metrics.jsonl, checkpoints/, tb/
+    and videos/ are deleted first (other files stay). Without it a new run refuses a non-empty run dir. Excludes
+    --resume."""
     init_from: Optional[str] = None
     """Checkpoint (lean.pt or a full one) to continue training from on another machine or env count: policies,
     optimizers, normalizers, schedule position and RNG states are restored, the env restarts from fresh resets
@@ -174,6 +175,15 @@ class TrainConfig:
     7 MB at the default sizes); latest.pt and lean.pt are always kept. 0 keeps every one."""
     log_interval: int = 1
     """Print one console line every this many iterations."""
+    video_every: int = 0
+    """Training videos: at the first checkpoint save at or after every this many iterations, write a short MP4 of
+    the current policies (deterministic actions on one evaluation env of the training device, EE target drawn) to
+    <run dir>/videos/iter_<iteration>.mp4 (duetwarp/learning/videos.py); 0 = off. Needs the viewer extra (pip install
+    -e '.[viewer]'); training is the same with or without."""
+    video_seconds: float = 4.0
+    """Length of each training video (--video-every) in simulated time [s], at 25 frames per second."""
+    video_size: str = "320x240"
+    """Frame size of the training videos (--video-every), WIDTHxHEIGHT [px], both even."""
     tensorboard: bool = True
     """Write TensorBoard scalars to the run dir."""
     randomize: bool = True
@@ -263,6 +273,14 @@ class TrainConfig:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
         if self.keep_checkpoints < 0:
             raise ValueError("--keep-checkpoints must be >= 0 (0 keeps every checkpoint)")
+        if self.video_every < 0:
+            raise ValueError("--video-every must be >= 0 (0 = no training videos)")
+        from duetwarp.playback.video import DEFAULT_FPS, parse_size  # numpy only: no simulator
+
+        if not (0 < self.video_seconds < math.inf and round(DEFAULT_FPS * self.video_seconds) >= 1):
+            raise ValueError(f"--video-seconds must be finite and at least one frame ({1 / DEFAULT_FPS:g} s), got "
+                             f"{self.video_seconds}")
+        parse_size(self.video_size)
         if self.max_iterations is not None and self.max_iterations < 1:
             raise ValueError("--max-iterations must be >= 1")
         if self.switch_iteration + self.stage2_iterations < 1:

@@ -84,3 +84,11 @@ def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
         if resume and run_on and not ck_on:
             raise CheckpointError(f"checkpoint {path} was trained without {flag}: resume it without the flag, or add "
                                   "the input with --init-from")
+
+
+def divergence_message(iteration: int, learner: str, what: str, last: tuple[Any, int] | None) -> str:
+    """The one line of a training run whose learner (loco, arm or unified) state `what` became non-finite at
+    iteration; last: (path, iteration) of the run's last checkpoint, None if it has none."""
+    kept = f"the last checkpoint is {last[0]} (iteration {last[1]})" if last else "no checkpoint was written"
+    return (f"training diverged at iteration {iteration}: the {learner} learner's {what} are not finite (NaN or inf); "
+            f"stopped without saving it, {kept}; a lower --lr or --max-grad-norm may help")

@@ -3,8 +3,9 @@ checkpoint belongs to, config.json's resume records, metrics.jsonl truncation an
 
 A run dir holds ``config.json`` (the run's full configuration, written once, plus one record per resume under
 ``"resumes"``), ``metrics.jsonl`` (one row per iteration 1..N of the run's current history), ``tb/``
-(TensorBoard, same steps), ``checkpoints/`` (``model_<iteration>.pt``, ``latest.pt``, ``lean.pt``) and, while a
-trainer writes into it, ``run.lock`` (:class:`RunLock`).
+(TensorBoard, same steps), ``checkpoints/`` (``model_<iteration>.pt``, ``latest.pt``, ``lean.pt``), with
+``--video-every`` ``videos/`` (``iter_<iteration>.mp4``, duetwarp.learning.videos) and, while a trainer writes into
+it, ``run.lock`` (:class:`RunLock`).
 
 A new run refuses a run dir that holds anything (:func:`check_new_run_dir`) unless it is started with ``--overwrite``,
 which deletes the old run's entries first (:func:`clear_run`); ``--resume`` continues a run in its own run dir.
@@ -23,8 +24,8 @@ from typing import Any, Iterable
 
 INVOCATION_FIELDS: frozenset[str] = frozenset({
     "resume", "run_dir", "device", "cuda_graphs", "tf32", "log_interval", "tensorboard", "max_minutes",
-    "init_from", "init_loco_from", "overwrite", "max_iterations"})
-"""TrainConfig fields that belong to one invocation (machine, output, console, wall-clock and iteration caps) and
+    "init_from", "init_loco_from", "overwrite", "max_iterations", "video_every", "video_seconds", "video_size"})
+"""TrainConfig fields that belong to one invocation (machine, output, console, videos, wall-clock and iteration caps) and
 are never taken from the checkpoint; every other setting is, unless given on the command line (the schedule
 included: a resume with a larger --stage2-iterations extends the run's schedule)."""
 
@@ -34,7 +35,7 @@ TMP_PATTERN = re.compile(r"^\..+\.tmp(\d+)$")
 LOCK_NAME = "run.lock"
 """Lock file of a run dir while a trainer writes into it (:class:`RunLock`)."""
 
-RUN_ENTRIES: tuple[str, ...] = ("config.json", "metrics.jsonl", "checkpoints", "tb")
+RUN_ENTRIES: tuple[str, ...] = ("config.json", "metrics.jsonl", "checkpoints", "tb", "videos")
 """Entries of a run dir that a run writes (and --overwrite deletes); other files in the folder are left alone."""
 
 

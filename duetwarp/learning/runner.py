@@ -35,7 +35,8 @@ from duetwarp.tables.rewards import TERM_NAMES, blended_weights
 from duetwarp.tables.robot_spec import get_robot
 from duetwarp.simulation.physics import resolve_device
 from duetwarp.learning.checks import (_check_fk_input, _check_same_policy, check_resumable, check_train_memory,
-                                      continuation_seed, nonfinite_entry)
+                                      continuation_seed, divergence_message, nonfinite_entry)
+from duetwarp.learning.videos import TrainingVideos
 from duetwarp.learning.host_rng import host_rng_states, restore_host_rng
 
 
@@ -116,6 +117,8 @@ class Runner:
             resume_io.RunLock.check(self.run_dir)
             if self._resume_ck is None:  # a new run: never into an earlier run's files
                 resume_io.check_new_run_dir(self.run_dir, overwrite=cfg.overwrite)
+        self.videos = TrainingVideos(every=cfg.video_every, seconds=cfg.video_seconds, size=cfg.video_size,
+                                     quiet=quiet) if cfg.video_every and self.rank == 0 else None  # before the env
         random.seed(seed)
         np.random.seed(seed)
         torch.manual_seed(seed)
@@ -307,15 +310,8 @@ class Runner:
 
     def _diverged(self, iteration: int, learner: str, what: str) -> None:
         """Raise the one-line DivergenceError of a non-finite learner state at iteration."""
-        if self._last_saved is not None:
-            kept = f"the last checkpoint is {self._last_saved[0]} (iteration {self._last_saved[1]})"
-        elif self._resumed is not None:
-            kept = f"the last checkpoint is {self._resumed['path']} (iteration {self._resumed['iteration']})"
-        else:
-            kept = "no checkpoint was written"
-        raise DivergenceError(f"training diverged at iteration {iteration}: the {learner} learner's {what} are not "
-                              f"finite (NaN or inf); stopped without saving it, {kept}; a lower --lr or "
-                              "--max-grad-norm may help")
+        last = self._last_saved or (self._resumed and (self._resumed["path"], self._resumed["iteration"]))
+        raise DivergenceError(divergence_message(iteration, learner, what, last))
 
     def _mean_rewards(self) -> dict[str, float]:
         """Mean per-step reward of each stream over the last rollout (from the storages)."""
@@ -375,6 +371,8 @@ class Runner:
             write_atomic(path.parent / "latest.pt", encoded)
         write_atomic(path.parent / "lean.pt", encode_checkpoint(self.lean_payload(), "lean"))
         self._last_saved = (path.parent / "latest.pt", self.iteration)
+        if self.videos is not None and not self._interrupted:  # --video-every; none on Ctrl-C / SIGTERM
+            self.videos.at_save(self)
         if resume_io.MODEL_PATTERN.match(path.name):  # --keep-checkpoints: the newest model_*.pt only
             resume_io.prune_checkpoints(path.parent, self.cfg.keep_checkpoints, self.iteration)
         return path
@@ -503,6 +501,8 @@ class Runner:
             signal.signal(s, self._on_stop_signal)
         if self.logger is not None:
             self.logger.start(self.iteration)
+        if self.videos is not None:
+            self.videos.previous = self.iteration
         last = None
         start = time.perf_counter()
         budget_s = None if cfg.max_minutes is None else 60.0 * cfg.max_minutes
