@@ -401,3 +401,30 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     over = sh(*tool, "size", str(big), check=False)
     assert over.returncode == 1 and "over 64 MiB" in over.stderr
     assert "of 64" in sh(*tool, "size").stdout
+
+
+def test_viewer_check_drives_the_viewer_over_its_websocket(tmp_path: Path, capsys, monkeypatch) -> None:
+    """lab/device/viewer_check.py on the CPU (1 s per target): the three drags arrive over the websocket as the
+    command, the EE gets below D_BOUND after each, the paced loop holds real time (50 steps/s) while the free one runs
+    faster, the client decoded frames; the JSON says so and the exit code is 0. Drags at a gizmo name the viewer does
+    not have change nothing: failures name every target, passed is false, exit code 1."""
+    pytest.importorskip("viser", reason="needs the viewer extra (pip install -e '.[viewer]')")
+    vc = script("viewer_check", DEVICE)
+    out = tmp_path / "viewer_check.json"
+    rc, errors, _ = run_main(vc.main, ["--device", "cpu", "--hold", "1", "--free", "0.5", "--out", str(out)], capsys)
+    res = json.loads(out.read_text())
+    assert rc == 0 and not errors and res["passed"] and res["failures"] == [], res["failures"]
+    assert res["device"] == "cpu" and res["D_bound"] == vc.D_BOUND == 0.04 and len(res["targets"]) == 3
+    for t in res["targets"]:
+        assert t["arrived_over_websocket"] and t["D_peak"] > vc.D_BOUND
+        assert 0 < t["reached_s"] <= 1.0
+    assert res["D_end"] < vc.D_BOUND and res["falls"] == 0
+    assert 45 <= res["realtime"]["steps_per_s"] <= 51 and res["free_run"]["steps_per_s"] > 60
+    assert res["client"]["frames"] > 50 and res["client"]["messages_by_type"]["SetPositionMessage"] > 50
+    monkeypatch.setattr(vc, "GIZMO_NAME", "/duet/no_such_gizmo")
+    monkeypatch.setattr(vc, "ARRIVE_S", 0.2)
+    rc, errors, _ = run_main(vc.main, ["--device", "cpu", "--hold", "0.3", "--free", "0", "--out", str(out)], capsys)
+    res = json.loads(out.read_text())
+    assert rc == 1 and not errors and not res["passed"]
+    assert [f for f in res["failures"] if "did not become the command" in f] == [
+        f"target {k}: the drag did not become the command" for k in (1, 2, 3)]

@@ -16,7 +16,10 @@
 # cache built on the CPU; gpu_env.sh unpacks it, so a fresh machine loads the modules instead of compiling them).
 # Results land in $OUT. The suite writes its JSON after every part, so a call cut short by the time limit still
 # returns what it measured.
-#   bash lab/device/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] [check] [baselines] | all
+#   bash lab/device/gpu_session.sh [tests] [suite] [train] [quick] [parity] [eval] [check] [baselines] [viewer] | all
+# "viewer" needs the viewer wheels too (.device/viewer: viser, msgspec, zstandard, websockets; lab/device/README.md,
+# "The viewer's run"): lab/device/viewer_check.py, the browser viewer's server on cuda:0 driven by a websocket
+# client, ~20 s plus the env build, into $OUT/viewer_check.json.
 # One 600 s call fits "tests suite" (<= 570 s); run "eval" (<= 420 s, ~200 s expected) in its own call.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -65,6 +68,10 @@ PY
 fi
 if [[ "$what" == *" check "* ]]; then  # torch only: graphed vs eager updates x FP32/TF32 on the real loco/arm models
   timeout 150 python3 benchmarks/graph_parity_check.py --updates 4 --num-envs 4096 --out "$OUT/graph_parity_check.json"
+fi
+if [[ "$what" == *" viewer "* ]]; then  # issue 50: the viewer's server on the GPU (steps/s, D after drags over the wire)
+  timeout 240 python3 lab/device/viewer_check.py --device cuda:0 --verbose --out "$OUT/viewer_check.json" 2>&1 \
+    | tee "$OUT/viewer_check.log" | grep -v "^Module\|linesearch\|To disable\|^   " | tail -6
 fi
 if [[ "$what" == *" eval "* ]]; then
   # progress lines (batch, samples, elapsed s) go to $OUT as they come, so a call cut short still shows the rate
