@@ -230,3 +230,20 @@ def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Pa
                       (["--arm", str(a), "--arm", f"b={b}", "--out", str(tmp_path / "o3")], "NAME=DIR")):
         rc, err, _ = run_main(ab.main, argv, capsys)
         assert rc == 2 and len(err) == 1 and msg in err[0]
+
+
+def test_ab_compare_matches_arms_at_equal_env_steps() -> None:
+    """matched_differences interpolates the first arm between its chunks at each later chunk's env-steps and leaves
+    out chunks outside its range; interpolate is linear and None outside."""
+    ab = script("ab_compare", ANALYSIS)
+    assert ab.interpolate([0.0, 10.0], [1.0, 3.0], 2.5) == pytest.approx(1.5)
+    assert ab.interpolate([0.0, 10.0], [1.0, 3.0], 11.0) is None and ab.interpolate([5.0], [2.0], 5.0) == 2.0
+
+    def chunk(name: str, steps: float, zeta: float, d: float) -> dict:
+        return {"name": name, "env_steps": steps, "modes": {m: {"zeta": zeta, "D": d} for m in ("still", "move")}}
+
+    arms = {"ctl": [chunk("c1", 100, 1.0, 0.4), chunk("c2", 200, 0.8, 0.2)],
+            "x": [chunk("c1", 150, 0.85, 0.35), chunk("c2", 250, 0.5, 0.1)]}
+    (row,) = ab.matched_differences(arms)
+    assert row[:3] == ("x", "c1", 150 / 1e6)
+    assert row[3]["still"] == pytest.approx(-0.05) and row[4]["move"] == pytest.approx(0.05)

@@ -10,7 +10,8 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
 
 - `summary.md`: per arm and chunk, env-steps, D [m], zeta [rad], survival and self-collision [%] in both modes
   (20,000-sample evaluations, still / move); the step from each chunk to the next (the checkpoint-to-checkpoint
-  swing the difference between the arms has to beat); and, with `--probe`, the guidance probe of each arm's last
+  swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
+  arm's values interpolated between its chunks: arms from other calls land at other env-steps); and, with `--probe`, the guidance probe of each arm's last
   chunk (`guidance_probe.py`: base pitch [rad] and height [m] per target latitude) with its cooperation slope,
   base pitch for the lowest target minus base pitch for the highest (0 for a body that ignores the target's height).
 - `curves.png`: zeta and D of the evaluations, and training curves (the EE-tracking reward term, the guidance
@@ -80,6 +81,40 @@ def cooperation_slope(rows: list[dict[str, float]]) -> float:
     return lo["pitch"] - hi["pitch"]
 
 
+def interpolate(xs: list[float], ys: list[float], x: float) -> float | None:
+    """ys at x by linear interpolation over increasing xs; None outside [xs[0], xs[-1]]."""
+    if not xs or x < xs[0] or x > xs[-1]:
+        return None
+    for (x0, y0), (x1, y1) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
+        if x0 <= x <= x1:
+            return y0 if x1 == x0 else y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+    return ys[-1]  # a single point, x == xs[0]
+
+
+def matched_differences(arms: dict[str, list[dict[str, Any]]]) -> list[tuple[str, str, float, dict, dict]]:
+    """Each later arm's evaluated chunks against the first arm at the same env-steps: (arm, chunk, env-steps [M],
+    {mode: Δζ [rad]}, {mode: ΔD [m]}), the first arm's values interpolated between its chunks; chunks outside its
+    env-step range are left out."""
+    names = list(arms)
+    ref = [c for c in arms[names[0]] if c["modes"] is not None]
+    xs = [c["env_steps"] for c in ref]
+    out = []
+    for arm in names[1:]:
+        for c in arms[arm]:
+            if c["modes"] is None:
+                continue
+            dz, dd = {}, {}
+            for m in MODES:
+                z = interpolate(xs, [r["modes"][m]["zeta"] for r in ref], c["env_steps"])
+                d = interpolate(xs, [r["modes"][m]["D"] for r in ref], c["env_steps"])
+                if z is None or d is None:
+                    break
+                dz[m], dd[m] = c["modes"][m]["zeta"] - z, c["modes"][m]["D"] - d
+            else:
+                out.append((arm, c["name"], c["env_steps"] / 1e6, dz, dd))
+    return out
+
+
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]]) -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, and the probe table."""
     head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
@@ -104,6 +139,15 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
     if steps:
         lines += ["", "Chunk-to-chunk steps (the swing a difference between the arms has to beat):", "",
                   "| arm | chunks | Δζ still / move [rad] | ΔD still / move [m] |", "|---|---|---|---|"] + steps
+    versus = matched_differences(arms)
+    if versus:
+        first = next(iter(arms))
+        lines += ["", f"Against {first} at equal env-steps ({first}'s value interpolated linearly between its chunks; "
+                  "negative = lower than it):", "",
+                  "| arm | chunk | env-steps [M] | Δζ still / move [rad] | ΔD still / move [m] |", "|---|---|---|---|---|"]
+        for arm, name, steps_m, dz, dd in versus:
+            lines.append(f"| {arm} | {name} | {steps_m:.0f} | {dz['still']:+.3f} / {dz['move']:+.3f} | "
+                         f"{dd['still']:+.3f} / {dd['move']:+.3f} |")
     if probes:
         names = list(probes)
         lines += ["", "## Cooperation: what the body does for low and high targets (guidance_probe.py, last chunk)",
