@@ -247,3 +247,21 @@ def test_ab_compare_matches_arms_at_equal_env_steps() -> None:
     (row,) = ab.matched_differences(arms)
     assert row[:3] == ("x", "c1", 150 / 1e6)
     assert row[3]["still"] == pytest.approx(-0.05) and row[4]["move"] == pytest.approx(0.05)
+
+
+def test_ab_compare_low_targets_reads_the_per_sample_arrays(tmp_path: Path) -> None:
+    """low_targets bins a chunk's per-sample arrays by target height above the ground (frame height + l sin p): a
+    target below the ground and one 5 cm above it land in their bands, D averages the samples without self-collision
+    and the self-collided share counts them all; no arrays, None."""
+    ab = script("ab_compare", ANALYSIS)
+    (tmp_path / "eval").mkdir()
+    assert ab.low_targets(tmp_path, 0.38) is None
+    p = np.array([-1.2, -1.2, np.arcsin(-0.33 / 0.5), 0.3])  # heights 0.38 + 0.5 sin p: -0.086, -0.086, 0.05, 0.53
+    z = {"target_l": np.full(4, 0.5), "target_p": p, "err_D": np.array([0.3, 0.9, 0.05, 0.01]),
+         "err_zeta": np.zeros(4), "err_theta": np.zeros(4), "self_collision": np.array([False, True, False, False])}
+    for m in ("still", "move"):
+        np.savez(tmp_path / "eval" / f"samples_go1_arx5_{m}.npz", **z)
+    low = ab.low_targets(tmp_path, 0.38)
+    below, near = low["still"]["< 0.0"], low["move"]["[0.0, 0.1)"]
+    assert below["n"] == 2 and below["D"] == pytest.approx(0.3) and below["collided"] == pytest.approx(50.0)
+    assert near["n"] == 1 and near["D"] == pytest.approx(0.05)

@@ -115,8 +115,32 @@ def matched_differences(arms: dict[str, list[dict[str, Any]]]) -> list[tuple[str
     return out
 
 
-def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]]) -> str:
-    """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, and the probe table."""
+LOW_BANDS: tuple[str, ...] = ("< 0.0", "[0.0, 0.1)")
+"""Target-height bands of error_breakdown.height_breakdown reported as "low targets" (height above the ground [m])."""
+
+
+def low_targets(chunk_dir: Path, frame_height: float) -> dict[str, dict[str, dict[str, float]]] | None:
+    """{mode: {band: height_breakdown row}} of a chunk's per-sample arrays (eval/samples_*_<mode>.npz, written by
+    evaluate.py --per-sample) for the LOW_BANDS; None when the chunk has none."""
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from error_breakdown import height_breakdown
+
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for m in MODES:
+        files = sorted((chunk_dir / "eval").glob(f"samples_*_{m}.npz"))
+        if files:
+            with np.load(files[0]) as z:
+                rows = dict(height_breakdown({k: z[k] for k in z.files}, frame_height))
+            out[m] = {band: rows[band] for band in LOW_BANDS}
+    return out or None
+
+
+def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
+                     lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None) -> str:
+    """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the low
+    targets' D (``lows``: {arm: low_targets(...)} of its last chunk) and the probe table."""
     head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
     lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -148,6 +172,17 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
         for arm, name, steps_m, dz, dd in versus:
             lines.append(f"| {arm} | {name} | {steps_m:.0f} | {dz['still']:+.3f} / {dz['move']:+.3f} | "
                          f"{dd['still']:+.3f} / {dd['move']:+.3f} |")
+    if lows:
+        lines += ["", "Low targets, last chunk (`error_breakdown.py`'s height bands; D over the samples without "
+                  "self-collision, as the evaluation averages it):", "",
+                  "| arm | target height above ground [m] | n | D still / move [m] | self-collided still / move [%] |",
+                  "|---|---|---|---|---|"]
+        for arm, low in lows.items():
+            for band in LOW_BANDS:
+                rs = [low.get(m, {}).get(band) for m in MODES]
+                if all(r is not None for r in rs):
+                    lines.append(f"| {arm} | {band} | {rs[0]['n']} | {rs[0]['D']:.3f} / {rs[1]['D']:.3f} | "
+                                 f"{rs[0]['collided']:.1f} / {rs[1]['collided']:.1f} |")
     if probes:
         names = list(probes)
         lines += ["", "## Cooperation: what the body does for low and high targets (guidance_probe.py, last chunk)",
@@ -308,7 +343,11 @@ def main(argv: list[str] | None = None) -> int:
         land(arm, ds, tmp, metrics_every=a.metrics_every)
     if probes:
         (tmp / "probes.json").write_text(json.dumps(probes, indent=1) + "\n")
-    text = summary_markdown(arms, probes)
+    from duetwarp.simulation.env_config import EnvConfig
+
+    frame_height = EnvConfig().commands.ee_frame_height
+    lows = {arm: low for arm, ds in dirs.items() if (low := low_targets(ds[-1], frame_height)) is not None}
+    text = summary_markdown(arms, probes, lows)
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
     tmp.rename(out)
