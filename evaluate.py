@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Literal, Optional
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "go1_arx5_roboduet.pt"
-"""Where the shipped RoboDuet policy lives (weights only, `python -m duetwarp.deployment.ship`; the .json beside it says how far
-it was trained and how it evaluated); --checkpoint defaults to it once the file exists (until then --checkpoint is
-required and --help says so)."""
+"""Where the shipped RoboDuet policy lives (weights only, `python -m duetwarp.deployment.ship`; the .json beside it
+says how far it was trained and how it evaluated); --checkpoint defaults to it once the file exists (until then
+--checkpoint is required and --help says so)."""
 PARTIAL_NAME = "eval.partial.json"
 """Written in --out after each finished mode ('partial': true, eval.json's layout with the finished modes only)."""
 
@@ -52,8 +52,8 @@ class EvalArgs:
     env_defaults: bool = False
     """Build the env from this version's EnvConfig defaults (and the run's recipe) instead of the env config stored
     in the checkpoint (what it trained with: action scales and clips, control, observations); either way the
-    evaluation's own settings (no randomization, no pushes: duetwarp.simulation.env_config.EVALUATION_PROTOCOL) go over it.
-    Checkpoints written before 2026-12-24 store none and use the defaults, with a warning."""
+    evaluation's own settings (no randomization, no pushes: duetwarp.simulation.env_config.EVALUATION_PROTOCOL) go
+    over it. Checkpoints written before 2026-12-24 store none and use the defaults, with a warning."""
     ranges: Optional[str] = None
     """JSON object (inline or a file path) overriding evaluation ranges, e.g. '{"l": [0.3, 0.7]}';
     keys vx vy wz l p y alpha beta gamma, values [low, high] in m/s, rad/s, m, rad."""
@@ -131,8 +131,8 @@ def check_values(args: EvalArgs) -> None:
         raise CliError(f"--num-envs must be >= 1, got {args.num_envs}")
     repeated = sorted({s for s in args.seed if args.seed.count(s) > 1})
     if repeated:
-        raise CliError(f"--seed {' '.join(map(str, args.seed))} repeats seed {repeated[0]}: give distinct seeds (a mean "
-                       "+- std over a repeated seed is no spread)")
+        raise CliError(f"--seed {' '.join(map(str, args.seed))} repeats seed {repeated[0]}: give distinct seeds "
+                       "(a mean +- std over a repeated seed is no spread)")
     if args.scenario != "protocol" and len(args.seed) > 1:
         raise CliError(f"--seed: --scenario {args.scenario} runs one seed, got {len(args.seed)}")
 
@@ -316,7 +316,8 @@ def _main(args: EvalArgs, ns) -> int:
         batches = runs * -(-args.samples // n)
         per_batch = n * CPU_SECONDS_PER_SAMPLE
         parts = ([f"{len(robots)} robots"] if len(robots) > 1 else []) + [
-            f"{len(modes)} mode{'s' if len(modes) > 1 else ''}", f"{len(args.seed)} seed{'s' if len(args.seed) > 1 else ''}",
+            f"{len(modes)} mode{'s' if len(modes) > 1 else ''}",
+            f"{len(args.seed)} seed{'s' if len(args.seed) > 1 else ''}",
             f"{args.samples} samples"]
         hint = "; a CUDA device takes minutes, --samples 2000 gives a quick look" if batches * per_batch > 600 else ""
         print(f"warning: evaluating on the CPU: {batches} batches of {n} envs ({' x '.join(parts)}), about "

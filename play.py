@@ -1,4 +1,5 @@
-"""Play a checkpoint on a scripted command trajectory and record USD / PNG (duetwarp/playback/play_cli.py; --viewer viser: the live browser viewer)."""
+"""Play a checkpoint on a scripted command trajectory and record USD / PNG (duetwarp/playback/play_cli.py;
+--viewer viser: the live browser viewer)."""
 
 from duetwarp.playback.play_cli import main
 

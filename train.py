@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
             from duetwarp.recipes import apply_recipe
 
             cfg.validate()  # unknown recipe / switch names: one line before anything is set
-            applied = apply_recipe(cfg, given)  # a continuation keeps its run's resolved recipe unless --recipe is given
+            # a continuation keeps its run's resolved recipe unless --recipe is given
+            applied = apply_recipe(cfg, given)
             if applied and cfg.recipe != "paper":
                 print(f"recipe {cfg.recipe}: " + ", ".join(applied), file=sys.stderr)
         check_output_dir(run_dir or "runs", "--run-dir")
@@ -99,9 +100,10 @@ def main(argv: list[str] | None = None) -> int:
 def _add_config_flag(parser) -> None:
     """train.py --config FILE (a settings file of the presets' form; not a TrainConfig field)."""
     parser.add_argument("--config", metavar="FILE", default=None,
-                        help="JSON file of train.py settings in the presets' form (duetwarp/presets/*.json: TrainConfig "
-                             "leaf names such as num_envs, lr, arm_fk_orientation; preset_version and doc optional), "
-                             "applied like --preset: flags given here win. Excludes --preset, --resume and --init-from.")
+                        help="JSON file of train.py settings in the presets' form (duetwarp/presets/*.json: "
+                             "TrainConfig leaf names such as num_envs, lr, arm_fk_orientation; preset_version and doc "
+                             "optional), applied like --preset: flags given here win. Excludes --preset, --resume and "
+                             "--init-from.")
 
 
 def _apply_preset(cfg, given, config_file):

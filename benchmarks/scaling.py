@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", nargs="+", default=["single", "multi", "big"], choices=["single", "multi", "big"])
     ap.add_argument("--timeout", type=float, default=3600.0, help="per run [s]")
     ap.add_argument("--out", default="runs/scaling")
-    ap.add_argument("extra", nargs="*", help="extra train.py flags after --, e.g. -- --tf32 (all runs start from --no-cuda-graphs)")
+    ap.add_argument("extra", nargs="*",
+                    help="extra train.py flags after --, e.g. -- --tf32 (all runs start from --no-cuda-graphs)")
     args = ap.parse_args(argv)
     if args.gpus < 2:
         ap.error("--gpus must be >= 2")

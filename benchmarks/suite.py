@@ -195,7 +195,8 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--cuda-graphs", action="store_true",
                     help="also measure rollout and training with --cuda-graphs (graphed sampling + whole PPO update)")
-    ap.add_argument("--env-ab", action="store_true", help="A/B rows: env with zero actions, reset always run, 256-thread blocks; physics with random "
+    ap.add_argument("--env-ab", action="store_true",
+                    help="A/B rows: env with zero actions, reset always run, 256-thread blocks; physics with random "
                          "PD targets (20 and 10 solver iterations)")
     ap.add_argument("--tf32", action="store_true", help="with --cuda-graphs: also measure it with TF32 matmuls")
     ap.add_argument("--stand-robots", nargs="*", default=[], help="also check PD standing of these robots (2 s)")

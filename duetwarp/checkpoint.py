@@ -341,5 +341,5 @@ def env_config_from_checkpoint(ck: dict[str, Any], *, source: str | os.PathLike 
 
 __all__ = ["CHECKPOINT_FORMAT", "CONTENT_HASH_KEY", "ENV_CONFIG_KEY", "KINDS", "NDARRAY_TAG", "READ_FORMATS",
            "CheckpointError", "checkpoint_kind", "content_hash", "decode_arrays", "encode_arrays", "encode_checkpoint",
-           "env_config_from_checkpoint", "env_config_source", "env_config_to_dict", "file_sha256", "load_checkpoint", "require_kind",
-           "save_checkpoint", "write_atomic"]
+           "env_config_from_checkpoint", "env_config_source", "env_config_to_dict", "file_sha256", "load_checkpoint",
+           "require_kind", "save_checkpoint", "write_atomic"]

@@ -12,8 +12,8 @@ argparse through :class:`Parser`:
   default (:func:`configure_output`);
 * bad input is answered with one ``error: ...`` line on stderr and exit code 2 before any long work, output
   paths included (:func:`check_output_dir`, :func:`check_output_file`);
-* a command writing into an output folder (evaluate.py in every mode, ``duetwarp.deployment.export``; train.py's run dir)
-  refuses a non-empty one unless ``--overwrite`` is given, so no earlier result is replaced silently.
+* a command writing into an output folder (evaluate.py in every mode, ``duetwarp.deployment.export``; train.py's
+  run dir) refuses a non-empty one unless ``--overwrite`` is given, so no earlier result is replaced silently.
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ class Parser(argparse.ArgumentParser):
 def add_verbose(parser: argparse.ArgumentParser) -> None:
     """Add ``--verbose`` (Warp's banner and kernel-module load lines; quiet without it)."""
     parser.add_argument("--verbose", action="store_true",
-                        help="show Warp's start-up banner and its 'Module ... load on device' lines (hidden by default)")
+                        help="show Warp's start-up banner and its 'Module ... load on device' lines "
+                             "(hidden by default)")
 
 
 def configure_output(verbose: bool) -> None:

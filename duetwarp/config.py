@@ -284,7 +284,8 @@ class TrainConfig:
         if self.max_iterations is not None and self.max_iterations < 1:
             raise ValueError("--max-iterations must be >= 1")
         if self.switch_iteration + self.stage2_iterations < 1:
-            raise ValueError("nothing to train: the schedule has 0 iterations (--stage1-iterations / --stage2-iterations)")
+            raise ValueError("nothing to train: the schedule has 0 iterations "
+                             "(--stage1-iterations / --stage2-iterations)")
         if self.num_envs is not None and self.num_envs < 1:
             raise ValueError("--num-envs must be >= 1")
         if self.num_envs is not None and self.ppo.mini_batches > self.num_envs * self.steps_per_env:

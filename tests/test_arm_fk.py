@@ -146,7 +146,8 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False,
                 variant="cooperated")
-    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, **base), quiet=True)
+    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, **base),
+                 quiet=True)
     lean_path = src.learn().parent / "lean.pt"
     lean = load_checkpoint(lean_path)
     fk_cfg = dict(num_envs=8, stage2_iterations=4, init_from=str(lean_path), model=ModelConfig(arm_fk_orientation=True),
@@ -180,8 +181,8 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
                            init_from=str(out.parent / "lean.pt"), **base), quiet=True)
     # an exact --resume needs the same actor: both mismatches are one-line errors before the env is built
     with pytest.raises(CheckpointError, match="feeds its arm actor the FK orientation"):
-        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8, resume=str(out),
-                           **base), quiet=True)
+        Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
+                                         resume=str(out), **base), quiet=True)
     with pytest.raises(CheckpointError, match="trained without --arm-fk-orientation"):
         Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            resume=str(lean_path.parent / "latest.pt"), model=ModelConfig(arm_fk_orientation=True),
@@ -197,7 +198,8 @@ def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path:
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
     fk = ModelConfig(arm_fk_orientation=True)
-    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2, model=fk, **base),
+    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2,
+                                           model=fk, **base),
                  quiet=True)
     lean_path = src.learn().parent / "lean.pt"
     both = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True)

@@ -178,7 +178,8 @@ def test_export_takes_the_action_constants_from_the_checkpoint(tmp_path: Path) -
     tcfg = TrainConfig(variant="roboduet", num_envs=1, device="cpu")
     alg = build_policies("roboduet", torch.device("cpu"), tcfg)
     payload = _payload(config=dataclasses.asdict(tcfg), meta=policy_meta("go1_arx5", "roboduet"),
-                       policies=alg.state_dict(), env_config=env_config_to_dict(EnvConfig().replace(arm_action_scale=0.5)))
+                       policies=alg.state_dict(),
+                       env_config=env_config_to_dict(EnvConfig().replace(arm_action_scale=0.5)))
     ck = load_checkpoint(save_checkpoint(tmp_path / "c.pt", payload, "lean"))
     stored = deploy_policy_from_checkpoint(ck)
     default = deploy_policy_from_checkpoint(ck, EnvConfig())

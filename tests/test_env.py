@@ -216,7 +216,8 @@ def test_non_finite_state_resets_only_that_env_and_is_counted() -> None:
     assert env.pop_episode_stats()["nan_resets"] == 1.0
     for x in oa:
         assert np.all(np.isfinite(x))
-    assert np.all(np.isfinite(env.sim.state_0.joint_q.numpy())) and np.all(np.isfinite(env.sim.state_0.joint_qd.numpy()))
+    assert (np.all(np.isfinite(env.sim.state_0.joint_q.numpy()))
+            and np.all(np.isfinite(env.sim.state_0.joint_qd.numpy())))
     others = np.array([True, True, False, True])
     for x, y in zip(oa, ob):
         assert np.array_equal(x[others], y[others])  # other worlds untouched by the NaN and its reset
@@ -273,7 +274,8 @@ def test_orientation_heuristic_term_and_weight_follow_the_env_state() -> None:
     off = DuetEnv("go1_arx5", 2, device="cpu", stage=2, cfg=EnvConfig().replace(seed=0, randomize=False))
     assert off.weights.numpy()[:, col].tolist() == [0.0, 0.0]
     env = DuetEnv("go1_arx5", 16, device="cpu", stage=2,
-                  cfg=EnvConfig().replace(seed=3, randomize=False, stage2_reward_weights=(("orientation_heuristic", -2.0),)))
+                  cfg=EnvConfig().replace(seed=3, randomize=False,
+                                          stage2_reward_weights=(("orientation_heuristic", -2.0),)))
     np.testing.assert_array_equal(env.weights.numpy()[:, col], [-2.0, -2.0])
     np.testing.assert_array_equal(np.delete(env.weights.numpy(), col, 1), np.delete(stage_weights(2), col, 1))
     v = env.torch()

@@ -66,7 +66,7 @@ def _snapshot(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-# ------------------------------------------------------------------------------------------ 1. CPU: estimate, ETA, Ctrl-C
+# ---------------------------------------------------------------------------------------- 1. CPU: estimate, ETA, Ctrl-C
 def test_cpu_evaluation_warns_with_an_estimate_shows_an_eta_and_stops_on_ctrl_c(tmp_path: Path, monkeypatch,
                                                                                 capsys) -> None:
     """On the CPU evaluate.py first prints one warning with the batch count and the estimated time (the default
@@ -156,8 +156,8 @@ def test_evaluate_overwrite_replaces_its_own_outputs_only(tmp_path: Path, monkey
 
 
 def test_export_refuses_a_non_empty_out_unless_overwrite(tmp_path: Path, monkeypatch, capsys) -> None:
-    """python -m duetwarp.deployment.export into a non-empty folder (its default <checkpoint>_export too): one error line
-    naming the folder and --overwrite, before the export; --overwrite exports into it."""
+    """python -m duetwarp.deployment.export into a non-empty folder (its default <checkpoint>_export too): one error
+    line naming the folder and --overwrite, before the export; --overwrite exports into it."""
     out = tmp_path / "exp"
     out.mkdir()
     (out / "policy.json").write_text("{}")

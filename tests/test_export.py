@@ -67,7 +67,8 @@ def _reference(alg, variant: str, lo: torch.Tensor, ao: torch.Tensor) -> list[np
     arm_t = np.clip(np.asarray(SPEC.default_arm_q) + 0.25 * np.clip(arm_a[:, :6], -10, 10), SPEC.arm_q_lower,
                     SPEC.arm_q_upper)
     guid = np.stack([np.clip(0.4 * arm_a[:, 6], -0.3, 0.4), np.clip(0.4 * arm_a[:, 7], -0.4, 0.4)], 1)
-    assert cfg.actions.guidance_pitch_clip == (-0.3, 0.4) and cfg.actions.leg_action_scale == 0.25  # the constants used above
+    # the constants used above
+    assert cfg.actions.guidance_pitch_clip == (-0.3, 0.4) and cfg.actions.leg_action_scale == 0.25
     return [leg_t, arm_t, guid, leg_a, arm_a]
 
 

@@ -1,4 +1,5 @@
-"""Height-transfer scenario: the hold-level D / theta per transition and the relaxed-threshold column (issue 47 item 4)."""
+"""Height-transfer scenario: the hold-level D / theta per transition and the relaxed-threshold column
+(issue 47 item 4)."""
 
 from __future__ import annotations
 

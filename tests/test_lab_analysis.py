@@ -82,8 +82,8 @@ def test_error_breakdown_by_target_height_with_the_ground_bound() -> None:
     eb = script("error_breakdown", ANALYSIS)
     p = np.array([-np.pi / 2, -np.pi / 2, 0.0, np.arcsin(-0.23 / 0.5), np.pi / 2])
     z = {"err_D": np.array([0.3, 0.9, 0.05, 0.15, 0.1]), "err_theta": np.full(5, 0.5), "err_zeta": np.full(5, 0.5),
-         "self_collision": np.array([False, True, False, False, False]), "target_l": np.array([0.5, 0.6, 0.5, 0.5, 0.4]),
-         "target_p": p}
+         "self_collision": np.array([False, True, False, False, False]),
+         "target_l": np.array([0.5, 0.6, 0.5, 0.5, 0.4]), "target_p": p}
     rows = dict(eb.height_breakdown(z, 0.38))  # heights -0.12, -0.22 (collided), 0.38, 0.15, 0.78
     assert [r["n"] for r in rows.values()] == [2, 0, 1, 0, 2]
     below = rows["< 0.0"]
@@ -117,8 +117,9 @@ def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:
             m.actor[-1].bias.zero_()
         alg.arm.actor_critic.actor[-1].bias[6] = math.atanh(guide_pitch_raw)
     payload = {"format": CHECKPOINT_FORMAT, "robot": "go1_arx5", "variant": "roboduet", "num_envs": 1, "world_size": 1,
-               "iteration": 1, "stage": 2, "config": dataclasses.asdict(cfg), "meta": policy_meta("go1_arx5", "roboduet"),
-               "policies": alg.state_dict(), "rng": {}, "env_config": env_config_to_dict(EnvConfig())}
+               "iteration": 1, "stage": 2, "config": dataclasses.asdict(cfg),
+               "meta": policy_meta("go1_arx5", "roboduet"), "policies": alg.state_dict(), "rng": {},
+               "env_config": env_config_to_dict(EnvConfig())}
     return save_checkpoint(tmp_path / f"guide_{guide_pitch_raw}.pt", payload, "lean")
 
 
@@ -179,7 +180,8 @@ def test_recipe_reward_factors_weigh_one_rollout_both_ways() -> None:
     res = mod.measure(str(REPO / "checkpoints" / "training" / "lean.pt"), envs=4, steps=4, warmup=2)
     t = res["terms"]
     assert t["arm_guidance"]["original_arm"] is None and 0.0 < t["arm_guidance"]["paper_arm"] <= 1.0
-    assert t["arm_action_smoothness_1"]["paper_arm"] is None and 0.0 < t["arm_action_smoothness_1"]["original_arm"] < 1.0
+    assert (t["arm_action_smoothness_1"]["paper_arm"] is None
+            and 0.0 < t["arm_action_smoothness_1"]["original_arm"] < 1.0)
     assert t["collision"]["paper_arm"] == t["collision"]["original_arm"]
     assert t["tracking_lin_vel"]["paper_arm"] is None  # positive term, and not in the arm's reward
     for key in ("all_negative_paper_arm", "all_negative_original_arm"):

@@ -1,4 +1,5 @@
-"""duetwarp.playback.plots: each plot writes a non-blank PNG from small synthetic inputs (and the real benchmark JSON)."""
+"""duetwarp.playback.plots: each plot writes a non-blank PNG from small synthetic inputs (and the real benchmark
+JSON)."""
 
 from __future__ import annotations
 

@@ -194,8 +194,8 @@ def test_a_run_records_its_preset(tmp_path: Path) -> None:
 
 
 def test_ship_writes_the_preset_name(tmp_path: Path) -> None:
-    """python -m duetwarp.deployment.ship copies the checkpoint config's preset (name and version) into the metadata JSON,
-    and leaves it out for a run without one."""
+    """python -m duetwarp.deployment.ship copies the checkpoint config's preset (name and version) into the metadata
+    JSON, and leaves it out for a run without one."""
     from duetwarp.deployment.ship import ship
 
     train = _train()

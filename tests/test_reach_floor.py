@@ -42,7 +42,8 @@ def test_trunk_pose_sign_and_grid() -> None:
     ec = EnvConfig()
     g = RF.trunk_grid(0.32, ec.actions.guidance_pitch_clip, ec.actions.guidance_roll_clip)
     assert np.allclose(g[0], [0.0, 0.0, 0.32]) and len(np.unique(g, axis=0)) == len(g)
-    assert g[:, 0].min() >= ec.actions.guidance_pitch_clip[0] - 1e-9 and g[:, 0].max() <= ec.actions.guidance_pitch_clip[1] + 1e-9
+    assert (g[:, 0].min() >= ec.actions.guidance_pitch_clip[0] - 1e-9
+            and g[:, 0].max() <= ec.actions.guidance_pitch_clip[1] + 1e-9)
 
 
 def test_floor_is_zero_on_reachable_targets_and_large_on_far_ones() -> None:

@@ -97,7 +97,7 @@ def test_a_new_run_refuses_a_non_empty_run_dir_and_overwrite_starts_clean(tmp_pa
     assert _metrics_iterations(run) == [1, 2]
 
 
-# ------------------------------------------------------------------------------------------ 2. learner settings, divergence
+# -------------------------------------------------------------------------------------- 2. learner settings, divergence
 @pytest.mark.parametrize("args,needle", [
     (["--lr", "inf"], "--lr"), (["--lr", "nan"], "--lr"), (["--lr", "0"], "--lr"), (["--lr", "-1e-3"], "--lr"),
     (["--gamma", "0"], "--gamma"), (["--gamma", "1.01"], "--gamma"), (["--gamma", "nan"], "--gamma"),
@@ -191,8 +191,9 @@ def test_save_refuses_non_finite_parameters(tmp_path: Path) -> None:
     """Runner.save (periodic, final, Ctrl-C) never writes a checkpoint with a NaN in it."""
     from duetwarp.config import TrainConfig
 
-    r = R.Runner(TrainConfig.from_settings(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", tensorboard=False,
-                             run_dir=str(tmp_path / "run"), stage1_iterations=1, stage2_iterations=0), quiet=True)
+    r = R.Runner(TrainConfig.from_settings(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu",
+                                           tensorboard=False, run_dir=str(tmp_path / "run"), stage1_iterations=1,
+                                           stage2_iterations=0), quiet=True)
     r.iterate()
     with torch.no_grad():
         next(r.alg.loco.actor_critic.parameters()).view(-1)[0] = float("inf")
@@ -363,7 +364,8 @@ def test_a_damaged_checkpoint_is_refused(tmp_path: Path) -> None:
         # the on-disk format: readable without any allowlist (no code can run), its kind and env config stored
         raw = torch.load(path, map_location="cpu", weights_only=True)
         assert raw["kind"] == ck["kind"] == ("full" if name == "latest.pt" else "lean")
-        assert raw["env_config"]["actions"]["leg_action_scale"] == 0.25 and ("env_state" in raw) == (name == "latest.pt")
+        assert (raw["env_config"]["actions"]["leg_action_scale"] == 0.25
+                and ("env_state" in raw) == (name == "latest.pt"))
         data = bytearray(path.read_bytes())
         # zero 4 KB inside the largest stored tensor record (zip member data, not the archive's metadata)
         import zipfile

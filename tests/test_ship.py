@@ -1,4 +1,5 @@
-"""Shipping a trained policy (duetwarp/deployment/ship.py): weights-only file + metadata JSON, used by evaluate.py by default."""
+"""Shipping a trained policy (duetwarp/deployment/ship.py): weights-only file + metadata JSON, used by evaluate.py by
+default."""
 
 from __future__ import annotations
 

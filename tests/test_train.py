@@ -335,7 +335,8 @@ def test_orientation_heuristic_weight_sets_the_stage2_weight_through_the_blend(t
     from duetwarp.tables.rewards import ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT, TERM_INDEX, blended_weights
 
     col = TERM_INDEX["orientation_heuristic"]
-    seen = _blend_weights_seen(tmp_path, stage2_reward_weights=[f"orientation_heuristic={ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT}"])
+    seen = _blend_weights_seen(tmp_path,
+                               stage2_reward_weights=[f"orientation_heuristic={ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT}"])
     assert ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT == -2.0
     np.testing.assert_allclose(seen[1][:, col], [-1.0, -1.0], rtol=1e-6)
     np.testing.assert_allclose(seen[2][:, col], [-2.0, -2.0], rtol=1e-6)

@@ -85,9 +85,9 @@ def test_second_resume_continues_in_the_checkpoints_run_dir(tiny_run: Path, tmp_
 # ------------------------------------------------------------------------------------------ 2. exact Ctrl-C checkpoint
 def _small_cfg(run_dir: Path, **kw) -> TrainConfig:
     """4 envs x 4 steps, 1 + 4 iterations, no periodic checkpoints."""
-    return TrainConfig.from_settings(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu", run_dir=str(run_dir),
-                       tensorboard=False, save_interval=10**6, stage1_iterations=2, stage2_iterations=3,
-                       randomize=False, **kw)
+    return TrainConfig.from_settings(num_envs=4, steps_per_env=4, mini_batches=2, epochs=1, device="cpu",
+                                     run_dir=str(run_dir), tensorboard=False, save_interval=10**6,
+                                     stage1_iterations=2, stage2_iterations=3, randomize=False, **kw)
 
 
 def _signal_at_step(runner: Runner, step: int, count: int = 1) -> None:
@@ -165,7 +165,7 @@ def test_sigterm_during_the_final_save_lets_it_finish(tmp_path: Path) -> None:
     assert load_checkpoint(tmp_path / "run" / "checkpoints" / "latest.pt")["iteration"] == 5
 
 
-# ------------------------------------------------------------------------------------------ 3. settings from the checkpoint
+# -------------------------------------------------------------------------------------- 3. settings from the checkpoint
 def test_resume_takes_the_checkpoints_settings_and_checks_before_the_env(tiny_run: Path, tmp_path: Path,
                                                                          monkeypatch, capsys) -> None:
     """--resume alone takes robot/variant/env count/schedule from the checkpoint; a conflicting --num-envs,
@@ -268,7 +268,8 @@ def test_output_paths_are_checked_before_the_work(tiny_run: Path, tmp_path: Path
     cases = [
         (TRAIN.main, TINY + ["--run-dir", str(afile)], "--run-dir"),
         (TRAIN.main, TINY + ["--run-dir", str(below)], "is a file"),
-        (EVALUATE.main, ["--checkpoint", ck, "--output", str(afile), "--samples", "4", "--device", "cpu"], "existing file"),
+        (EVALUATE.main, ["--checkpoint", ck, "--output", str(afile), "--samples", "4", "--device", "cpu"],
+         "existing file"),
         (EVALUATE.main, ["--checkpoint", ck, "--out", str(below), "--samples", "4", "--device", "cpu"], "is a file"),
         (E.main, [ck, "--out", str(afile)], "existing file"),
         (play_main, ["--checkpoint", ck, "--trajectory", str(TRAJ), "--record", str(below) + ".usd"], "is a file"),
@@ -305,7 +306,8 @@ def evaluated(tiny_run: Path, tmp_path_factory) -> tuple[Path, str]:
 
 
 def test_plots_workspace_reads_evaluates_eval_json(evaluated, tmp_path: Path, capsys) -> None:
-    """The README's `python -m duetwarp.playback.plots workspace eval_out/eval.json` works on what evaluate.py writes."""
+    """The README's `python -m duetwarp.playback.plots workspace eval_out/eval.json` works on what evaluate.py
+    writes."""
     out, _ = evaluated
     png = tmp_path / "ws.png"
     assert PL.main(["workspace", str(out / "eval.json"), "--out", str(png)]) == 0, capsys.readouterr().err
@@ -340,7 +342,8 @@ def test_one_seed_tables_print_no_spread_and_say_why_a_workspace_is_zero(evaluat
     metrics = {"vx": (0.01, 0.002), "workspace": (0.0, 0.0), "success": (0.0, 0.0)}
     one = ablation_table_markdown(table_values(metrics, 1), mode="still")
     two = ablation_table_markdown(table_values(metrics, 2), mode="still")
-    last = lambda md, key: [ln for ln in md.splitlines() if key in ln][0].rstrip("|").split("|")[-1].strip()  # noqa: E731
+    last = lambda md, key: (  # noqa: E731
+        [ln for ln in md.splitlines() if key in ln][0].rstrip("|").split("|")[-1].strip())
     assert last(one, "v_x") == "1.00" and last(two, "v_x") == "1.00±0.20"
     assert last(one, "Workspace (m³)") == "0.00 (no successful sample)"
     assert "too few successes" in ablation_table_markdown({"workspace": 0.0, "success": 50.0}, mode="still")
@@ -376,7 +379,7 @@ def test_progress_names_the_robot_and_help_names_no_missing_default(evaluated, t
     assert "is corrupt or not a duetwarp checkpoint" in capsys.readouterr().err  # the default was used
 
 
-# ------------------------------------------------------------------------------------------ 7. export of another checkpoint
+# -------------------------------------------------------------------------------------- 7. export of another checkpoint
 def test_sim2sim_refuses_an_export_of_another_checkpoint(tiny_run: Path, tmp_path: Path, monkeypatch, capsys) -> None:
     """--policy-file from another checkpoint (or changed after export) is one error line before any simulation;
     the export of the same checkpoint passes the check."""
@@ -489,7 +492,8 @@ def test_train_console_is_quiet_names_the_run_dir_and_shows_eta(tmp_path: Path) 
     for verbose in (False, True):
         run = tmp_path / f"run{int(verbose)}"
         p = subprocess.run([sys.executable, str(REPO / "train.py"), *TINY, "--run-dir", str(run), "--no-tensorboard",
-                            "--stage1-iterations", "2", "--stage2-iterations", "0"] + (["--verbose"] if verbose else []),
+                            "--stage1-iterations", "2", "--stage2-iterations", "0"]
+                           + (["--verbose"] if verbose else []),
                            capture_output=True, text=True, cwd=REPO, timeout=600)
         assert p.returncode == 0, p.stderr[-3000:]
         outs[verbose] = p.stdout + p.stderr

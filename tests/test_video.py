@@ -1,5 +1,5 @@
-"""Videos (duetwarp/playback/video.py): projection against Newton's camera rays, MP4 / GIF frame counts after decoding, the
-EE target drawn where the command puts it, play.py --video end to end (shipped checkpoint, CPU, 1 env)."""
+"""Videos (duetwarp/playback/video.py): projection against Newton's camera rays, MP4 / GIF frame counts after decoding,
+the EE target drawn where the command puts it, play.py --video end to end (shipped checkpoint, CPU, 1 env)."""
 
 from __future__ import annotations
 
@@ -128,8 +128,10 @@ def test_play_video_end_to_end(tmp_path: Path) -> None:
     from duetwarp.playback.video import count_frames
 
     out = tmp_path / "play.mp4"
-    rc = main(["--checkpoint", str(CHECKPOINT), "--trajectory", str(ROOT / "examples" / "trajectories" / "reach_high.json"),
-               "--num-envs", "1", "--device", "cpu", "--duration", "1.2", "--video", str(out), "--video-size", "320x240"])
+    rc = main(["--checkpoint", str(CHECKPOINT),
+               "--trajectory", str(ROOT / "examples" / "trajectories" / "reach_high.json"),
+               "--num-envs", "1", "--device", "cpu", "--duration", "1.2", "--video", str(out),
+               "--video-size", "320x240"])
     assert rc == 0
     assert count_frames(out) == 31
     import imageio.v2 as iio
@@ -137,7 +139,8 @@ def test_play_video_end_to_end(tmp_path: Path) -> None:
     first = iio.get_reader(str(out), format="FFMPEG").get_data(0)
     assert first.shape == (240, 320, 3) and len(np.unique(first.reshape(-1, 3) // 16, axis=0)) > 20
     gif = tmp_path / "play.gif"
-    assert main(["--checkpoint", str(CHECKPOINT), "--trajectory", str(ROOT / "examples" / "trajectories" / "reach_high.json"),
+    assert main(["--checkpoint", str(CHECKPOINT),
+                 "--trajectory", str(ROOT / "examples" / "trajectories" / "reach_high.json"),
                  "--num-envs", "1", "--device", "cpu", "--duration", "0.4", "--video", str(gif), "--video-size",
                  "160x120", "--video-fps", "10"]) == 0
     assert count_frames(gif) == 5  # 20 steps, every 5th frame: 0, 5, 10, 15, 20
@@ -154,7 +157,8 @@ def test_scenario_videos_one_per_pose_and_transition(tmp_path: Path, capsys: pyt
     rc, errors, _ = run_main(script("evaluate").main, ["--video", str(tmp_path / "v"), "--samples", "10", "--out",
                                                        str(tmp_path / "o")], capsys)
     assert rc == 2 and len(errors) == 1 and "--video applies to --scenario" in errors[0]
-    poses = record_scenario_videos("extreme_poses", str(CHECKPOINT), tmp_path / "ep", device="cpu", size=(64, 48), fps=2)
+    poses = record_scenario_videos("extreme_poses", str(CHECKPOINT), tmp_path / "ep", device="cpu", size=(64, 48),
+                                   fps=2)
     assert [p.name for p in poses] == [f"pose_{k}.mp4" for k in range(1, 6)]
     assert all(count_frames(p) == 12 for p in poses)
     moves = record_scenario_videos("height_transfer", str(CHECKPOINT), tmp_path / "ht", device="cpu", size=(64, 48),

@@ -1,7 +1,7 @@
-"""The live browser viewer in process (duetwarp/playback/viewer.py, no browser): the server is bound to 127.0.0.1 only by
-default, the gizmo / sliders / hotkeys / buttons change the command the env holds, scripted trajectories and reset,
-the EE follows a new target, and a rollout exports as self-contained HTML. Browser events are simulated by calling
-the callbacks viser registered (as its client messages do); tests/browser/ drives a real page."""
+"""The live browser viewer in process (duetwarp/playback/viewer.py, no browser): the server is bound to 127.0.0.1 only
+by default, the gizmo / sliders / hotkeys / buttons change the command the env holds, scripted trajectories and
+reset, the EE follows a new target, and a rollout exports as self-contained HTML. Browser events are simulated by
+calling the callbacks viser registered (as its client messages do); tests/browser/ drives a real page."""
 
 from __future__ import annotations
 

@@ -203,8 +203,10 @@ class DeployPolicy(nn.Module):
         self.register_buffer("leg_q_upper", f32(spec.leg_q_upper))
         self.register_buffer("arm_q_lower", f32(spec.arm_q_lower))
         self.register_buffer("arm_q_upper", f32(spec.arm_q_upper))
-        self.register_buffer("guidance_lower", f32((cfg.actions.guidance_pitch_clip[0], cfg.actions.guidance_roll_clip[0])))
-        self.register_buffer("guidance_upper", f32((cfg.actions.guidance_pitch_clip[1], cfg.actions.guidance_roll_clip[1])))
+        self.register_buffer("guidance_lower",
+                             f32((cfg.actions.guidance_pitch_clip[0], cfg.actions.guidance_roll_clip[0])))
+        self.register_buffer("guidance_upper",
+                             f32((cfg.actions.guidance_pitch_clip[1], cfg.actions.guidance_roll_clip[1])))
         self.arm_scale = float(cfg.actions.arm_action_scale)
         self.clip_actions = float(cfg.actions.clip_actions)
         self.guidance_scale = float(cfg.actions.guidance_scale)
@@ -264,7 +266,8 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
     settings from env_cfg, else from the env config the checkpoint trained with (env_defaults: today's defaults)."""
     source = "given" if env_cfg is not None else env_config_source(ck, env_defaults)
     cfg = env_cfg if env_cfg is not None else env_config_from_checkpoint(ck, env_defaults=env_defaults, quiet=True)
-    leg_scale = [cfg.actions.leg_action_scale * (cfg.actions.hip_scale_reduction if j % 3 == 0 else 1.0) for j in range(12)]
+    leg_scale = [cfg.actions.leg_action_scale * (cfg.actions.hip_scale_reduction if j % 3 == 0 else 1.0)
+                 for j in range(12)]
     cooperative = is_cooperative(ck["variant"])
     return {
         "format": "duetwarp-deploy-1",
@@ -455,5 +458,5 @@ if __name__ == "__main__":
 
 __all__ = ["DeployPolicy", "CooperativeActors", "UnifiedActors", "MeanActor", "UnifiedMeanActor", "ExportError",
            "deploy_policy_from_checkpoint", "load_deploy_policy", "policies_from_checkpoint", "sidecar", "export",
-           "verify_export", "run_exported", "require_onnx", "main", "INPUT_NAMES", "OUTPUT_NAMES", "POLICY_DT", "GUIDANCE_NOTE",
-           "COOPERATIVE_VARIANTS"]
+           "verify_export", "run_exported", "require_onnx", "main", "INPUT_NAMES", "OUTPUT_NAMES", "POLICY_DT",
+           "GUIDANCE_NOTE", "COOPERATIVE_VARIANTS"]

@@ -157,8 +157,8 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
 
 
 def build_policy(env: DuetEnv, ck: dict | None, baseline=None) -> Callable:
-    """The checkpoint's policy (PolicyAdapter), or a model-based baseline (duetwarp.evaluation.baselines) on env whose loco
-    actor comes from ck (loco 'checkpoint') or is zero actions (loco 'pd_stand')."""
+    """The checkpoint's policy (PolicyAdapter), or a model-based baseline (duetwarp.evaluation.baselines) on env
+    whose loco actor comes from ck (loco 'checkpoint') or is zero actions (loco 'pd_stand')."""
     dev = torch.device(str(env.device))  # a Warp device name ('cpu', 'cuda:N') is a torch device name
     if baseline is None:
         return PolicyAdapter(ck, dev, env.spec.name)
@@ -271,7 +271,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     holding only the finished modes (no 'per_sample'), so a caller can keep them if a later mode never finishes.
 
     env_defaults: build the env from today's EnvConfig defaults (and the run's recipe) instead of the env config the
-    checkpoint trained with (``--env-defaults``); either way duetwarp.simulation.env_config.EVALUATION_PROTOCOL is set over it.
+    checkpoint trained with (``--env-defaults``); either way duetwarp.simulation.env_config.EVALUATION_PROTOCOL is set
+    over it.
 
     keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
@@ -279,8 +280,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     ``success`` (D <= 3 cm and theta <= 5 deg) and ``solvable`` (success without self-collision). The tables'
     tracking errors average the samples without self-collision (as the released evaluation code does).
 
-    baseline: a duetwarp.evaluation.baselines.BaselineConfig to evaluate FB+IK / AFB+ID instead of the checkpoint's policy
-    (the checkpoint then only provides the loco actor; None is allowed with loco 'pd_stand').  Results gain
+    baseline: a duetwarp.evaluation.baselines.BaselineConfig to evaluate FB+IK / AFB+ID instead of the checkpoint's
+    policy (the checkpoint then only provides the loco actor; None is allowed with loco 'pd_stand').  Results gain
     'ik_failure' (%, baselines only) and, for every policy, 'self_collision' (%, collided or fell before the
     push)."""
     ck, robot = load_policy_source(checkpoint, baseline, robot)

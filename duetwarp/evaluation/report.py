@@ -330,7 +330,8 @@ def height_transfer_table_markdown(results: Mapping[str, Mapping[str, Any]]) -> 
     """Transfer-task table: successes per transition and method (results[method] = run_height_transfer output)
     beside the paper's real-world counts."""
     trans = ("0->20", "20->60", "60->100", "100->0")
-    header = ["Method"] + [f"{t} (paper)" for t in trans] + [f"{t} (ours)" for t in trans] + ["Avg (paper)", "Avg (ours)"]
+    header = (["Method"] + [f"{t} (paper)" for t in trans] + [f"{t} (ours)" for t in trans]
+              + ["Avg (paper)", "Avg (ours)"])
     rows = []
     for method, r in results.items():
         ours = {row["transition"]: row for row in r["transitions"]}

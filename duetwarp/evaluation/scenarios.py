@@ -199,8 +199,10 @@ def run_height_transfer(env, policy: Callable, *, trials: int = 15, seed: int = 
     n = env.num_envs
     rows = []
     t0 = time.perf_counter()
-    carry = np.tile(np.array([[*xyz_to_lpy(np.array([env.spec.default_ee_pos_in_trunk]) + np.array(
-        [[0.0, 0.0, env.spec.init_base_height - 0.02 - env.cfg.commands.ee_frame_height]]))[0], 0.0, 0.0, 0.0]]), (n, 1))
+    carry = np.tile(np.array([[*xyz_to_lpy(
+        np.array([env.spec.default_ee_pos_in_trunk])
+        + np.array([[0.0, 0.0, env.spec.init_base_height - 0.02 - env.cfg.commands.ee_frame_height]]))[0],
+        0.0, 0.0, 0.0]]), (n, 1))
     for a, b in TRANSITIONS:
         pick_t = transfer_targets(SURFACE_HEIGHTS[a], SURFACE_PITCH[a], trials, rng, env.cfg.commands.ee_frame_height)
         place_t = transfer_targets(SURFACE_HEIGHTS[b], SURFACE_PITCH[b], trials, rng, env.cfg.commands.ee_frame_height)
@@ -357,5 +359,6 @@ def scenario_main(args, ck_path, baseline, progress) -> int:
     return 0
 
 
-__all__ = ["EXTREME_POSES", "SCENARIO_UNUSED", "baseline_from_args", "run_scenario", "scenario_main", "SCENARIOS", "SURFACE_HEIGHTS", "TRANSITIONS", "run_extreme_poses",
-           "run_height_transfer", "transfer_targets", "xyz_to_lpy"]
+__all__ = ["EXTREME_POSES", "SCENARIO_UNUSED", "baseline_from_args", "run_scenario", "scenario_main", "SCENARIOS",
+           "SURFACE_HEIGHTS", "TRANSITIONS", "run_extreme_poses", "run_height_transfer", "transfer_targets",
+           "xyz_to_lpy"]

@@ -1,1 +1,2 @@
-"""Training: the runner, its logger, resume bookkeeping, policy I/O and command diagnostics (the PPO itself is duetwarp.ppo)."""
+"""Training: the runner, its logger, resume bookkeeping, policy I/O and command diagnostics (the PPO itself is
+duetwarp.ppo)."""

@@ -28,7 +28,8 @@ def check_train_memory(num_envs: int, steps_per_env: int, device: str, *, free: 
     free = available_memory(device) if free is None else free
     if free is not None and need > free:
         raise ValueError(f"--num-envs {num_envs} needs about {need / 1e9:,.1f} GB on {device} (the env "
-                         f"~{ENV_BYTES_PER_ENV // 1000} kB and the rollout ~{4 * ROLLOUT_FLOATS_PER_STEP * steps_per_env // 1000}"
+                         f"~{ENV_BYTES_PER_ENV // 1000} kB and the rollout "
+                         f"~{4 * ROLLOUT_FLOATS_PER_STEP * steps_per_env // 1000}"
                          f" kB per env), more than its {free / 1e9:,.1f} GB free; use fewer envs")
 
 

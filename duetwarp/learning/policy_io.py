@@ -97,7 +97,8 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
         return CooperativePPO(PPO(loco, **kw), PPO(arm, **arm_kw),
                               loco_active=True, arm_active=False)
     if model.arm_fk_orientation or model.loco_ee_target:
-        raise ValueError("--arm-fk-orientation and --loco-ee-target apply to the cooperative variants (roboduet, cooperated)")
+        raise ValueError("--arm-fk-orientation and --loco-ee-target apply to the cooperative variants "
+                         "(roboduet, cooperated)")
     obs = sizes.LOCO_OBS_DIM + sizes.ARM_OBS_DIM
     unified = UnifiedActorCritic(obs, obs + P, num_leg_actions=sizes.LEG_ACTION_DIM,
                                  num_arm_actions=ARM_JOINT_ACTIONS, hidden=model.unified_hidden,
@@ -206,4 +207,6 @@ class PolicyAdapter:
 
 
 __all__ = ["ARM_JOINT_ACTIONS", "CheckpointError", "LOCO_TARGET_DIM", "PolicyAdapter", "act_deterministic",
-           "build_policies", "load_policies", "loco_input", "loco_sees_target", "loco_target_dim", "widen_loco_state", "model_config_from_checkpoint", "policy_meta", "unified_obs", "write_cooperative_actions", "write_unified_actions"]
+           "build_policies", "load_policies", "loco_input", "loco_sees_target", "loco_target_dim", "widen_loco_state",
+           "model_config_from_checkpoint", "policy_meta", "unified_obs", "write_cooperative_actions",
+           "write_unified_actions"]

@@ -25,8 +25,8 @@ from typing import Any, Iterable
 INVOCATION_FIELDS: frozenset[str] = frozenset({
     "resume", "run_dir", "device", "cuda_graphs", "tf32", "log_interval", "tensorboard", "max_minutes",
     "init_from", "init_loco_from", "overwrite", "max_iterations", "video_every", "video_seconds", "video_size"})
-"""TrainConfig fields that belong to one invocation (machine, output, console, videos, wall-clock and iteration caps) and
-are never taken from the checkpoint; every other setting is, unless given on the command line (the schedule
+"""TrainConfig fields that belong to one invocation (machine, output, console, videos, wall-clock and iteration caps)
+and are never taken from the checkpoint; every other setting is, unless given on the command line (the schedule
 included: a resume with a larger --stage2-iterations extends the run's schedule)."""
 
 TMP_PATTERN = re.compile(r"^\..+\.tmp(\d+)$")
@@ -86,8 +86,8 @@ def inherit_settings(cfg: Any, ck: dict[str, Any], given: Iterable[str]) -> dict
     to the checkpoint's value; returns {field: value} of the settings that changed.
 
     Settings are matched by their leaf names (cfg.ppo.lr is ``lr``), so flat configs of older checkpoints and
-    nested ones read alike. Fields in INVOCATION_FIELDS and fields the checkpoint does not know (older or newer code) are left alone.
-    The checkpoint's top-level robot / variant / num_envs are authoritative over its stored config.
+    nested ones read alike. Fields in INVOCATION_FIELDS and fields the checkpoint does not know (older or newer code)
+    are left alone. The checkpoint's top-level robot / variant / num_envs are authoritative over its stored config.
     """
     from duetwarp.config import flat_settings, leaf_fields
 
@@ -97,7 +97,8 @@ def inherit_settings(cfg: Any, ck: dict[str, Any], given: Iterable[str]) -> dict
 
         weights = list(stored.get("stage2_reward_weights") or [])
         if not any(str(w).startswith("orientation_heuristic=") for w in weights):
-            stored["stage2_reward_weights"] = [f"orientation_heuristic={ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT}"] + weights
+            stored["stage2_reward_weights"] = ([f"orientation_heuristic={ORIGINAL_ORIENTATION_HEURISTIC_WEIGHT}"]
+                                               + weights)
     for key in ("robot", "variant", "num_envs"):
         if ck.get(key) is not None:
             stored[key] = ck[key]

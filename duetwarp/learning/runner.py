@@ -1,5 +1,6 @@
 """Training runner: rollout of the two cooperative policies (or the unified one) in DuetEnv, the two-stage
-schedule, logging (through duetwarp.learning.logger), atomic checkpoints and exact resume; optional torch.distributed (one env per rank)."""
+schedule, logging (through duetwarp.learning.logger), atomic checkpoints and exact resume; optional
+torch.distributed (one env per rank)."""
 
 from __future__ import annotations
 
@@ -466,7 +467,8 @@ class Runner:
 
     # ------------------------------------------------------------------ main loop
     def _log(self, stats: dict[str, float]) -> None:
-        """Console line, metrics.jsonl row and TensorBoard scalars of this iteration (rank 0: duetwarp.learning.logger)."""
+        """Console line, metrics.jsonl row and TensorBoard scalars of this iteration
+        (rank 0: duetwarp.learning.logger)."""
         if self.logger is not None:
             self.logger.log(stats, self.iteration, self.stage)
             if self.iteration % self.cfg.log_interval == 0:  # a sample of the last substep, at the console's pace

@@ -1,4 +1,5 @@
-"""play.py: the command line of playback (a scripted trajectory to USD / PNG / video / HTML, or the live browser viewer with --viewer)."""
+"""play.py: the command line of playback (a scripted trajectory to USD / PNG / video / HTML, or the live browser
+viewer with --viewer)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 "self-contained HTML (--html); or drive it live in a browser (--viewer viser).")
     has_default = SHIPPED_CHECKPOINT.is_file()
     p.add_argument("--checkpoint", required=not has_default, default=str(SHIPPED_CHECKPOINT) if has_default else None,
-                   help="checkpoint .pt written by train.py (default: the shipped policy, checkpoints/go1_arx5_roboduet.pt)")
+                   help="checkpoint .pt written by train.py (default: the shipped policy, "
+                        "checkpoints/go1_arx5_roboduet.pt)")
     p.add_argument("--trajectory", default=None,
                    help="waypoint JSON (see examples/trajectories/) or a showcase name: extreme_poses, height_transfer "
                         "(duetwarp/playback/showcase.py); required unless --viewer")
@@ -32,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", default=None, help="output .mp4 or .gif of env 0, ray-traced, EE target drawn "
                    "(needs the viewer extra)")
     p.add_argument("--video-size", default="640x480", help="video frame WIDTHxHEIGHT [px], even numbers")
-    p.add_argument("--video-fps", type=float, default=25.0, help="video frames per second; divides the 50 Hz policy rate")
+    p.add_argument("--video-fps", type=float, default=25.0,
+                   help="video frames per second; divides the 50 Hz policy rate")
     p.add_argument("--html", default=None, help="output .html: the rollout of env 0 as one self-contained file that "
                    "opens in a browser without a server (viser; needs the viewer extra)")
     p.add_argument("--viewer", choices=("viser",), default=None,
@@ -94,7 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             given = [f for f, v in (("--record", args.record), ("--png", args.png), ("--video", args.video),
                                     ("--html", args.html)) if v is not None]
             if given:
-                raise CliError(f"--viewer runs live; {given[0]} writes a file of a scripted play: give one or the other")
+                raise CliError(f"--viewer runs live; {given[0]} writes a file of a scripted play: "
+                               f"give one or the other")
             if not 0 <= args.port <= 65535:
                 raise CliError(f"--port must be in [0, 65535], got {args.port}")
             if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):

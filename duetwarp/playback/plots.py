@@ -143,7 +143,8 @@ def plot_training(run_dir: str | Path, out: str | Path, title: str | None = None
         ax.set_xlabel("iteration")
     if not drawn:
         plt.close(fig)
-        raise PlotError(f"{run_dir}: metrics.jsonl has none of the plotted keys (loco_reward, episode_length_s, term/...)")
+        raise PlotError(f"{run_dir}: metrics.jsonl has none of the plotted keys "
+                        f"(loco_reward, episode_length_s, term/...)")
     label = title or str(run_dir)
     if stage2_at is not None:
         label += f"  (dashed: stage 2 from iteration {stage2_at})"
@@ -230,7 +231,8 @@ def plot_workspace(eval_json: str | Path | Mapping[str, Any], out: str | Path) -
 
 
 # ------------------------------------------------------------------------------------------ throughput
-def throughput_series(bench: Mapping[str, Any], source: str = "benchmark JSON") -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def throughput_series(bench: Mapping[str, Any],
+                      source: str = "benchmark JSON") -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """{part: (num_envs, steps_per_s)} sorted by env count, for each part present in the rows."""
     rows = bench.get("rows") if isinstance(bench, Mapping) else None
     if not rows:
@@ -246,7 +248,8 @@ def throughput_series(bench: Mapping[str, Any], source: str = "benchmark JSON") 
     return out
 
 
-def plot_throughput(bench_json: str | Path | Mapping[str, Any], out: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def plot_throughput(bench_json: str | Path | Mapping[str, Any],
+                    out: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Env steps/s vs env count (log x), one line per part; returns the plotted series."""
     bench, source = _json_input(bench_json, "benchmark JSON")
     series = throughput_series(bench, source)

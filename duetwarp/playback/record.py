@@ -383,7 +383,8 @@ def play(checkpoint: str | Path, trajectory: str | Path | Trajectory, record: st
                           meta={"checkpoint": str(checkpoint), "trajectory": traj.source, "robot": robot,
                                 "iteration": ck.get("iteration"), "dt": dt})
     offsets = rec.offsets[:num_envs] if rec else np.zeros((num_envs, 3))
-    strip_at = set(np.unique(np.round(np.linspace(0, steps, max(1, png_frames))).astype(int)).tolist()) if png else set()
+    strip_at = (set(np.unique(np.round(np.linspace(0, steps, max(1, png_frames))).astype(int)).tolist())
+                if png else set())
     camera = None
     renderer = png_renderer if png else None
     if png and png_renderer == "camera":
@@ -463,4 +464,5 @@ SHIPPED_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "go1_
 """The shipped policy: play.py's --checkpoint when none is given (in a source checkout)."""
 
 
-__all__ = ["UsdRecorder", "CameraStrip", "PlayResult", "play", "ee_target_world", "look_at_quat", "save_strip", "stick_strip", "body_edges"]
+__all__ = ["UsdRecorder", "CameraStrip", "PlayResult", "play", "ee_target_world", "look_at_quat", "save_strip",
+           "stick_strip", "body_edges"]

@@ -74,7 +74,8 @@ def extreme_poses_trajectory(spec) -> Trajectory:
     for pose in EXTREME_POSES:
         b.hold(np.asarray(pose), (0.0, 0.0, 0.0), POSE_HOLD_S)
         b.hold(home, (0.0, 0.0, 0.0), BETWEEN_S)
-    return b.build("the paper's five extreme poses (duetwarp/evaluation/scenarios.py), each held 6 s, default pose between",
+    return b.build("the paper's five extreme poses (duetwarp/evaluation/scenarios.py), each held 6 s, "
+                   "default pose between",
                    "showcase:extreme_poses")
 
 

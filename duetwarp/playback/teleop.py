@@ -77,7 +77,8 @@ def _wxyz_to_xyzw(q: Sequence[float]) -> np.ndarray:
     return np.array([q[1], q[2], q[3], q[0]])
 
 
-def command_frame(base_xy: Sequence[float], base_yaw: float, frame_height: float = FRAME_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
+def command_frame(base_xy: Sequence[float], base_yaw: float,
+                  frame_height: float = FRAME_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
     """World pose of the command frame: origin (3,) [m] = (base x, base y, frame_height) and orientation wxyz (4,)
     = rotation about world z by the base yaw [rad]."""
     h = 0.5 * float(base_yaw)
@@ -137,7 +138,8 @@ class Teleop:
         self.source = "start"
 
     @staticmethod
-    def clip(ee: np.ndarray | None = None, vel: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def clip(ee: np.ndarray | None = None,
+             vel: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Commands limited to command_range per component (copies; None passes through)."""
         out_ee = None if ee is None else np.array([np.clip(v, *command_range(n)) for n, v in zip(EE_KEYS, ee)])
         out_vel = None if vel is None else np.array([np.clip(v, *command_range(n)) for n, v in zip(VEL_KEYS, vel)])

@@ -1,9 +1,9 @@
 """Videos of a policy: ray-traced frames of one env with the EE target drawn, written as MP4 or GIF.
 
 Frames come from Newton's ``SensorCamera`` (a Warp ray tracer, no OpenGL: it runs on the CPU device and on CUDA),
-the same renderer as play.py's PNG strip (:mod:`duetwarp.playback.record`). The camera follows env ``world`` from its left
-side (``record.CAMERA_OFFSET`` / ``CAMERA_AIM`` in the base yaw frame), with its base position and heading low-pass
-filtered (time constant ``FOLLOW_TAU`` s) so the picture does not shake with the trot. On every frame:
+the same renderer as play.py's PNG strip (:mod:`duetwarp.playback.record`). The camera follows env ``world`` from
+its left side (``record.CAMERA_OFFSET`` / ``CAMERA_AIM`` in the base yaw frame), with its base position and heading
+low-pass filtered (time constant ``FOLLOW_TAU`` s) so the picture does not shake with the trot. On every frame:
 
 * the **EE target** (the command the env holds: ``ee_target`` l, p, y and ``ee_target_rpy``, in the yaw-only frame
   whose origin is at the base xy and 0.38 m above the ground) is drawn as a red disc with a white rim, radius
@@ -196,7 +196,8 @@ class FrameRenderer:
         import warp as wp
         from newton.sensors import SensorCamera
 
-        self.env, self.world, self.size, self.fov, self.caption = env, int(world), (int(size[0]), int(size[1])), fov, caption
+        self.env, self.world, self.size, self.fov, self.caption = (env, int(world), (int(size[0]), int(size[1])),
+                                                                   fov, caption)
         model = env.sim.model
         self.model = model
         clear = SensorCamera.ClearData(clear_color=200 | (215 << 8) | (235 << 16) | (255 << 24))
@@ -251,7 +252,8 @@ class FrameRenderer:
         ee_state = env.ee_state.numpy()[w]
         lpy_t = env.ee_target.numpy()[w, :3].astype(np.float64)
         rpy_t = env.ee_target_rpy.numpy()[w].astype(np.float64)
-        xy, yaw = base[[BASE_COL["x"], BASE_COL["y"]]][None].astype(np.float64), np.array([base[BASE_COL["yaw"]]], np.float64)
+        xy, yaw = (base[[BASE_COL["x"], BASE_COL["y"]]][None].astype(np.float64),
+                   np.array([base[BASE_COL["yaw"]]], np.float64))
         target = ee_target_world(xy, yaw, lpy_t[None])[0]
         lpy_a = ee_state[[EE_COL["l"], EE_COL["p"], EE_COL["y"]]].astype(np.float64)
         ee = ee_target_world(xy, yaw, lpy_a[None])[0]
@@ -336,7 +338,8 @@ class CapturingPolicy:
     def __init__(self, policy: Any, renderer: FrameRenderer, writer: VideoWriter | None, stride: int, dt: float,
                  label: str = "") -> None:
         """Wrap policy; frames at every stride-th call, time stamps in steps x dt [s]."""
-        self._policy, self.renderer, self.writer, self.stride, self.dt, self.label = policy, renderer, writer, stride, dt, label
+        self._policy, self.renderer, self.writer, self.stride, self.dt, self.label = (policy, renderer, writer, stride,
+                                                                                      dt, label)
         self.calls = 0
 
     def start(self, writer: VideoWriter, label: str = "") -> None:

@@ -15,7 +15,8 @@ keep up: the read-outs show the achieved rate and the busy time per step). The b
   velocity vx, vy [m/s, base yaw frame], wz [rad/s]; the keyboard (``KEY_MAP``, the original RoboDuet's keyboard
   play, ``play_by_key.py``: one press = one step; keys act while the page has focus and no text field does);
 * buttons: reset, home pose, stop; scripted trajectories (``examples/trajectories/*.json``, the ``--trajectory``
-  file, and the showcases of :mod:`duetwarp.playback.showcase`) and the five extreme poses of ``scenarios.EXTREME_POSES``;
+  file, and the showcases of :mod:`duetwarp.playback.showcase`) and the five extreme poses of
+  ``scenarios.EXTREME_POSES``;
 * read-outs (5 Hz): D = |EE point - target| [m], theta (angle between the target's and the EE's z axes, the
   paper's success angle) and zeta (quaternion geodesic distance) [deg], base pitch and height, the arm's guidance
   commands (body pitch, roll [rad] the loco policy receives), the command in effect, falls, the rate.
@@ -106,7 +107,8 @@ class RunStats:
     def summary(self, dt: float) -> str:
         """One line: steps, rate against real time, capacity, falls."""
         return (f"viewer ran {self.steps} steps ({self.sim_time:.1f} s simulated) in {self.wall_time:.1f} s: "
-                f"{self.rate:.1f} steps/s ({self.rate * dt:.2f}x real time), busy {1e3 * self.busy_time / max(self.steps, 1):.2f} ms "
+                f"{self.rate:.1f} steps/s ({self.rate * dt:.2f}x real time), "
+                f"busy {1e3 * self.busy_time / max(self.steps, 1):.2f} ms "
                 f"per step (capacity {self.capacity:.0f} steps/s), {self.falls} falls")
 
 
@@ -114,7 +116,8 @@ class LiveViewer:
     """The browser viewer: env + policy + viser server + teleoperation GUI (module doc). run() drives it."""
 
     def __init__(self, checkpoint: str | Path, *, robot: str | None = None, device: str | None = None,
-                 host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, trajectories: Sequence[tuple[str, Trajectory]] = (),
+                 host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                 trajectories: Sequence[tuple[str, Trajectory]] = (),
                  seed: int = 0, realtime: bool = True, verbose: bool = False) -> None:
         """Build the 1-env env on device, load the checkpoint's policies, start the server on host:port."""
         require_viser()
@@ -226,14 +229,16 @@ class LiveViewer:
             for name, value in zip(EE_KEYS, ee):
                 lo, hi = command_range(name)
                 unit = "m" if name == "l" else "rad"
-                self.sliders[name] = gui.add_slider(f"{name} [{unit}]", min=lo, max=hi, step=0.01 if name == "l" else 0.02,
+                self.sliders[name] = gui.add_slider(f"{name} [{unit}]", min=lo, max=hi,
+                                                    step=0.01 if name == "l" else 0.02,
                                                     initial_value=float(np.clip(value, lo, hi)))
             home = gui.add_button("Home pose (H)")
         with gui.add_folder("Base velocity", order=-1.9):
             for name, value in zip(VEL_KEYS, vel):
                 lo, hi = command_range(name)
                 unit = "rad/s" if name == "wz" else "m/s"
-                self.sliders[name] = gui.add_slider(f"{name} [{unit}]", min=lo, max=hi, step=0.05, initial_value=float(value))
+                self.sliders[name] = gui.add_slider(f"{name} [{unit}]", min=lo, max=hi, step=0.05,
+                                                    initial_value=float(value))
             stop = gui.add_button("Stop (0)")
             reset = gui.add_button("Reset robot (R)")
         with gui.add_folder("Scripted", order=-1.8):
@@ -365,7 +370,8 @@ class LiveViewer:
             self._render()
 
     def _render(self) -> None:
-        """Robot shapes, command frame, gizmo (unless being dragged), achieved EE; read-outs and sliders at READOUT_HZ."""
+        """Robot shapes, command frame, gizmo (unless being dragged), achieved EE; read-outs and sliders at
+        READOUT_HZ."""
         from duetwarp.tables.obs_layout import BASE_COL, EE_COL
         from duetwarp.playback.record import ee_target_world
 
@@ -382,7 +388,8 @@ class LiveViewer:
         if not self._dragging and version != self._synced_version:
             lp, lq = command_to_local(ee_cmd)
             self.gizmo.position, self.gizmo.wxyz = lp, lq
-        self.ee_node.position = ee_target_world(xy[None], np.array([yaw]), ee_row[None, [EE_COL["l"], EE_COL["p"], EE_COL["y"]]])[0]
+        self.ee_node.position = ee_target_world(xy[None], np.array([yaw]),
+                                                ee_row[None, [EE_COL["l"], EE_COL["p"], EE_COL["y"]]])[0]
         v.end_frame()
         now = time.perf_counter()
         if now - getattr(self, "_last_readout", 0.0) >= 1.0 / READOUT_HZ:
@@ -412,7 +419,8 @@ class LiveViewer:
              "guidance_pitch": float(guid[0]), "guidance_roll": float(guid[1]), "rate": rate,
              "busy_ms": self._busy_ms, "falls": float(self.falls)}
         self.last_readout = r
-        outside = [n for n, val in zip(EE_KEYS + VEL_KEYS, np.concatenate([ee_cmd, vel_cmd])) if not in_training_range(n, val)]
+        outside = [n for n, val in zip(EE_KEYS + VEL_KEYS, np.concatenate([ee_cmd, vel_cmd]))
+                   if not in_training_range(n, val)]
         lines = [
             f"t = {r['t']:.2f} s, rate = {rate:.1f} steps/s ({rate * self.dt:.2f}x real time), "
             f"busy = {r['busy_ms']:.2f} ms/step",
@@ -420,7 +428,8 @@ class LiveViewer:
             f"theta = {math.degrees(r['theta']):.1f} deg, zeta = {math.degrees(r['zeta']):.1f} deg",
             f"base pitch = {r['base_pitch']:+.3f} rad, height = {r['base_height']:.3f} m",
             f"guidance: pitch = {r['guidance_pitch']:+.3f} rad, roll = {r['guidance_roll']:+.3f} rad",
-            "command: l = {:.3f} m, p = {:+.2f}, y = {:+.2f}, roll = {:+.2f}, pitch = {:+.2f}, yaw = {:+.2f} rad".format(*ee_cmd),
+            ("command: l = {:.3f} m, p = {:+.2f}, y = {:+.2f}, roll = {:+.2f}, pitch = {:+.2f}, "
+             "yaw = {:+.2f} rad").format(*ee_cmd),
             "velocity: vx = {:+.2f} m/s, vy = {:+.2f} m/s, wz = {:+.2f} rad/s".format(*vel_cmd),
             f"source: {source}; falls: {self.falls}",
         ]
@@ -454,7 +463,8 @@ class LiveViewer:
                         time.sleep(next_t - t1)
         except KeyboardInterrupt:
             pass
-        return RunStats(self.steps - steps0, self.sim_time - sim0, time.perf_counter() - start, busy, self.falls - falls0)
+        return RunStats(self.steps - steps0, self.sim_time - sim0, time.perf_counter() - start, busy,
+                        self.falls - falls0)
 
     def close(self) -> None:
         """Stop the server."""

@@ -144,7 +144,8 @@ class GaussianActorCriticBase(nn.Module):
         return v.squeeze(-1) if self.num_values == 1 else v
 
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Sample actions from raw actor obs [B, Da]: (actions [B, A], log_prob [B] or [B, H], mean [B, A], std [B, A])."""
+        """Sample actions from raw actor obs [B, Da]: (actions [B, A], log_prob [B] or [B, H], mean [B, A],
+        std [B, A])."""
         mean = self._mean(obs)
         std = self.std.expand_as(mean)
         actions = mean + std * torch.randn_like(mean)

@@ -79,7 +79,8 @@ class RolloutStorage:
     def record_policy(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor, actions: torch.Tensor,
                       values: torch.Tensor, log_probs: torch.Tensor, mean: torch.Tensor,
                       std: torch.Tensor) -> None:
-        """First half of a step: copy the policy inputs/outputs into slot `step` (values [N] or [N, K]; log_probs [N] or [N, H]).
+        """First half of a step: copy the policy inputs/outputs into slot `step` (values [N] or [N, K]; log_probs [N]
+        or [N, H]).
 
         Copying at act time makes the buffer safe against envs that overwrite their obs tensors in place.
         """

@@ -14,10 +14,11 @@ uses 0.7 for v_xy — we follow the paper), and the EE tracking, arm smoothness 
 switch on. Terms the paper does not list keep the original's stage-2 values. Original-only stage-2
 terms the paper does not list are in the table at stage-2 weight 0, and the original recipe
 (``train.py --recipe original``, duetwarp.recipes) gives them the original's weights: orientation_heuristic (-2.0; also
-train.py --stage2-reward-weights orientation_heuristic=-2) and the arm copies of action_rate / action_smoothness_1/2 plus the guidance's
-arm_control_smoothness_1 (-0.1 / -0.5 / -0.5 / -0.1, which replace the paper's r_smooth = |a_{t-1} - a_t|^2 over the
-8 arm actions). arm_control_limits is left out (the guidance is clipped instead). Both policies receive every term
-except velocity tracking, which only the loco policy gets (as the original); r_chi is in both.
+train.py --stage2-reward-weights orientation_heuristic=-2) and the arm copies of action_rate / action_smoothness_1/2
+plus the guidance's arm_control_smoothness_1 (-0.1 / -0.5 / -0.5 / -0.1, which replace the paper's r_smooth =
+|a_{t-1} - a_t|^2 over the 8 arm actions). arm_control_limits is left out (the guidance is clipped instead). Both
+policies receive every term except velocity tracking, which only the loco policy gets (as the original); r_chi is in
+both.
 """
 
 from __future__ import annotations
@@ -85,7 +86,8 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("arm_guidance", 0.0, -10.0,
                doc="|phi_t - a_G_t|_1: base (pitch, roll) vs the guidance commands [rad]"),
     RewardTerm("orientation_heuristic", 0.0, 0.0,
-               doc="(pitch - 0.4)^2 if the EE target is > 0.1 m below the base, (pitch + 0.3)^2 if > 0.4 m above, else 0;"
+               doc="(pitch - 0.4)^2 if the EE target is > 0.1 m below the base, (pitch + 0.3)^2 if > 0.4 m above,"
+                   " else 0;"
                    " base Z-Y-X pitch [rad^2]; the original's stage-2 shaping, off (weight 0) unless"
                    " given a stage-2 weight (train.py --stage2-reward-weights orientation_heuristic=-2)"),
     RewardTerm("arm_action_rate", 0.0, 0.0,
@@ -96,7 +98,8 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
                    " first step; the original's arm_action_smoothness_1 (-0.5), off in the paper recipe"),
     RewardTerm("arm_action_smoothness_2", 0.0, 0.0,
                doc="sum_arm_joints (q*_t - 2 q*_{t-1} + q*_{t-2})^2 of the arm PD targets [rad^2], skipped on an"
-                   " episode's first two steps; the original's arm_action_smoothness_2 (-0.5), off in the paper recipe"),
+                   " episode's first two steps; the original's arm_action_smoothness_2 (-0.5), off in the paper"
+                   " recipe"),
     RewardTerm("arm_control_smoothness_1", 0.0, 0.0,
                doc="sum_{pitch,roll} (s a_G_t - s a_G_{t-1})^2, s = guidance_scale (0.4 rad per unit action): the"
                    " change of the unclipped guidance commands [rad^2]; the original's arm_control_smoothness_1 (-0.1),"

@@ -11,9 +11,10 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
 - `summary.md`: per arm and chunk, env-steps, D [m], zeta [rad], survival and self-collision [%] in both modes
   (20,000-sample evaluations, still / move); the step from each chunk to the next (the checkpoint-to-checkpoint
   swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
-  arm's values interpolated between its chunks: arms from other calls land at other env-steps); and, with `--probe`, the guidance probe of each arm's last
-  chunk (`guidance_probe.py`: base pitch [rad] and height [m] per target latitude) with its cooperation slope,
-  base pitch for the lowest target minus base pitch for the highest (0 for a body that ignores the target's height).
+  arm's values interpolated between its chunks: arms from other calls land at other env-steps); and, with `--probe`,
+  the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height [m] per target
+  latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the highest (0 for a
+  body that ignores the target's height).
 - `curves.png`: zeta and D of the evaluations, and training curves (the EE-tracking reward term, the guidance
   noise `arm/std_tanh`) against env-steps.
 - `<arm>/<chunk>/`: each chunk's progress.json, eval.json, table.md, logs and any markdown analysis already in the
@@ -144,7 +145,8 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
         first = next(iter(arms))
         lines += ["", f"Against {first} at equal env-steps ({first}'s value interpolated linearly between its chunks; "
                   "negative = lower than it):", "",
-                  "| arm | chunk | env-steps [M] | Δζ still / move [rad] | ΔD still / move [m] |", "|---|---|---|---|---|"]
+                  "| arm | chunk | env-steps [M] | Δζ still / move [rad] | ΔD still / move [m] |",
+                  "|---|---|---|---|---|"]
         for arm, name, steps_m, dz, dd in versus:
             lines.append(f"| {arm} | {name} | {steps_m:.0f} | {dz['still']:+.3f} / {dz['move']:+.3f} | "
                          f"{dd['still']:+.3f} / {dd['move']:+.3f} |")

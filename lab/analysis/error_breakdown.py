@@ -123,17 +123,18 @@ def height_breakdown(z: dict[str, np.ndarray], frame_height: float) -> list[tupl
 
 def markdown_height(rows: list[tuple[str, dict[str, float]]]) -> str:
     """The height breakdown as one markdown table."""
-    lines = ["| target height above ground [m] | n | self-collided [%] | D [m] | ground bound of D [m] | D − bound [m] | "
-             "share of the summed D [%] | D ≤ 3 cm [%] |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| target height above ground [m] | n | self-collided [%] | D [m] | ground bound of D [m] | "
+             "D − bound [m] | share of the summed D [%] | D ≤ 3 cm [%] |", "|---|---|---|---|---|---|---|---|"]
     for name, r in rows:
-        lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['bound']:.3f} | {r['excess']:.3f} | "
-                     f"{r['D_share']:.1f} | {r['D_ok']:.1f} |")
+        lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['bound']:.3f} | "
+                     f"{r['excess']:.3f} | {r['D_share']:.1f} | {r['D_ok']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
 def markdown(tables: dict[str, list[tuple[str, dict[str, float]]]]) -> str:
     """The breakdown as one markdown table per target component."""
-    head = ("| {} | n | self-collided [%] | D [m] | ζ [rad] | θ [rad] | D ≤ 3 cm [%] | θ ≤ 5° [%] | both [%] |\n"
+    head = ("| {} | n | self-collided [%] | D [m] | ζ [rad] | θ [rad] | D ≤ 3 cm [%] | θ ≤ 5° [%] | "
+            "both [%] |\n"
             "|---|---|---|---|---|---|---|---|---|")
     parts = []
     for label, rows in tables.items():

@@ -67,8 +67,9 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     rows = []
     for lat in LATITUDES:
         m = p == lat
-        rows.append({"p": lat, "h": cfg.commands.ee_frame_height + radius * float(np.sin(lat)), "cmd": float(c[m].mean()),
-                     "cmd_max": float(c[m].max()), "pitch": float(ph[m].mean()), "z": float(z[m].mean())})
+        rows.append({"p": lat, "h": cfg.commands.ee_frame_height + radius * float(np.sin(lat)),
+                     "cmd": float(c[m].mean()), "cmd_max": float(c[m].max()), "pitch": float(ph[m].mean()),
+                     "z": float(z[m].mean())})
     return rows
 
 

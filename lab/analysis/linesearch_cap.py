@@ -2,7 +2,8 @@
 higher cap changes what the policy does: the shipped policy on the evaluation's env (still mode, sampled targets)
 with two caps from the same start, reading the solver's per-world overflow bits after every policy step.
 
-    python lab/analysis/linesearch_cap.py [--checkpoint CK] [--num-envs 32] [--steps 400] [--caps 20 50] [--training] --out DIR
+    python lab/analysis/linesearch_cap.py [--checkpoint CK] [--num-envs 32] [--steps 400] [--caps 20 50]
+        [--training] --out DIR
 
 Writes DIR/linesearch_cap.json and .md: per cap the share of world-steps whose last substep hit the line-search
 cap (and the solver-iteration cap), the wall time per step, and the final EE position / orientation error; and the
@@ -41,7 +42,8 @@ def run(checkpoint: str, cap: int, num_envs: int, steps: int, seed: int, trainin
     cmds = M.sample_commands(num_envs, M.EVAL_RANGES, rng, mode="move" if training else "still")
     env.reset_all()
     env.set_commands(velocity=np.stack([cmds["vx"], cmds["vy"], cmds["wz"]], 1),
-                     ee_lpy_rpy=np.stack([cmds["l"], cmds["p"], cmds["y"], cmds["roll"], cmds["pitch"], cmds["yaw"]], 1),
+                     ee_lpy_rpy=np.stack([cmds["l"], cmds["p"], cmds["y"],
+                                          cmds["roll"], cmds["pitch"], cmds["yaw"]], 1),
                      freeze=True)
     views = env.torch()
     ls_bit, it_bit = int(mjw.OverflowType.LS_ITERATIONS), int(mjw.OverflowType.ITERATIONS)
@@ -70,13 +72,15 @@ def run(checkpoint: str, cap: int, num_envs: int, steps: int, seed: int, trainin
 def main(argv: list[str] | None = None) -> int:
     """CLI entry."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", default=str(Path(__file__).resolve().parents[2] / "checkpoints" / "go1_arx5_roboduet.pt"))
+    ap.add_argument("--checkpoint",
+                    default=str(Path(__file__).resolve().parents[2] / "checkpoints" / "go1_arx5_roboduet.pt"))
     ap.add_argument("--num-envs", type=int, default=32)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--caps", type=int, nargs="+", default=[20, 50])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--training", action="store_true",
-                    help="the training env instead: domain randomization and pushes of the checkpoint's config, move mode")
+                    help="the training env instead: domain randomization and pushes of the checkpoint's config, "
+                         "move mode")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     runs = [run(args.checkpoint, c, args.num_envs, args.steps, args.seed, args.training) for c in args.caps]
@@ -93,10 +97,12 @@ def main(argv: list[str] | None = None) -> int:
             "env": "training (randomized, pushes, move mode)" if args.training else "evaluation (still mode)",
             "note": "overflow bits are read after each policy step: they flag its last physics substep (of 4)"}
     (out / "linesearch_cap.json").write_text(json.dumps({**meta, "runs": rows}, indent=1))
-    lines = ["| ls_iterations | line-search cap hit [% of world-steps] | solver cap hit [%] | step [ms] | final D [m] | "
-             "max |Δ base z| vs first [m] | max |Δ D| vs first [m] | mean |Δ final D| [m] |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| ls_iterations | line-search cap hit [% of world-steps] | solver cap hit [%] | step [ms] | "
+             "final D [m] | max |Δ base z| vs first [m] | max |Δ D| vs first [m] | mean |Δ final D| [m] |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['cap']} | {100 * r['ls_cap_share']:.2f} | {100 * r['solver_cap_share']:.2f} | {r['step_ms']:.1f} | "
+        lines.append(f"| {r['cap']} | {100 * r['ls_cap_share']:.2f} | {100 * r['solver_cap_share']:.2f} | "
+                     f"{r['step_ms']:.1f} | "
                      f"{r['final_D_mean_m']:.4f} | {r['max_abs_base_z_diff_m']:.4f} | {r['max_abs_D_diff_m']:.4f} | "
                      f"{r['final_D_diff_mean_m']:.4f} |")
     (out / "linesearch_cap.md").write_text("\n".join(lines) + "\n")

@@ -1,8 +1,8 @@
 """What the arm's kinematics allow on the evaluation's targets: the best D and zeta an arm pose can reach, per target.
 
 For each 6D target (the evaluation's own, read from an `evaluate.py --per-sample` file, or drawn from the
-evaluation ranges), a multi-seed Levenberg-Marquardt IK of the ARX5 chain (`duetwarp.evaluation.ik.ArmIK`: the robot file's
-joint limits, no collisions, no ground, no dynamics) finds the arm pose that minimises
+evaluation ranges), a multi-seed Levenberg-Marquardt IK of the ARX5 chain (`duetwarp.evaluation.ik.ArmIK`: the
+robot file's joint limits, no collisions, no ground, no dynamics) finds the arm pose that minimises
 ``D^2 + (w * zeta)^2`` for a weight w [m/rad], with the trunk held at one pose. Two bodies are tried:
 
 - ``fixed``: the trunk standing (stand height, level), as a floating base without whole-body control holds it;
@@ -37,7 +37,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling script error_breakdown.py, also when imported by a test
+# the sibling script error_breakdown.py, also when imported by a test
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from error_breakdown import HEIGHT_EDGES  # noqa: E402  (the bands' edges [m above the ground]: one table for both)
 
@@ -144,7 +145,8 @@ def summarize(targets: dict[str, np.ndarray], floor: dict[str, np.ndarray], weig
     bodies = [b for b in ("fixed", "body") if f"{b}_D_w{weights[0]:g}" in floor]
     lines = [f"Targets: {len(keep)} ({int(keep.sum())} without the policy's self-collision). Kinematic IK floor "
              "(no collisions, no ground): mean over the targets.", ""]
-    head = "| body | w [m/rad] | D, all [m] | ζ, all [rad] | within 3 cm / 5° [%] | D, policy's set [m] | ζ, policy's set [rad] |"
+    head = ("| body | w [m/rad] | D, all [m] | ζ, all [rad] | within 3 cm / 5° [%] | D, policy's set [m] | "
+            "ζ, policy's set [rad] |")
     lines += [head, "|---|---|---|---|---|---|---|"]
     for b in bodies:
         for w in weights:

@@ -2,9 +2,9 @@
 
 On CUDA, MJWarp runs its solver iterations in ``wp.capture_while`` until every world of the batch has converged
 (at most ``SimConfig.iterations``), so a substep costs what its slowest world needs: one world that never converges
-makes the whole batch run the cap. This diagnostic runs evaluation batches (``duetwarp.evaluation.protocol.run_batch``, the
-protocol of ``evaluate.py``) of the checkpoint's policy or a model-based baseline and records ``solver_niter`` of
-every world after every policy step, i.e. of the last of its ``decimation`` substeps (the step is one captured
+makes the whole batch run the cap. This diagnostic runs evaluation batches (``duetwarp.evaluation.protocol.run_batch``,
+the protocol of ``evaluate.py``) of the checkpoint's policy or a model-based baseline and records ``solver_niter``
+of every world after every policy step, i.e. of the last of its ``decimation`` substeps (the step is one captured
 graph; a host copy per step, so the wall times here are not the evaluation's). Per batch it reports the mean
 iterations per world and recorded substep, the mean over substeps of the slowest world's iterations, how often
 the slowest world sat at the cap and how many worlds ever reached it:

@@ -13,9 +13,9 @@ Prints the carry list of each call.
 pip's zipfile reads LZMA members): warp's wheel shrinks from 142 to 101 MiB, so the bundles need fewer calls.
 
 ``--device-slim`` also leaves out what no device call imports (DEVICE_SLIM_WHEELS, DEVICE_SLIM_MEMBERS: usd-core, which
-only `duetwarp/playback/record.py` needs and Newton imports under try/except; MuJoCo's experimental studio; the examples and
-tests of warp and newton), dropping their lines from each wheel's RECORD too: 150.9 -> 114.6 MiB on 2026-12-16, three
-calls instead of four.
+only `duetwarp/playback/record.py` needs and Newton imports under try/except; MuJoCo's experimental studio; the examples
+and tests of warp and newton), dropping their lines from each wheel's RECORD too: 150.9 -> 114.6 MiB on 2026-12-16,
+three calls instead of four.
 """
 
 from __future__ import annotations

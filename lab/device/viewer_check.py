@@ -1,8 +1,8 @@
 """The browser viewer's server on a device, headless: ``play.py --viewer viser``'s LiveViewer with a websocket client
 in place of the browser, its EE target dragged over the wire, the rate and the tracking error written as JSON.
 
-    python lab/device/viewer_check.py --device cuda:0 --out "$OUT/viewer_check.json"     # GPU call (gpu_session.sh viewer)
-    python lab/device/viewer_check.py --device cpu --out /tmp/viewer_check.json          # here
+    python lab/device/viewer_check.py --device cuda:0 --out "$OUT/viewer_check.json"  # GPU call (gpu_session.sh viewer)
+    python lab/device/viewer_check.py --device cpu --out /tmp/viewer_check.json       # here
 
 The viewer (shipped policy unless --checkpoint, 1 env on --device, real time) listens on 127.0.0.1 on a free port.
 A client thread connects to its websocket as viser's page does (subprotocol ``viser-v<version>``), decodes every
@@ -11,8 +11,8 @@ drags the EE-target gizmo as the page does: ``TransformControlsDragStart`` / ``U
 gizmo's pose in the command frame. It drags to TARGET_OFFSETS (from the home pose: the target of
 tests/test_viewer.py, then those of tests/browser/check_viewer_browser.py's Python-API and keyboard tests), one every
 --hold seconds (4 s of simulated time); each must bring D = |EE point - target| below D_BOUND (the browser test's
-0.04 m) within the hold and FOLLOW_S (its 6 s), and D at the end of the real-time part must be below it too. Then --free seconds without the real-time
-pacing measure the loop's capacity with the client still connected.
+0.04 m) within the hold and FOLLOW_S (its 6 s), and D at the end of the real-time part must be below it too. Then
+--free seconds without the real-time pacing measure the loop's capacity with the client still connected.
 
 Output (--out, written atomically, and one summary line): device (its name), versions, per target the commanded
 pose, the largest D after the drag, the seconds to D < D_BOUND and D at the end of its hold; the real-time part's

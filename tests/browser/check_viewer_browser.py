@@ -122,7 +122,8 @@ def test_keyboard_moves_target_and_ee_follows(running_viewer, page) -> None:
     while time.time() < deadline and abs(read_command(page)[0] - before[0] - 0.15) > 1e-3:
         time.sleep(0.1)
     after = read_command(page)
-    assert after[0] == pytest.approx(before[0] + 0.15, abs=2e-3) and after[1] == pytest.approx(before[1] - 0.3, abs=2e-2)
+    assert (after[0] == pytest.approx(before[0] + 0.15, abs=2e-3)
+            and after[1] == pytest.approx(before[1] - 0.3, abs=2e-2))
     np.testing.assert_allclose(lv.env.ee_target.numpy()[0, :2], after[:2], atol=1e-2)
     t0, seen_far, reached = time.time(), 0.0, None
     while time.time() - t0 < FOLLOW_S:

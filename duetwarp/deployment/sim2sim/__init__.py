@@ -17,7 +17,8 @@ protocol): velocity errors vx, vy [m/s], wz [rad/s]; EE errors l [m], p, y [rad]
 gamma [rad]; survival = the trunk stays above 0.26 m after the first ``settle_s`` and (Newton) the
 episode never terminated.
 
-CLI: ``python -m duetwarp.deployment.sim2sim CHECKPOINT [--targets N] [--out out.json] [--policy-file DIR/policy.onnx]``.
+CLI: ``python -m duetwarp.deployment.sim2sim CHECKPOINT [--targets N] [--out out.json]
+[--policy-file DIR/policy.onnx]``.
 
 The package: ``protocol`` (targets, timing, geometry, errors), ``mujoco_side`` (native MuJoCo replay,
 policy files), ``newton_side`` (DuetEnv run, state transfer); the comparison, its report and the CLI are here.
@@ -167,14 +168,16 @@ def check_timing(hold_s: float, measure_s: float) -> Sim2SimProtocol:
         proto.steps(POLICY_DT)
     except ValueError:
         raise CliError(f"need 0 < --measure-s <= --hold-s and --hold-s above the {proto.settle_s:g} s settle time "
-                       f"(policy steps of {POLICY_DT:g} s), got --hold-s {hold_s:g} --measure-s {measure_s:g}") from None
+                       f"(policy steps of {POLICY_DT:g} s), got --hold-s {hold_s:g} "
+                       f"--measure-s {measure_s:g}") from None
     return proto
 
 
 __all__ = ["MujocoReplay", "Sim2SimProtocol", "TARGETS", "fixed_targets", "TARGET_KEYS", "ERROR_KEYS",
            "build_mujoco_model",
            "compare", "run_mujoco", "run_newton", "make_newton_env", "reset_newton", "sim2sim_env_config",
-           "copy_newton_state", "newton_qpos", "initial_obs_difference", "policy_from_file", "check_policy_file", "markdown", "main",
+           "copy_newton_state", "newton_qpos", "initial_obs_difference", "policy_from_file", "check_policy_file",
+           "markdown", "main",
            "check_timing",
            "gait_clock", "quat_wxyz_to_rpy", "euler_zyx_to_mat", "rot_6d", "rot6d_to_mat", "lpy_of_point",
            "included_angles_of", "aggregate", "rot_z", "GAIT_FREQUENCY", "MjIndex", "PolicyFn"]

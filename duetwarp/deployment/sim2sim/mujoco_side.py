@@ -230,9 +230,9 @@ class MujocoReplay:
 def check_policy_file(policy_file: str | Path, checkpoint: str | Path) -> dict[str, Any]:
     """Check that an exported policy file belongs to checkpoint; returns its sidecar (CheckpointError if not).
 
-    The sidecar ``policy.json`` next to the file (written by duetwarp.deployment.export) must name the checkpoint's SHA-256
-    and list the file's own SHA-256 (so a file exported from another checkpoint, or changed since, is refused
-    instead of showing up as sim-to-sim gaps).
+    The sidecar ``policy.json`` next to the file (written by duetwarp.deployment.export) must name the checkpoint's
+    SHA-256 and list the file's own SHA-256 (so a file exported from another checkpoint, or changed since, is
+    refused instead of showing up as sim-to-sim gaps).
     """
     path, checkpoint = Path(policy_file), Path(checkpoint)
     if not path.is_file():
@@ -240,7 +240,8 @@ def check_policy_file(policy_file: str | Path, checkpoint: str | Path) -> dict[s
     side = path.with_name("policy.json")
     if not side.is_file():
         raise CheckpointError(f"--policy-file {path}: no policy.json sidecar next to it, so it cannot be checked "
-                              f"against {checkpoint}; export the checkpoint (python -m duetwarp.deployment.export CK --out DIR)")
+                              f"against {checkpoint}; export the checkpoint "
+                              f"(python -m duetwarp.deployment.export CK --out DIR)")
     try:
         meta = json.loads(side.read_text())
     except json.JSONDecodeError:
@@ -249,8 +250,8 @@ def check_policy_file(policy_file: str | Path, checkpoint: str | Path) -> dict[s
     got = str(meta.get("checkpoint_sha256", ""))
     if got != want:
         raise CheckpointError(f"--policy-file {path} was exported from another checkpoint (sidecar checkpoint "
-                              f"sha256 {got[:12] or 'missing'}..., {checkpoint} has {want[:12]}...); export {checkpoint} "
-                              f"or pass the checkpoint it came from")
+                              f"sha256 {got[:12] or 'missing'}..., {checkpoint} has {want[:12]}...); "
+                              f"export {checkpoint} or pass the checkpoint it came from")
     own = file_sha256(path)
     if own not in {str(f.get("sha256")) for f in (meta.get("files") or {}).values() if isinstance(f, dict)}:
         raise CheckpointError(f"--policy-file {path} is not one of the files its sidecar {side} lists (changed "
