@@ -267,3 +267,25 @@ def test_ab_compare_low_targets_reads_the_per_sample_arrays(tmp_path: Path) -> N
     below, near = low["still"]["< 0.0"], low["move"]["[0.0, 0.1)"]
     assert below["n"] == 2 and below["D"] == pytest.approx(0.3) and below["collided"] == pytest.approx(50.0)
     assert near["n"] == 1 and near["D"] == pytest.approx(0.05)
+
+
+def test_ab_compare_height_transfer_rows_and_a_failed_run(tmp_path: Path, monkeypatch) -> None:
+    """The summary's height-transfer table gives each arm's strict and relaxed counts and its hold D per transition;
+    a failing evaluate.py run is a RuntimeError naming its last stderr line."""
+    import subprocess
+
+    ab = script("ab_compare", ANALYSIS)
+    t = {"success": 3, "total": 60, "relaxed_success": 20,
+         "transitions": [{"transition": "0->20", "pick_D": 0.05, "place_D": 0.01},
+                         {"transition": "20->60", "pick_D": 0.02, "place_D": 0.03}]}
+    arms = {"a": [{"name": "c1", "iteration": 1, "env_steps": 1, "modes": None}]}
+    text = ab.summary_markdown(arms, {}, None, {"a": t})
+    assert "| a | 3/60 | 20/60 | 0.050 / 0.010 | 0.020 / 0.030 |" in text and "0->20 pick / place D" in text
+
+    def failing(cmd, **kw):
+        assert "--scenario" in cmd and cmd[cmd.index("--trials") + 1] == "4"
+        return subprocess.CompletedProcess(cmd, 2, "", "warp banner\nerror: no such checkpoint\n")
+
+    monkeypatch.setattr(subprocess, "run", failing)
+    with pytest.raises(RuntimeError, match="rc 2.*error: no such checkpoint"):
+        ab.height_transfer(tmp_path / "lean.pt", tmp_path / "ht", device="cpu", trials=4)

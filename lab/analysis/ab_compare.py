@@ -6,15 +6,17 @@ checkpoint), `metrics.jsonl` (the run's every-iteration metrics; a resumed chunk
 and optionally `lean.pt`. This script lands the arms in one result folder and writes what decides the A/B:
 
     python lab/analysis/ab_compare.py --arm paper=/tmp/ab/paper --arm original=/tmp/ab/original \\
-        --out benchmarks/results/ab_recipe_h200_2026-12-24 [--probe] [--metrics-every 5]
+        --out benchmarks/results/ab_recipe_h200_2026-12-24 [--probe] [--height-transfer] [--metrics-every 5]
 
 - `summary.md`: per arm and chunk, env-steps, D [m], zeta [rad], survival and self-collision [%] in both modes
   (20,000-sample evaluations, still / move); the step from each chunk to the next (the checkpoint-to-checkpoint
   swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
-  arm's values interpolated between its chunks: arms from other calls land at other env-steps); and, with `--probe`,
-  the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height [m] per target
-  latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the highest (0 for a
-  body that ignores the target's height).
+  arm's values interpolated between its chunks: arms from other calls land at other env-steps); the low targets' D
+  and self-collision of each arm's last chunk when it holds the per-sample arrays (`evaluate.py --per-sample`);
+  with `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
+  and, with `--probe`, the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height
+  [m] per target latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the
+  highest (0 for a body that ignores the target's height).
 - `curves.png`: zeta and D of the evaluations, and training curves (the EE-tracking reward term, the guidance
   noise `arm/std_tanh`) against env-steps.
 - `<arm>/<chunk>/`: each chunk's progress.json, eval.json, table.md, logs and any markdown analysis already in the
@@ -138,8 +140,23 @@ def low_targets(chunk_dir: Path, frame_height: float) -> dict[str, dict[str, dic
     return out or None
 
 
+def height_transfer(lean: Path, out: Path, *, device: str, trials: int) -> dict[str, Any]:
+    """evaluate.py --scenario height_transfer on a lean checkpoint (a subprocess, into `out`): its RoboDuet result
+    (success / total at 3 cm / 5 deg, relaxed_success, per-transition hold errors). RuntimeError when it fails."""
+    import subprocess
+
+    cmd = [sys.executable, str(REPO / "evaluate.py"), "--checkpoint", str(lean), "--scenario", "height_transfer",
+           "--trials", str(trials), "--device", device, "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    if r.returncode != 0:
+        tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"height transfer of {lean} failed (rc {r.returncode}): {tail}")
+    return json.loads((out / "eval.json").read_text())["results"]["RoboDuet"]
+
+
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
-                     lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None) -> str:
+                     lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None,
+                     transfers: dict[str, dict[str, Any]] | None = None) -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the low
     targets' D (``lows``: {arm: low_targets(...)} of its last chunk) and the probe table."""
     head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
@@ -185,6 +202,16 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                 if all(r is not None for r in rs):
                     lines.append(f"| {arm} | {band} | {rs[0]['n']} | {rs[0]['D']:.3f} / {rs[1]['D']:.3f} | "
                                  f"{rs[0]['collided']:.1f} / {rs[1]['collided']:.1f} |")
+    if transfers:
+        lines += ["", "Height transfer, last chunk (`evaluate.py --scenario height_transfer`; successes at 3 cm / 5° "
+                  "per hold, relaxed at 5 cm / 30°; pick / place D [m] per transition):", "",
+                  "| arm | success | relaxed | " + " | ".join(
+                      f"{t['transition']} pick / place D" for t in next(iter(transfers.values()))["transitions"])
+                  + " |", "|---|---|---|" + "---|" * len(next(iter(transfers.values()))["transitions"])]
+        for arm, t in transfers.items():
+            cells = [arm, f"{t['success']}/{t['total']}", f"{t['relaxed_success']}/{t['total']}"]
+            cells += [f"{x['pick_D']:.3f} / {x['place_D']:.3f}" for x in t["transitions"]]
+            lines.append("| " + " | ".join(cells) + " |")
     if probes:
         names = list(probes)
         lines += ["", "## Cooperation: what the body does for low and high targets (guidance_probe.py, last chunk)",
@@ -280,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="result folder to create (refused if it exists)")
     ap.add_argument("--probe", action="store_true",
                     help="run guidance_probe.py on each arm's last lean.pt (CPU, ~1 min each)")
+    ap.add_argument("--height-transfer", action="store_true",
+                    help="run the height-transfer scenario on each arm's last lean.pt (CPU, ~1.5 min each)")
+    ap.add_argument("--trials", type=int, default=15, help="height-transfer trials per transition")
     ap.add_argument("--metrics-every", type=int, default=5, help="keep every N-th iteration's metrics row")
     ap.add_argument("--device", default="cpu", help="device of the probe")
     a = ap.parse_args(argv)
@@ -311,11 +341,15 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if a.probe:
+    if a.probe or a.height_transfer:
         missing = [arm for arm, ds in dirs.items() if not (ds[-1] / "lean.pt").is_file()]
         if missing:
-            print(f"error: --probe: no lean.pt in the last chunk of {', '.join(missing)}", file=sys.stderr)
+            what = "--probe" if a.probe else "--height-transfer"
+            print(f"error: {what}: no lean.pt in the last chunk of {', '.join(missing)}", file=sys.stderr)
             return 2
+    if a.trials < 1:
+        print("error: --trials must be >= 1", file=sys.stderr)
+        return 2
     arms = {arm: [read_chunk(d) for d in ds] for arm, ds in dirs.items()}
     probes: dict[str, list[dict[str, float]]] = {}
     if a.probe:
@@ -337,6 +371,23 @@ def main(argv: list[str] | None = None) -> int:
         first_it = rows[0]["iteration"] if rows else 0
         span = chunks[-1]["iteration"] - first_it + 1
         spi[arm] = chunks[-1]["env_steps"] / span if span > 0 else 0.0
+    from duetwarp.simulation.env_config import EnvConfig
+
+    frame_height = EnvConfig().commands.ee_frame_height
+    lows = {arm: low for arm, ds in dirs.items() if (low := low_targets(ds[-1], frame_height)) is not None}
+    transfers: dict[str, dict[str, Any]] = {}
+    if a.height_transfer:
+        import tempfile
+
+        for arm, ds in dirs.items():
+            with tempfile.TemporaryDirectory() as tmp_ht:
+                try:
+                    transfers[arm] = height_transfer(ds[-1] / "lean.pt", Path(tmp_ht) / "ht", device=a.device,
+                                                     trials=a.trials)
+                except RuntimeError as exc:
+                    print(f"error: {exc}", file=sys.stderr)
+                    return 1
+                shutil.copy2(Path(tmp_ht) / "ht" / "table.md", ds[-1] / "height_transfer.md")
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -345,11 +396,9 @@ def main(argv: list[str] | None = None) -> int:
         land(arm, ds, tmp, metrics_every=a.metrics_every)
     if probes:
         (tmp / "probes.json").write_text(json.dumps(probes, indent=1) + "\n")
-    from duetwarp.simulation.env_config import EnvConfig
-
-    frame_height = EnvConfig().commands.ee_frame_height
-    lows = {arm: low for arm, ds in dirs.items() if (low := low_targets(ds[-1], frame_height)) is not None}
-    text = summary_markdown(arms, probes, lows)
+    if transfers:
+        (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
+    text = summary_markdown(arms, probes, lows, transfers)
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
     tmp.rename(out)
