@@ -113,7 +113,10 @@ class RunStats:
 
 
 class LiveViewer:
-    """The browser viewer: env + policy + viser server + teleoperation GUI (module doc). run() drives it."""
+    """The browser viewer: env + policy + viser server + teleoperation GUI (module doc). run() drives it. On the CPU
+    device, run it as the process's only Warp user while it runs: Warp's CPU backend runs kernels from one thread at
+    a time (NVIDIA/warp#224), so stepping another CPU env in another thread meanwhile (e.g. export_html) can crash the
+    process. The browser's callbacks never touch the env: they queue requests that run() carries out."""
 
     def __init__(self, checkpoint: str | Path, *, robot: str | None = None, device: str | None = None,
                  host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,

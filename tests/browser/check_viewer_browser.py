@@ -45,6 +45,20 @@ if not CHECKPOINT.is_file():
     pytest.skip("shipped checkpoint missing", allow_module_level=True)
 
 
+_LIVE: dict = {}
+"""The module's running viewer: its stop event and thread (stop_live_viewer ends it early)."""
+
+
+def stop_live_viewer() -> None:
+    """Stop the module's LiveViewer thread, if one runs, and wait for it. Warp's CPU backend runs kernels from one
+    thread at a time (NVIDIA/warp#224: a static thread index), so a test that steps another CPU env must not overlap
+    the viewer's loop: two concurrent CPU graph launches crash the process."""
+    if _LIVE:
+        _LIVE["stop"].set()
+        _LIVE["thread"].join(30)
+        assert not _LIVE["thread"].is_alive(), "the viewer's loop did not stop"
+
+
 @pytest.fixture(scope="module")
 def running_viewer():
     """LiveViewer built and run (real time) in a background thread; yields it, stops it at the end."""
@@ -65,13 +79,14 @@ def running_viewer():
 
     th = threading.Thread(target=work, daemon=True)
     th.start()
+    _LIVE.update(stop=stop, thread=th)
     assert ready.wait(120), "viewer did not start"
     if "error" in box:
         raise box["error"]
     yield box["lv"]
-    stop.set()
-    th.join(30)
+    stop_live_viewer()
     box["lv"].close()
+    _LIVE.clear()
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +134,11 @@ def test_keyboard_moves_target_and_ee_follows(running_viewer, page) -> None:
     for key in ("i", "i", "i", "o", "o", "o"):
         page.keyboard.press(key)
     deadline = time.time() + 3.0
-    while time.time() < deadline and abs(read_command(page)[0] - before[0] - 0.15) > 1e-3:
+
+    def moved(cmd: list[float]) -> bool:  # all six presses shown (they reach the page one read-out at a time)
+        return abs(cmd[0] - before[0] - 0.15) <= 1e-3 and abs(cmd[1] - before[1] + 0.3) <= 1e-2
+
+    while time.time() < deadline and not moved(read_command(page)):
         time.sleep(0.1)
     after = read_command(page)
     assert (after[0] == pytest.approx(before[0] + 0.15, abs=2e-3)
@@ -199,6 +218,7 @@ def test_html_export_opens_without_a_server(browser, tmp_path: Path) -> None:
     from duetwarp.playback.trajectories import load_trajectory
     from duetwarp.playback.viewer import export_html
 
+    stop_live_viewer()  # its env and this export's must not run Warp CPU kernels at the same time
     tr = load_trajectory(ROOT / "examples" / "trajectories" / "reach_high.json")
     res = export_html(CHECKPOINT, tr, tmp_path / "r.html", device="cpu", duration=1.0)
     pg = browser.new_page(viewport=VIEWPORT)
@@ -206,11 +226,23 @@ def test_html_export_opens_without_a_server(browser, tmp_path: Path) -> None:
     pg.on("pageerror", lambda e: errors.append(str(e)))
     pg.goto(res.path.as_uri())
     pg.wait_for_selector("canvas", timeout=60_000)
-    time.sleep(6.0)
-    png = pg.screenshot()
+
+    def robot_share(png: bytes) -> tuple[float, float]:
+        """Shares of grey (robot-coloured) pixels where the export's default camera puts the robot, and in an
+        equal floor patch bottom left (grid lines only). The robot's grey brightens and darkens with the light as
+        the trajectory plays, so grey is anything darker than the white floor (max < 200) and unsaturated."""
+        img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+        grey = (img.max(2) < 200) & (img.max(2) - img.min(2) < 45)
+        return float(grey[180:530, 560:880].mean()), float(grey[400:750, 0:320].mean())
+
+    for _ in range(15):  # the first frames of a cold page may still be loading (software WebGL)
+        time.sleep(2.0)
+        png = pg.screenshot()
+        robot, floor = robot_share(png)
+        if robot > 0.08 and floor < 0.03:
+            break
     (tmp_path / "html.png").write_bytes(png)
     pg.close()
-    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
-    dark = (img.max(2) < 150) & (img.max(2) - img.min(2) < 45)
     assert not errors, errors
-    assert dark.mean() > 0.005, "no robot-coloured pixels in the HTML player"
+    assert robot > 0.08 and floor < 0.03, f"no robot in the HTML player: grey share {robot:.3f} where the robot " \
+                                          f"stands, {floor:.3f} on the floor"
