@@ -27,6 +27,8 @@ ALLOWED_LARGE: dict[str, int] = {
     "benchmarks/results/training_go1_arx5_2026-12-16/metrics.jsonl.gz": 32 * MIB,
     "checkpoints/training/lean.pt": 12 * MIB,  # 8.9 MiB: the shipped policy's training checkpoint (resume point)
     "checkpoints/go1_arx5_roboduet.pt": 4 * MIB,  # 3.0 MiB: the shipped policy, weights only
+    # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each
+    **{f"checkpoints/go1_arx5_{v}.pt": 4 * MIB for v in ("unified", "two_stage", "cooperated")},
     # two side runs' policies from before the policy (2026-12-21): frozen at their size, not to be joined by others
     "benchmarks/results/training_go1_arx5_2026-12-16/chunk09/policy.pt": 3_092_477,
     "benchmarks/results/training_go1_arx5_2026-12-16/side_runs/ab09_orig/policy.pt": 3_092_477,
@@ -43,8 +45,11 @@ ALLOWED_LARGE_FOLDERS: dict[str, int] = {
 MODEL_SUFFIXES = (".pt", ".pth", ".ckpt", ".onnx", ".safetensors")
 """Model files: committed only under checkpoints/ (and the two frozen ones of ALLOWED_LARGE)."""
 CHECKPOINT_FILES = {"checkpoints/go1_arx5_roboduet.pt", "checkpoints/go1_arx5_roboduet.json",
-                    "checkpoints/training/lean.pt"}
-"""Everything checkpoints/ may hold: the shipped policy, its metadata and its training checkpoint."""
+                    "checkpoints/training/lean.pt",
+                    *(f"checkpoints/go1_arx5_{v}.{ext}" for v in ("unified", "two_stage", "cooperated")
+                      for ext in ("pt", "json"))}
+"""Everything checkpoints/ may hold: the shipped policy, its metadata and its training checkpoint, and the ablation
+table's three other variants (issue 48), each a weights-only policy with its metadata (no training checkpoint)."""
 
 
 def tracked_sizes(repo: Path = REPO) -> dict[str, int]:
