@@ -27,8 +27,11 @@ ALLOWED_LARGE: dict[str, int] = {
     "benchmarks/results/training_go1_arx5_2026-12-16/metrics.jsonl.gz": 32 * MIB,
     "checkpoints/training/lean.pt": 12 * MIB,  # 8.9 MiB: the shipped policy's training checkpoint (resume point)
     "checkpoints/go1_arx5_roboduet.pt": 4 * MIB,  # 3.0 MiB: the shipped policy, weights only
-    # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each
-    **{f"checkpoints/go1_arx5_{v}.pt": 4 * MIB for v in ("unified", "two_stage", "cooperated")},
+    # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each;
+    # the unified actor (1024-512-256) and its two critics come to 8.7 MiB
+    "checkpoints/go1_arx5_unified.pt": 10 * MIB,
+    "checkpoints/go1_arx5_two_stage.pt": 10 * MIB,
+    "checkpoints/go1_arx5_cooperated.pt": 4 * MIB,
     # two side runs' policies from before the policy (2026-12-21): frozen at their size, not to be joined by others
     "benchmarks/results/training_go1_arx5_2026-12-16/chunk09/policy.pt": 3_092_477,
     "benchmarks/results/training_go1_arx5_2026-12-16/side_runs/ab09_orig/policy.pt": 3_092_477,
