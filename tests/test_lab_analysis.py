@@ -289,3 +289,14 @@ def test_ab_compare_height_transfer_rows_and_a_failed_run(tmp_path: Path, monkey
     monkeypatch.setattr(subprocess, "run", failing)
     with pytest.raises(RuntimeError, match="rc 2.*error: no such checkpoint"):
         ab.height_transfer(tmp_path / "lean.pt", tmp_path / "ht", device="cpu", trials=4)
+
+
+def test_ab_compare_probe_plot_is_written(tmp_path: Path) -> None:
+    """plot_probes writes a PNG (atomically: no temp file left) from two arms' probe rows."""
+    ab = script("ab_compare", ANALYSIS)
+    rows = [{"p": p, "h": 0.38 + 0.55 * np.sin(p), "cmd": 0.0, "cmd_max": 0.0, "pitch": -0.2 * p, "z": 0.35}
+            for p in (-1.2, 0.0, 0.8)]
+    out = tmp_path / "probe.png"
+    ab.plot_probes({"a": rows, "b": [{**r, "pitch": 0.05} for r in rows]}, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000
+    assert list(tmp_path.iterdir()) == [out]

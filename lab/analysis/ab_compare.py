@@ -18,7 +18,7 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
   [m] per target latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the
   highest (0 for a body that ignores the target's height).
 - `curves.png`: zeta and D of the evaluations, and training curves (the EE-tracking reward term, the guidance
-  noise `arm/std_tanh`) against env-steps.
+  noise `arm/std_tanh`) against env-steps; with `--probe`, `probe.png`: base pitch and height against target height.
 - `<arm>/<chunk>/`: each chunk's progress.json, eval.json, table.md, logs and any markdown analysis already in the
   chunk folder (guidance probe, error breakdown, height transfer); `<arm>/metrics_every<N>.jsonl.gz`: every N-th
   iteration of the last chunk's metrics (docs/RESULTS_POLICY.md: no file above 1 MiB). No checkpoint is copied.
@@ -278,6 +278,35 @@ def plot(arms: dict[str, list[dict[str, Any]]], metrics: dict[str, list[dict[str
     tmp.replace(out)
 
 
+def plot_probes(probes: dict[str, list[dict[str, float]]], out: Path) -> None:
+    """probe.png: each arm's base pitch [rad] (nose down positive) and base height [m] against the target's height
+    above the ground [m], from the guidance probe of its last chunk."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    for i, (arm, rows) in enumerate(probes.items()):
+        h = [r["h"] for r in rows]
+        ax[0].plot(h, [r["pitch"] for r in rows], marker="o", color=f"C{i}",
+                   label=f"{arm} (slope {cooperation_slope(rows):+.2f} rad)")
+        ax[1].plot(h, [r["z"] for r in rows], marker="o", color=f"C{i}", label=arm)
+    ax[0].axhline(0.0, color="0.6", lw=0.8)
+    ax[0].set_ylabel("base pitch [rad] (nose down +)")
+    ax[1].set_ylabel("base height [m]")
+    for a in ax:
+        a.set_xlabel("target height above the ground [m]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle("What the body does for low and high targets (guidance probe, standing, l = 0.55 m)", fontsize=10)
+    fig.tight_layout()
+    tmp = out.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(out)
+
+
 def land(arm: str, dirs: list[Path], out: Path, *, metrics_every: int) -> None:
     """Copy an arm's chunk summaries into out/<arm>/ and every metrics_every-th metrics row of its last chunk."""
     for d in dirs:
@@ -396,6 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         land(arm, ds, tmp, metrics_every=a.metrics_every)
     if probes:
         (tmp / "probes.json").write_text(json.dumps(probes, indent=1) + "\n")
+        plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
     text = summary_markdown(arms, probes, lows, transfers)
