@@ -20,6 +20,13 @@ def action_params(cfg: EnvConfig, leg_scale: wp.array) -> K.ActionParams:
     return ap
 
 
+REWARD_SCALARS: tuple[str, ...] = (
+    "lin_vel_sigma", "ang_vel_sigma", "contact_force_sigma", "contact_vel_sigma", "soft_dof_pos_limit",
+    "foot_contact_force", "collision_force", "foot_clearance", "stance_length", "stance_width", "gait_frequency",
+    "ee_tracking_w")
+"""Scalars of RewardConfig that RewardParams holds under the same name."""
+
+
 def reward_params(cfg: EnvConfig, dt: float) -> K.RewardParams:
     """RewardParams of cfg.rewards, the ranges' scales of r_chi (1 / width per component) and the target frame's
     height; dt: the policy step [s]."""
@@ -27,18 +34,8 @@ def reward_params(cfg: EnvConfig, dt: float) -> K.RewardParams:
     rp = K.RewardParams()
     rp.dt = dt
     rp.sigma_neg = rw.reward_sigma_neg
-    rp.lin_vel_sigma = rw.lin_vel_sigma
-    rp.ang_vel_sigma = rw.ang_vel_sigma
-    rp.contact_force_sigma = rw.contact_force_sigma
-    rp.contact_vel_sigma = rw.contact_vel_sigma
-    rp.soft_dof_pos_limit = rw.soft_dof_pos_limit
-    rp.foot_contact_force = rw.foot_contact_force
-    rp.collision_force = rw.collision_force
-    rp.foot_clearance = rw.foot_clearance
-    rp.stance_length = rw.stance_length
-    rp.stance_width = rw.stance_width
-    rp.gait_frequency = rw.gait_frequency
-    rp.ee_tracking_w = rw.ee_tracking_w
+    for name in REWARD_SCALARS:
+        setattr(rp, name, getattr(rw, name))
     rp.k_lpy = wp.vec3(*(1.0 / max(b - a, 1e-6) for a, b in (r.l, r.p, r.y)))
     rp.k_abg = wp.vec3(*orientation_reward_k(r))
     rp.frame_height = cfg.commands.ee_frame_height
