@@ -26,6 +26,9 @@ ALLOWED_LARGE: dict[str, int] = {
     # in git; 13.7 MiB at iteration 20200, room to the 40,600-iteration schedule's end
     "benchmarks/results/training_go1_arx5_2026-12-16/metrics.jsonl.gz": 32 * MIB,
     "checkpoints/training/lean.pt": 12 * MIB,  # 8.9 MiB: the shipped policy's training checkpoint (resume point)
+    # 9.0 MiB: the original-recipe run's resume point, the recipe A/B's control arm (2026-12-24); replaced only when
+    # that run ships (then it becomes checkpoints/training/lean.pt)
+    "checkpoints/training/original_recipe_lean.pt": 12 * MIB,
     "checkpoints/go1_arx5_roboduet.pt": 4 * MIB,  # 3.0 MiB: the shipped policy, weights only
     # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each;
     # the unified actor (1024-512-256) and its two critics come to 8.7 MiB
@@ -48,7 +51,7 @@ ALLOWED_LARGE_FOLDERS: dict[str, int] = {
 MODEL_SUFFIXES = (".pt", ".pth", ".ckpt", ".onnx", ".safetensors")
 """Model files: committed only under checkpoints/ (and the two frozen ones of ALLOWED_LARGE)."""
 CHECKPOINT_FILES = {"checkpoints/go1_arx5_roboduet.pt", "checkpoints/go1_arx5_roboduet.json",
-                    "checkpoints/training/lean.pt",
+                    "checkpoints/training/lean.pt", "checkpoints/training/original_recipe_lean.pt",
                     *(f"checkpoints/go1_arx5_{v}.{ext}" for v in ("unified", "two_stage", "cooperated")
                       for ext in ("pt", "json"))}
 """Everything checkpoints/ may hold: the shipped policy, its metadata and its training checkpoint, and the ablation

@@ -12,8 +12,10 @@
 # index, so a `git commit -a` made while slim does not record them as deleted (restore clears the mark).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-archives() {  # result archives and JSON summaries, and the viewer's HTML pages: nothing a training call reads
-  { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt|json)$|/metrics\.jsonl$'; git ls-files docs/media | grep -E '\.html$'; } || true
+archives() {  # result archives and JSON summaries, the viewer's HTML pages, and the original-recipe run's committed
+  # resume point (a call that continues that run carries it as .device/training/lean.pt): nothing a call reads
+  { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt|json)$|/metrics\.jsonl$'; git ls-files docs/media | grep -E '\.html$'
+    git ls-files checkpoints/training/original_recipe_lean.pt; } || true
 }
 case "${1:-}" in
   size)
