@@ -300,3 +300,42 @@ def test_ab_compare_probe_plot_is_written(tmp_path: Path) -> None:
     ab.plot_probes({"a": rows, "b": [{**r, "pitch": 0.05} for r in rows]}, out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000
     assert list(tmp_path.iterdir()) == [out]
+
+
+def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) -> None:
+    """lab/analysis/ee_pose_estimators.py: the learned estimator's history holds the current frame then the older
+    ones, newest first, with zeros before the episode's first frame; rotation angles are exact on known rotations;
+    on a tiny CPU rollout of a fresh policy the FK estimate matches the simulated EE pose (away from episode starts)
+    far better than a learned one, and the files are written."""
+    ep = script("ee_pose_estimators", ANALYSIS)
+    T, N, D = 5, 2, 3
+    obs = np.arange(1, T + 1, dtype=np.float32)[:, None, None] * np.ones((T, N, D), np.float32)
+    obs[:, 1] *= 10.0
+    first = np.zeros((T, N), bool)
+    first[3, 1] = True  # env 1 starts a new episode at frame 3
+    h = ep.histories(obs, first, 3).reshape(T, N, 3, D)
+    np.testing.assert_array_equal(h[4, 0, :, 0], [5, 4, 3])
+    np.testing.assert_array_equal(h[1, 0, :, 0], [2, 1, 0])  # before the recording began: zeros
+    np.testing.assert_array_equal(h[3, 1, :, 0], [40, 0, 0])  # the reset clears the older frames
+    np.testing.assert_array_equal(h[4, 1, :, 0], [50, 40, 0])
+    from scipy.spatial.transform import Rotation
+    a = Rotation.from_rotvec([[0.0, 0.0, 0.3], [0.2, -0.1, 0.4]]).as_matrix()
+    b = Rotation.from_rotvec([[0.0, 0.0, 0.0], [0.2, -0.1, 0.4]]).as_matrix()
+    np.testing.assert_allclose(ep.rotation_angle(a, b), [0.3, 0.0], atol=1e-6)
+    six = np.concatenate([a[..., :, 0], a[..., :, 1]], axis=-1)
+    np.testing.assert_allclose(ep.rotation_from_6d(six), a, atol=1e-12)
+
+    from duetwarp.config import TrainConfig
+    from duetwarp.learning.runner import Runner
+
+    cfg = TrainConfig.from_settings(num_envs=4, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False,
+                                    seed=0, stage1_iterations=0, stage2_iterations=1, variant="cooperated",
+                                    randomize=False)
+    ck = str(Runner(cfg, quiet=True).save(tmp_path / "fresh.pt"))
+    data = ep.collect(ck, envs=6, steps=40, warmup=5, seed=0)
+    assert data["arm_obs"].shape == (40, 6, 31) and data["pos"].shape == (40, 6, 3)
+    rows = ep.measure(data, noise=[(0.0, 0.0)], epochs=2, seed=0)
+    by = {r["estimator"]: r for r in rows}
+    assert by["fk"]["pos_mean_m"] < 1e-4 and by["fk"]["rot_mean_rad"] < 1e-3
+    assert by["learned_history"]["pos_mean_m"] > 10 * by["fk"]["pos_mean_m"]
+    assert ep.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2
