@@ -339,3 +339,47 @@ def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) ->
     assert by["fk"]["pos_mean_m"] < 1e-4 and by["fk"]["rot_mean_rad"] < 1e-3
     assert by["learned_history"]["pos_mean_m"] > 10 * by["fk"]["pos_mean_m"]
     assert ep.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2
+
+
+def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: Path, monkeypatch) -> None:
+    """guidance_probe's channel cuts: guidance=False zeroes the commanded pitch of a constant-guidance policy (0.25
+    as trained); loco_target=False zeroes the EE-target columns a target-seeing loco actor gets (and only those), and
+    is a no-op for a loco without the input; D is the EE point's distance from the target, so it grows with the
+    target's distance from the arm's fixed default pose; the channel table has one row per condition and quantity."""
+    gp = script("guidance_probe", ANALYSIS)
+    ck = str(_guidance_checkpoint(tmp_path, 0.625))
+    cut = gp.probe(ck, envs_per_latitude=1, steps=6, guidance=False)
+    np.testing.assert_allclose([r["cmd"] for r in cut], 0.0, atol=1e-7)
+    same = gp.probe(ck, envs_per_latitude=1, steps=6, loco_target=False)
+    np.testing.assert_allclose([r["cmd"] for r in same], 0.25, atol=1e-5)
+    ds = [r["D"] for r in same]
+    assert min(ds) > 0.0 and max(ds) > 2 * min(ds)
+
+    from duetwarp.learning import policy_io
+    from duetwarp.learning.policy_io import LOCO_TARGET_DIM
+    from duetwarp.ppo.models import ActorCritic
+
+    seen: list[torch.Tensor] = []
+    real = policy_io.load_policies
+
+    def with_target_loco(ck_, device, *a, **k):
+        alg = real(ck_, device, *a, **k)
+        old = alg.loco.actor_critic
+        new = ActorCritic(old.num_actor_obs + LOCO_TARGET_DIM, old.num_critic_obs + LOCO_TARGET_DIM, old.num_actions,
+                          hidden=(8,))
+        alg.loco.actor_critic = new
+        alg.loco.act_inference = lambda x: (seen.append(x.clone()), torch.zeros(x.shape[0], 12))[1]
+        return alg
+
+    monkeypatch.setattr(policy_io, "load_policies", with_target_loco)
+    monkeypatch.setattr(policy_io, "loco_sees_target", lambda ac: ac.num_actor_obs > 47)
+    gp.probe(ck, envs_per_latitude=1, steps=3)
+    assert all(float(x[:, -LOCO_TARGET_DIM:].abs().sum()) > 0 for x in seen)
+    kept = [x[:, :-LOCO_TARGET_DIM].clone() for x in seen]
+    seen.clear()
+    gp.probe(ck, envs_per_latitude=1, steps=3, loco_target=False)
+    assert all(float(x[:, -LOCO_TARGET_DIM:].abs().sum()) == 0 for x in seen)
+    for a, b in zip(kept, seen):
+        torch.testing.assert_close(a, b[:, :-LOCO_TARGET_DIM])
+    md = gp.channels_markdown([(name, same) for name, _ in gp.CHANNELS])
+    assert md.count("\n") == 2 + 4 * len(gp.CHANNELS)

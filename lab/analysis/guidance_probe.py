@@ -8,6 +8,11 @@ height above the ground, the mean guidance pitch command [rad] and its maximum o
 pitch [rad] (positive = nose down) and height [m], averaged over the second half of the run:
 
     python lab/analysis/guidance_probe.py --checkpoint checkpoints/go1_arx5_roboduet.pt [--device cpu]
+
+With ``--channels`` it runs the probe four times, cutting at inference the two channels by which the body can
+serve the arm: the loco actor's own view of the EE target (original recipe, ``loco_sees_target``) and the arm's
+guidance commands; it then prints the guidance pitch command, base pitch, base height and the EE position error D
+per target height for each.
 """
 
 from __future__ import annotations
@@ -27,15 +32,22 @@ LATITUDES: tuple[float, ...] = (-1.2, -0.8, -0.4, 0.0, 0.4, 0.8)
 
 
 def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, radius: float = 0.55,
-          steps: int = 200, seed: int = 1) -> list[dict[str, float]]:
+          steps: int = 200, seed: int = 1, loco_target: bool = True, guidance: bool = True) -> list[dict[str, float]]:
     """One row per latitude: p [rad], target height above the ground h [m], mean / max guidance pitch command
-    [rad], mean base pitch [rad] and base height [m] over the second half of `steps` policy steps."""
+    [rad], mean base pitch [rad], base height [m] and EE position error D [m] (the EE point's distance from the
+    target point, both from their l, p, y in the yaw frame) over the second half of `steps` policy steps.
+
+    The two channels by which the body can serve the arm can be cut at inference (the policies as trained,
+    CHANNELS): ``loco_target=False`` zeroes the EE-target columns of a target-seeing loco actor's input (as in
+    stage 1), ``guidance=False`` zeroes the arm's two guidance actions (pitch and roll commands 0)."""
     import torch
 
     from duetwarp.simulation.env import DuetEnv
     from duetwarp.tables.obs_layout import BASE_STATE_COLUMNS, COMMAND_COLUMNS
     from duetwarp.config import is_cooperative
-    from duetwarp.learning.policy_io import act_deterministic, load_policies
+    from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, load_policies, loco_input,
+                                             loco_sees_target, write_cooperative_actions)
+    from duetwarp.tables.obs_layout import ARM_JOINT_ACTIONS, EE_LPY
     from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
     from duetwarp.simulation.env_config import evaluation_env_config
 
@@ -53,24 +65,68 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     env.set_commands(np.zeros((n, 3)), np.stack([np.full(n, radius), p, y, zeros, zeros, zeros], 1))
     pitch_col, z_col = BASE_STATE_COLUMNS.index("pitch"), BASE_STATE_COLUMNS.index("z")
     cmd_col = COMMAND_COLUMNS.index("pitch")
-    cmd, pitch, height = [], [], []
+    sees_target = loco_sees_target(alg.loco.actor_critic)
+    target_xyz = _cartesian(np.full(n, radius), p, y)
+    cmd, pitch, height, dist = [], [], [], []
     with torch.no_grad():
         for t in range(steps):
-            act_deterministic(alg, True, views)
+            arm = alg.arm.act_inference(views.arm_obs)
+            x = loco_input(views.loco_obs, views.arm_obs, sees_target)
+            if sees_target and not loco_target:
+                x = x.clone()
+                x[:, x.shape[1] - (LOCO_TARGET_STOP - LOCO_TARGET_START):] = 0.0
+            if not guidance:
+                arm = arm.clone()
+                arm[:, ARM_JOINT_ACTIONS:] = 0.0
+            write_cooperative_actions(views, alg.loco.act_inference(x), arm)
             env.step()
             if t >= steps // 2:
                 base = env.base_state.numpy()
                 cmd.append(env.commands.numpy()[:, cmd_col].copy())
                 pitch.append(base[:, pitch_col].copy())
                 height.append(base[:, z_col].copy())
-    c, ph, z = np.mean(cmd, 0), np.mean(pitch, 0), np.mean(height, 0)
+                lpy = env.ee_state.numpy()[:, EE_LPY]
+                dist.append(np.linalg.norm(_cartesian(lpy[:, 0], lpy[:, 1], lpy[:, 2]) - target_xyz, axis=1))
+    c, ph, z, d = np.mean(cmd, 0), np.mean(pitch, 0), np.mean(height, 0), np.mean(dist, 0)
     rows = []
     for lat in LATITUDES:
         m = p == lat
         rows.append({"p": lat, "h": cfg.commands.ee_frame_height + radius * float(np.sin(lat)),
                      "cmd": float(c[m].mean()), "cmd_max": float(c[m].max()), "pitch": float(ph[m].mean()),
-                     "z": float(z[m].mean())})
+                     "z": float(z[m].mean()), "D": float(d[m].mean())})
     return rows
+
+
+def _cartesian(l: np.ndarray, p: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Points [N, 3] of spherical l [m], latitude p and longitude y [rad] (x forward, z up)."""
+    return np.stack([l * np.cos(p) * np.cos(y), l * np.cos(p) * np.sin(y), l * np.sin(p)], axis=1)
+
+
+CHANNELS: tuple[tuple[str, dict[str, bool]], ...] = (
+    ("as trained", {}),
+    ("loco without the target input", {"loco_target": False}),
+    ("no guidance (pitch, roll commands 0)", {"guidance": False}),
+    ("neither", {"loco_target": False, "guidance": False}),
+)
+"""The conditions of ``--channels``: the policies as trained, and with each channel by which the body can serve the
+arm cut at inference (probe's loco_target and guidance)."""
+
+
+def channels_markdown(results: list[tuple[str, list[dict[str, float]]]]) -> str:
+    """Guidance pitch command, base pitch, base height and D per target height under each condition, with the
+    difference lowest minus highest target and the mean over the three lowest targets."""
+    rows = results[0][1]
+    head = " | ".join(f"{r['h']:+.2f}" for r in rows)
+    lines = [f"| condition | quantity | {head} | lowest - highest | mean of the 3 lowest |",
+             "|---|---|" + "---|" * len(rows) + "---|---|"]
+    for name, rs in results:
+        for key, label in (("cmd", "guidance pitch command [rad]"), ("pitch", "base pitch [rad]"),
+                           ("z", "base height [m]"), ("D", "D [m]")):
+            vals = [r[key] for r in rs]
+            lines.append(f"| {name} | {label} | " + " | ".join(f"{v:+.3f}" if key in ("cmd", "pitch") else f"{v:.3f}"
+                                                          for v in vals)
+                         + f" | {vals[0] - vals[-1]:+.3f} | {np.mean(vals[:3]):.3f} |")
+    return "\n".join(lines) + "\n"
 
 
 def markdown(rows: list[dict[str, float]], clip: tuple[float, float]) -> str:
@@ -92,6 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default="cpu", help="warp/torch device (cpu, cuda)")
     ap.add_argument("--envs-per-latitude", type=int, default=8, help="envs (longitudes) per latitude")
     ap.add_argument("--steps", type=int, default=200, help="policy steps (0.02 s each); the second half is averaged")
+    ap.add_argument("--channels", action="store_true",
+                    help="run the probe as trained and with the loco's target input and/or the guidance cut "
+                         "(CHANNELS), and print base pitch, height and D per target height for each")
     ap.add_argument("--out", help="markdown file to write")
     ap.add_argument("--verbose", action="store_true", help="show Warp's banner and module-load lines")
     a = ap.parse_args(argv)
@@ -106,12 +165,15 @@ def main(argv: list[str] | None = None) -> int:
     from duetwarp.learning.policy_io import CheckpointError
 
     configure_output(a.verbose)
+    kw = dict(device=a.device, envs_per_latitude=a.envs_per_latitude, steps=a.steps)
     try:
-        rows = probe(a.checkpoint, device=a.device, envs_per_latitude=a.envs_per_latitude, steps=a.steps)
+        if a.channels:
+            text = channels_markdown([(name, probe(a.checkpoint, **kw, **cut)) for name, cut in CHANNELS])
+        else:
+            text = markdown(probe(a.checkpoint, **kw), EnvConfig().actions.guidance_pitch_clip)
     except (CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    text = markdown(rows, EnvConfig().actions.guidance_pitch_clip)
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)
