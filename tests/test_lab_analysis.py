@@ -229,9 +229,15 @@ def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Pa
     assert ab.cooperation_slope(probe_rows) == pytest.approx(0.4)
     for argv, msg in ((["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(out)], "exists already"),
                       (["--arm", f"a={a}", "--out", str(tmp_path / "o2")], "two or more"),
-                      (["--arm", str(a), "--arm", f"b={b}", "--out", str(tmp_path / "o3")], "NAME=DIR")):
+                      (["--arm", str(a), "--arm", f"b={b}", "--out", str(tmp_path / "o3")], "NAME=DIR"),
+                      (["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(tmp_path / "o4"), "--channels"],
+                       "needs --probe")):
         rc, err, _ = run_main(ab.main, argv, capsys)
         assert rc == 2 and len(err) == 1 and msg in err[0]
+    arms = {"a": [ab.read_chunk(d) for d in ab.chunk_dirs(a)]}
+    md = ab.summary_markdown(arms, {}, None, None, {"a": {"as trained": 0.488, "guidance cut": 0.45}})
+    assert "| arm | as trained | guidance cut |" in md and "| a | +0.488 | +0.450 |" in md
+    assert "Which channel" not in ab.summary_markdown(arms, {}, None, None, None)
 
 
 def test_ab_compare_matches_arms_at_equal_env_steps() -> None:

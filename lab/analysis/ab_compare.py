@@ -156,9 +156,11 @@ def height_transfer(lean: Path, out: Path, *, device: str, trials: int) -> dict[
 
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
                      lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None,
-                     transfers: dict[str, dict[str, Any]] | None = None) -> str:
+                     transfers: dict[str, dict[str, Any]] | None = None,
+                     channels: dict[str, dict[str, float]] | None = None) -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the low
-    targets' D (``lows``: {arm: low_targets(...)} of its last chunk) and the probe table."""
+    targets' D (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm:
+    {condition: cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS)."""
     head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
     lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -228,6 +230,14 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
             lines.append("| " + " | ".join(cells) + " |")
         lines += ["", "Cooperation slope (base pitch for the lowest target minus that for the highest, rad): "
                   + ", ".join(f"{a} {cooperation_slope(probes[a]):+.3f}" for a in names) + "."]
+    if channels:
+        conds = list(next(iter(channels.values())))
+        lines += ["", "## Which channel carries it (guidance_probe.py --channels, last chunk)", "",
+                  "Cooperation slope [rad] with each channel cut at inference: the loco actor's EE-target input "
+                  "zeroed, the arm's guidance actions zeroed.", "",
+                  "| arm | " + " | ".join(conds) + " |", "|---|" + "---|" * len(conds)]
+        for arm, row in channels.items():
+            lines.append(f"| {arm} | " + " | ".join(f"{row[c]:+.3f}" for c in conds) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -336,6 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="result folder to create (refused if it exists)")
     ap.add_argument("--probe", action="store_true",
                     help="run guidance_probe.py on each arm's last lean.pt (CPU, ~1 min each)")
+    ap.add_argument("--channels", action="store_true",
+                    help="with --probe: also the probe with the loco's target input and/or the guidance cut "
+                         "(guidance_probe.py --channels; ~3 min more per arm)")
     ap.add_argument("--height-transfer", action="store_true",
                     help="run the height-transfer scenario on each arm's last lean.pt (CPU, ~1.5 min each)")
     ap.add_argument("--trials", type=int, default=15, help="height-transfer trials per transition")
@@ -370,6 +383,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if a.channels and not a.probe:
+        print("error: --channels needs --probe", file=sys.stderr)
+        return 2
     if a.probe or a.height_transfer:
         missing = [arm for arm, ds in dirs.items() if not (ds[-1] / "lean.pt").is_file()]
         if missing:
@@ -381,9 +397,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     arms = {arm: [read_chunk(d) for d in ds] for arm, ds in dirs.items()}
     probes: dict[str, list[dict[str, float]]] = {}
+    channels: dict[str, dict[str, float]] = {}
     if a.probe:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from guidance_probe import markdown, probe
+        from guidance_probe import CHANNELS, channels_markdown, markdown, probe
 
         from duetwarp.cli import configure_output
         from duetwarp.simulation.env_config import EnvConfig
@@ -392,6 +409,11 @@ def main(argv: list[str] | None = None) -> int:
         for arm, ds in dirs.items():
             probes[arm] = probe(str(ds[-1] / "lean.pt"), device=a.device)
             (ds[-1] / "guidance_probe.md").write_text(markdown(probes[arm], EnvConfig().actions.guidance_pitch_clip))
+            if a.channels:
+                runs = [(CHANNELS[0][0], probes[arm])] + [
+                    (name, probe(str(ds[-1] / "lean.pt"), device=a.device, **cut)) for name, cut in CHANNELS[1:]]
+                (ds[-1] / "guidance_channels.md").write_text(channels_markdown(runs))
+                channels[arm] = {name: cooperation_slope(rows) for name, rows in runs}
     metrics = {arm: read_metrics(ds[-1] / "metrics.jsonl") for arm, ds in dirs.items()
                if (ds[-1] / "metrics.jsonl").is_file()}
     spi: dict[str, float] = {}
@@ -428,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
-    text = summary_markdown(arms, probes, lows, transfers)
+    text = summary_markdown(arms, probes, lows, transfers, channels)
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
     tmp.rename(out)
