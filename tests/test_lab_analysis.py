@@ -349,7 +349,7 @@ def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) ->
 
 def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: Path, monkeypatch) -> None:
     """guidance_probe's channel cuts: guidance=False zeroes the commanded pitch of a constant-guidance policy (0.25
-    as trained); loco_target=False zeroes the EE-target columns a target-seeing loco actor gets (and only those), and
+    as trained), pitch_command replaces it (within the clip); loco_target=False zeroes the EE-target columns a target-seeing loco actor gets (and only those), and
     is a no-op for a loco without the input; D is the EE point's distance from the target, so it grows with the
     target's distance from the arm's fixed default pose; the channel table has one row per condition and quantity."""
     gp = script("guidance_probe", ANALYSIS)
@@ -360,6 +360,10 @@ def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: 
     np.testing.assert_allclose([r["cmd"] for r in same], 0.25, atol=1e-5)
     ds = [r["D"] for r in same]
     assert min(ds) > 0.0 and max(ds) > 2 * min(ds)
+    held = gp.probe(ck, envs_per_latitude=1, steps=6, pitch_command=-0.2)  # replaces the policy's +0.25
+    np.testing.assert_allclose([r["cmd"] for r in held], -0.2, atol=1e-6)
+    clipped = gp.probe(ck, envs_per_latitude=1, steps=4, pitch_command=-0.5)
+    np.testing.assert_allclose([r["cmd"] for r in clipped], -0.3, atol=1e-6)
 
     from duetwarp.learning import policy_io
     from duetwarp.learning.policy_io import LOCO_TARGET_DIM

@@ -32,14 +32,17 @@ LATITUDES: tuple[float, ...] = (-1.2, -0.8, -0.4, 0.0, 0.4, 0.8)
 
 
 def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, radius: float = 0.55,
-          steps: int = 200, seed: int = 1, loco_target: bool = True, guidance: bool = True) -> list[dict[str, float]]:
+          steps: int = 200, seed: int = 1, loco_target: bool = True, guidance: bool = True,
+          pitch_command: float | None = None) -> list[dict[str, float]]:
     """One row per latitude: p [rad], target height above the ground h [m], mean / max guidance pitch command
     [rad], mean base pitch [rad], base height [m] and EE position error D [m] (the EE point's distance from the
     target point, both from their l, p, y in the yaw frame) over the second half of `steps` policy steps.
 
     The two channels by which the body can serve the arm can be cut at inference (the policies as trained,
     CHANNELS): ``loco_target=False`` zeroes the EE-target columns of a target-seeing loco actor's input (as in
-    stage 1), ``guidance=False`` zeroes the arm's two guidance actions (pitch and roll commands 0)."""
+    stage 1), ``guidance=False`` zeroes the arm's two guidance actions (pitch and roll commands 0), and
+    ``pitch_command`` [rad] replaces them with a constant pitch command (roll 0): does the loco still follow a
+    command it is given?"""
     import torch
 
     from duetwarp.simulation.env import DuetEnv
@@ -75,9 +78,11 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
             if sees_target and not loco_target:
                 x = x.clone()
                 x[:, x.shape[1] - (LOCO_TARGET_STOP - LOCO_TARGET_START):] = 0.0
-            if not guidance:
+            if not guidance or pitch_command is not None:
                 arm = arm.clone()
                 arm[:, ARM_JOINT_ACTIONS:] = 0.0
+                if pitch_command is not None:
+                    arm[:, ARM_JOINT_ACTIONS] = pitch_command / cfg.actions.guidance_scale
             write_cooperative_actions(views, alg.loco.act_inference(x), arm)
             env.step()
             if t >= steps // 2:
@@ -151,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--channels", action="store_true",
                     help="run the probe as trained and with the loco's target input and/or the guidance cut "
                          "(CHANNELS), and print base pitch, height and D per target height for each")
+    ap.add_argument("--pitch-command", type=float, default=None, metavar="RAD",
+                    help="replace the arm's guidance by this constant pitch command [rad] (roll 0), within the "
+                         "guidance clip")
     ap.add_argument("--out", help="markdown file to write")
     ap.add_argument("--verbose", action="store_true", help="show Warp's banner and module-load lines")
     a = ap.parse_args(argv)
@@ -170,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.channels:
             text = channels_markdown([(name, probe(a.checkpoint, **kw, **cut)) for name, cut in CHANNELS])
         else:
-            text = markdown(probe(a.checkpoint, **kw), EnvConfig().actions.guidance_pitch_clip)
+            text = markdown(probe(a.checkpoint, pitch_command=a.pitch_command, **kw),
+                            EnvConfig().actions.guidance_pitch_clip)
     except (CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
