@@ -154,6 +154,13 @@ def height_transfer(lean: Path, out: Path, *, device: str, trials: int) -> dict[
     return json.loads((out / "eval.json").read_text())["results"]["RoboDuet"]
 
 
+COMMAND_PAIR: tuple[float, float] = (0.3, -0.2)
+"""Constant pitch commands [rad] that --channels holds in place of the guidance (guidance_probe's pitch_command)."""
+COMMAND_RESPONSE = "command response (+0.3 vs -0.2 rad)"
+"""--channels column: mean base pitch under COMMAND_PAIR[0] minus that under COMMAND_PAIR[1] [rad], over the probed
+target heights; 0.5 for a loco that follows its pitch command exactly, 0 for one that ignores it."""
+
+
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
                      lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None,
                      transfers: dict[str, dict[str, Any]] | None = None,
@@ -234,7 +241,8 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
         conds = list(next(iter(channels.values())))
         lines += ["", "## Which channel carries it (guidance_probe.py --channels, last chunk)", "",
                   "Cooperation slope [rad] with each channel cut at inference: the loco actor's EE-target input "
-                  "zeroed, the arm's guidance actions zeroed.", "",
+                  "zeroed, the arm's guidance actions zeroed; and how far the loco follows a pitch command it is "
+                  "given (the guidance replaced by constant commands; 0.5 = exactly).", "",
                   "| arm | " + " | ".join(conds) + " |", "|---|" + "---|" * len(conds)]
         for arm, row in channels.items():
             lines.append(f"| {arm} | " + " | ".join(f"{row[c]:+.3f}" for c in conds) + " |")
@@ -348,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="run guidance_probe.py on each arm's last lean.pt (CPU, ~1 min each)")
     ap.add_argument("--channels", action="store_true",
                     help="with --probe: also the probe with the loco's target input and/or the guidance cut "
-                         "(guidance_probe.py --channels; ~3 min more per arm)")
+                         "(guidance_probe.py --channels) and with constant pitch commands (~4 min more per arm)")
     ap.add_argument("--height-transfer", action="store_true",
                     help="run the height-transfer scenario on each arm's last lean.pt (CPU, ~1.5 min each)")
     ap.add_argument("--trials", type=int, default=15, help="height-transfer trials per transition")
@@ -414,6 +422,9 @@ def main(argv: list[str] | None = None) -> int:
                     (name, probe(str(ds[-1] / "lean.pt"), device=a.device, **cut)) for name, cut in CHANNELS[1:]]
                 (ds[-1] / "guidance_channels.md").write_text(channels_markdown(runs))
                 channels[arm] = {name: cooperation_slope(rows) for name, rows in runs}
+                held = [probe(str(ds[-1] / "lean.pt"), device=a.device, pitch_command=c) for c in COMMAND_PAIR]
+                mean_pitch = [sum(r["pitch"] for r in rows) / len(rows) for rows in held]
+                channels[arm][COMMAND_RESPONSE] = mean_pitch[0] - mean_pitch[1]
     metrics = {arm: read_metrics(ds[-1] / "metrics.jsonl") for arm, ds in dirs.items()
                if (ds[-1] / "metrics.jsonl").is_file()}
     spi: dict[str, float] = {}
