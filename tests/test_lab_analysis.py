@@ -329,7 +329,7 @@ def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) ->
     b = Rotation.from_rotvec([[0.0, 0.0, 0.0], [0.2, -0.1, 0.4]]).as_matrix()
     np.testing.assert_allclose(ep.rotation_angle(a, b), [0.3, 0.0], atol=1e-6)
     six = np.concatenate([a[..., :, 0], a[..., :, 1]], axis=-1)
-    np.testing.assert_allclose(ep.rotation_from_6d(six), a, atol=1e-12)
+    np.testing.assert_allclose(ep.rot6d_to_mat(six), a, atol=1e-12)
 
     from duetwarp.config import TrainConfig
     from duetwarp.learning.runner import Runner
@@ -347,7 +347,8 @@ def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) ->
     assert ep.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2
 
 
-def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: Path, monkeypatch) -> None:
+def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: Path, monkeypatch,
+                                                                      capsys) -> None:
     """guidance_probe's channel cuts: guidance=False zeroes the commanded pitch of a constant-guidance policy (0.25
     as trained), pitch_command replaces it (within the clip); loco_target=False zeroes the EE-target columns a target-seeing loco actor gets (and only those), and
     is a no-op for a loco without the input; D is the EE point's distance from the target, so it grows with the
@@ -393,3 +394,5 @@ def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: 
         torch.testing.assert_close(a, b[:, :-LOCO_TARGET_DIM])
     md = gp.channels_markdown([(name, same) for name, _ in gp.CHANNELS])
     assert md.count("\n") == 2 + 4 * len(gp.CHANNELS)
+    rc, errs, _ = run_main(gp.main, ["--checkpoint", ck, "--channels", "--pitch-command", "0.3"], capsys)
+    assert rc == 2 and len(errs) == 1 and "go apart" in errs[0]

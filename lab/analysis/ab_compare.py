@@ -154,11 +154,9 @@ def height_transfer(lean: Path, out: Path, *, device: str, trials: int) -> dict[
     return json.loads((out / "eval.json").read_text())["results"]["RoboDuet"]
 
 
-COMMAND_PAIR: tuple[float, float] = (0.3, -0.2)
-"""Constant pitch commands [rad] that --channels holds in place of the guidance (guidance_probe's pitch_command)."""
 COMMAND_RESPONSE = "command response (+0.3 vs -0.2 rad)"
-"""--channels column: mean base pitch under COMMAND_PAIR[0] minus that under COMMAND_PAIR[1] [rad], over the probed
-target heights; 0.5 for a loco that follows its pitch command exactly, 0 for one that ignores it."""
+"""--channels column: guidance_probe.command_response with its default commands (+0.3, -0.2 rad) [rad]; 0.5 for a
+loco that follows its pitch command exactly, 0 for one that ignores it."""
 
 
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
@@ -408,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     channels: dict[str, dict[str, float]] = {}
     if a.probe:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from guidance_probe import CHANNELS, channels_markdown, markdown, probe
+        from guidance_probe import CHANNELS, channels_markdown, command_response, markdown, probe
 
         from duetwarp.cli import configure_output
         from duetwarp.simulation.env_config import EnvConfig
@@ -422,9 +420,7 @@ def main(argv: list[str] | None = None) -> int:
                     (name, probe(str(ds[-1] / "lean.pt"), device=a.device, **cut)) for name, cut in CHANNELS[1:]]
                 (ds[-1] / "guidance_channels.md").write_text(channels_markdown(runs))
                 channels[arm] = {name: cooperation_slope(rows) for name, rows in runs}
-                held = [probe(str(ds[-1] / "lean.pt"), device=a.device, pitch_command=c) for c in COMMAND_PAIR]
-                mean_pitch = [sum(r["pitch"] for r in rows) / len(rows) for rows in held]
-                channels[arm][COMMAND_RESPONSE] = mean_pitch[0] - mean_pitch[1]
+                channels[arm][COMMAND_RESPONSE] = command_response(str(ds[-1] / "lean.pt"), device=a.device)
     metrics = {arm: read_metrics(ds[-1] / "metrics.jsonl") for arm, ds in dirs.items()
                if (ds[-1] / "metrics.jsonl").is_file()}
     spi: dict[str, float] = {}

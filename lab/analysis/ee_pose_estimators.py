@@ -37,6 +37,8 @@ REPO = Path(__file__).resolve().parents[2]
 """Repository root."""
 sys.path.insert(0, str(REPO))  # source checkout without install
 
+from duetwarp.deployment.sim2sim.protocol import rot6d_to_mat  # noqa: E402  (6D -> rotation, Gram-Schmidt)
+
 HISTORY_FRAMES = 30
 """Frames of the learned estimator's input history, the current one included (the original's 30)."""
 HIDDEN = (256, 128)
@@ -77,7 +79,7 @@ def collect(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int) -
                 six = ee[:, EE_ROT6D]
                 obs.append(v.arm_obs.numpy().copy())
                 pos.append(yaw.inv().apply(rel))
-                rot.append(rotation_from_6d(six))
+                rot.append(rot6d_to_mat(six))
                 ell.append(ee[:, EE_COL["l"]].copy())
                 first.append(new_episode.copy())
             arm = alg.arm.actor_critic.act(v.arm_obs)[0]
@@ -87,15 +89,6 @@ def collect(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int) -
             new_episode = v.dones.numpy().astype(bool)  # auto-reset: the next frame starts an episode
     return {"arm_obs": np.stack(obs), "pos": np.stack(pos), "rot": np.stack(rot), "l": np.stack(ell),
             "first": np.stack(first), "iteration": int(ck["iteration"]), "robot": str(ck["robot"])}
-
-
-def rotation_from_6d(six: np.ndarray) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] from 6D [..., 6] (first two columns, column-major; Gram-Schmidt)."""
-    a, b = six[..., 0:3], six[..., 3:6]
-    x = a / np.linalg.norm(a, axis=-1, keepdims=True).clip(1e-9)
-    b = b - (x * b).sum(-1, keepdims=True) * x
-    y = b / np.linalg.norm(b, axis=-1, keepdims=True).clip(1e-9)
-    return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
 def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
@@ -142,7 +135,7 @@ def fk_estimate(robot: str, arm_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     with torch.no_grad():
         out = ArmOrientationFK(robot, with_position=True)(torch.as_tensor(arm_obs.reshape(-1, arm_obs.shape[-1]),
                                                                              dtype=torch.float32)).double().numpy()
-    return out[:, 6:9].reshape(*shape, 3), rotation_from_6d(out[:, :6]).reshape(*shape, 3, 3)
+    return out[:, 6:9].reshape(*shape, 3), rot6d_to_mat(out[:, :6]).reshape(*shape, 3, 3)
 
 
 def fit_learned(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, *, epochs: int, seed: int,
@@ -211,7 +204,7 @@ def measure(data: dict, *, noise: list[tuple[float, float]], epochs: int, seed: 
             t0 = time.time()
             y, losses = fit_learned(x_tr, y_tr, x_te, epochs=epochs, seed=seed)
             y = y.reshape(T, N - n_train, 9)
-            r_est = rotation_from_6d(np.concatenate([y[..., 3:6], y[..., 6:9]], axis=-1))
+            r_est = rot6d_to_mat(np.concatenate([y[..., 3:6], y[..., 6:9]], axis=-1))
             rows.append({"sigma_q_rad": sigma_q, "sigma_rp_rad": sigma_rp, "estimator": name, "frames": frames,
                          **errors(y[..., :3], r_est, pos[test], rot[test], keep), "train_loss_last": losses[-1],
                          "train_loss_first": losses[0], "fit_s": round(time.time() - t0, 1)})

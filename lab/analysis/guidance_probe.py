@@ -50,6 +50,7 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     from duetwarp.config import is_cooperative
     from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, load_policies, loco_input,
                                              loco_sees_target, write_cooperative_actions)
+    from duetwarp.tables.metrics import lpy_to_xyz
     from duetwarp.tables.obs_layout import ARM_JOINT_ACTIONS, EE_LPY
     from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
     from duetwarp.simulation.env_config import evaluation_env_config
@@ -69,7 +70,7 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     pitch_col, z_col = BASE_STATE_COLUMNS.index("pitch"), BASE_STATE_COLUMNS.index("z")
     cmd_col = COMMAND_COLUMNS.index("pitch")
     sees_target = loco_sees_target(alg.loco.actor_critic)
-    target_xyz = _cartesian(np.full(n, radius), p, y)
+    target_xyz = lpy_to_xyz(np.stack([np.full(n, radius), p, y], axis=1))
     cmd, pitch, height, dist = [], [], [], []
     with torch.no_grad():
         for t in range(steps):
@@ -91,7 +92,7 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
                 pitch.append(base[:, pitch_col].copy())
                 height.append(base[:, z_col].copy())
                 lpy = env.ee_state.numpy()[:, EE_LPY]
-                dist.append(np.linalg.norm(_cartesian(lpy[:, 0], lpy[:, 1], lpy[:, 2]) - target_xyz, axis=1))
+                dist.append(np.linalg.norm(lpy_to_xyz(lpy) - target_xyz, axis=1))
     c, ph, z, d = np.mean(cmd, 0), np.mean(pitch, 0), np.mean(height, 0), np.mean(dist, 0)
     rows = []
     for lat in LATITUDES:
@@ -102,9 +103,16 @@ def probe(checkpoint: str, *, device: str = "cpu", envs_per_latitude: int = 8, r
     return rows
 
 
-def _cartesian(l: np.ndarray, p: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Points [N, 3] of spherical l [m], latitude p and longitude y [rad] (x forward, z up)."""
-    return np.stack([l * np.cos(p) * np.cos(y), l * np.cos(p) * np.sin(y), l * np.sin(p)], axis=1)
+COMMAND_PAIR: tuple[float, float] = (0.3, -0.2)
+"""Constant pitch commands [rad] that command_response holds in place of the guidance."""
+
+
+def command_response(checkpoint: str, *, commands: tuple[float, float] = COMMAND_PAIR, **kw) -> float:
+    """How far the loco follows a pitch command it is given: the mean base pitch [rad] over the probed target
+    heights under the constant pitch command commands[0] minus that under commands[1] (probe's pitch_command; kw
+    go to probe). commands[0] - commands[1] for a loco that follows exactly, 0 for one that ignores the command."""
+    mean = [float(np.mean([r["pitch"] for r in probe(checkpoint, pitch_command=c, **kw)])) for c in commands]
+    return mean[0] - mean[1]
 
 
 CHANNELS: tuple[tuple[str, dict[str, bool]], ...] = (
@@ -164,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.envs_per_latitude < 1 or a.steps < 2:
         print("error: --envs-per-latitude must be >= 1 and --steps >= 2", file=sys.stderr)
+        return 2
+    if a.channels and a.pitch_command is not None:
+        print("error: --pitch-command and --channels go apart (the channels cut the policy's own guidance)",
+              file=sys.stderr)
         return 2
     if not Path(a.checkpoint).is_file():
         print(f"error: {a.checkpoint}: no such file", file=sys.stderr)
