@@ -350,9 +350,10 @@ def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) ->
 def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: Path, monkeypatch,
                                                                       capsys) -> None:
     """guidance_probe's channel cuts: guidance=False zeroes the commanded pitch of a constant-guidance policy (0.25
-    as trained), pitch_command replaces it (within the clip); loco_target=False zeroes the EE-target columns a target-seeing loco actor gets (and only those), and
-    is a no-op for a loco without the input; D is the EE point's distance from the target, so it grows with the
-    target's distance from the arm's fixed default pose; the channel table has one row per condition and quantity."""
+    as trained), pitch_command replaces it (within the clip); loco_target=False zeroes the EE-target columns a
+    target-seeing loco actor gets (and only those), and is a no-op for a loco without the input; D is the EE point's
+    distance from the target, so it grows with the target's distance from the arm's fixed default pose; the channel
+    table has one row per condition and quantity; --pitch-command with --channels is one error line."""
     gp = script("guidance_probe", ANALYSIS)
     ck = str(_guidance_checkpoint(tmp_path, 0.625))
     cut = gp.probe(ck, envs_per_latitude=1, steps=6, guidance=False)
