@@ -47,15 +47,15 @@ HIDDEN = (256, 128)
 
 def collect(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int) -> dict[str, np.ndarray]:
     """Stochastic rollouts of the checkpoint's policies: arm_obs [T, N, 31], the true EE point relative to the trunk
-    origin in the yaw-only frame pos [T, N, 3] (m), the true EE rotation in that frame rot [T, N, 3, 3], the EE's
-    spherical radius l [T, N] (m), and first [T, N] (True where the frame is an episode's first)."""
+    origin in the yaw-only frame pos [T, N, 3] (m), the true EE rotation in that frame rot [T, N, 3, 3] and
+    first [T, N] (True where the frame is an episode's first)."""
     import torch
     from scipy.spatial.transform import Rotation
 
     from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
     from duetwarp.learning.policy_io import load_policies, loco_input, loco_sees_target, write_cooperative_actions
     from duetwarp.simulation.env import DuetEnv
-    from duetwarp.tables.obs_layout import BASE_COL, EE_COL, EE_ROT6D
+    from duetwarp.tables.obs_layout import BASE_COL, EE_ROT6D
 
     ck = load_checkpoint(checkpoint)
     alg = load_policies(ck, "cpu")
@@ -65,7 +65,7 @@ def collect(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int) -
     torch.manual_seed(seed)
     loco_t = loco_sees_target(alg.loco.actor_critic)
     ee_body, ee_offset = int(env.index.ee_body), np.asarray(env.spec.ee_offset)
-    obs, pos, rot, ell, first = [], [], [], [], []
+    obs, pos, rot, first = [], [], [], []
     new_episode = np.ones(envs, dtype=bool)
     with torch.no_grad():
         for t in range(warmup + steps):
@@ -80,14 +80,13 @@ def collect(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int) -
                 obs.append(v.arm_obs.numpy().copy())
                 pos.append(yaw.inv().apply(rel))
                 rot.append(rot6d_to_mat(six))
-                ell.append(ee[:, EE_COL["l"]].copy())
                 first.append(new_episode.copy())
             arm = alg.arm.actor_critic.act(v.arm_obs)[0]
             legs = alg.loco.actor_critic.act(loco_input(v.loco_obs, v.arm_obs, loco_t))[0]
             write_cooperative_actions(v, legs, arm)
             env.step()
             new_episode = v.dones.numpy().astype(bool)  # auto-reset: the next frame starts an episode
-    return {"arm_obs": np.stack(obs), "pos": np.stack(pos), "rot": np.stack(rot), "l": np.stack(ell),
+    return {"arm_obs": np.stack(obs), "pos": np.stack(pos), "rot": np.stack(rot),
             "first": np.stack(first), "iteration": int(ck["iteration"]), "robot": str(ck["robot"])}
 
 
