@@ -56,10 +56,21 @@ def connects(host: str, port: int) -> bool:
 
 @pytest.fixture(scope="module")
 def lv():
-    """One LiveViewer (shipped policy, CPU, default host) on a free port, for the whole module."""
-    v = LiveViewer(CHECKPOINT, device="cpu", port=0, realtime=False)
+    """One LiveViewer (shipped policy, default host, device left to the viewer) on a free port, for the whole module.
+    Built while Warp reports a CUDA device, so the default must pick the CPU by choice (VIEWER_AUTO_DEVICE), not
+    because no GPU is there."""
+    import warp as wp
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(wp, "get_cuda_device_count", lambda: 1)
+        v = LiveViewer(CHECKPOINT, port=0, realtime=False)
     yield v
     v.close()
+
+
+def test_viewer_runs_on_the_cpu_unless_told(lv):
+    """One env is latency-bound: the viewer's own default is the CPU even where CUDA is available."""
+    assert str(lv.env.device) == "cpu"
 
 
 def _client_event(handle, **kw):

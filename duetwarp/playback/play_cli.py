@@ -44,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "anyone on the network can drive the robot)")
     p.add_argument("--port", type=int, default=8080, help="--viewer: port (the next free one if taken)")
     p.add_argument("--num-envs", type=int, default=4, help="envs side by side (same commands)")
-    p.add_argument("--device", default="auto", help="'auto' (cuda if available, else cpu), 'cpu', 'cuda' or 'cuda:N'")
+    p.add_argument("--device", default="auto", help="'auto' (cuda if available, else cpu; with --viewer: cpu, "
+                   "where one env runs in real time), 'cpu', 'cuda' or 'cuda:N'")
     p.add_argument("--robot", default=None, help="robot name (default: the checkpoint's)")
     p.add_argument("--duration", type=float, default=None, help="seconds to play (default: the trajectory's; "
                    "--viewer: until Ctrl-C)")

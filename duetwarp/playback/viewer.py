@@ -53,6 +53,12 @@ DEFAULT_HOST = "127.0.0.1"
 """Interface the viewer binds to unless --host says otherwise (this machine only)."""
 DEFAULT_PORT = 8080
 """Port the viewer asks for (viser takes the next free one if it is in use)."""
+VIEWER_AUTO_DEVICE = "cpu"
+"""Device of the live viewer when none is named (``play.py --viewer viser --device auto``): the CPU, even where CUDA
+is available. One env is latency-bound: on the 2-core CPU machine the loop runs at 50.0 steps/s (real time) with
+2.7-3.1 ms of work per step; on an H100 shared with two 4096-env training runs (the usual case: watching a
+checkpoint while training) it ran at 35.1 steps/s, 0.70x real time, 28.5 ms per step (lab/device/README.md, "The
+viewer's run", 2026-12-24). ``--device cuda`` still runs it on the GPU."""
 VIEWER_EXTRA = "pip install -e '.[viewer]'"
 """How to install the viewer's optional dependencies (viser, imageio, imageio-ffmpeg)."""
 READOUT_HZ = 5.0
@@ -122,7 +128,8 @@ class LiveViewer:
                  host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
                  trajectories: Sequence[tuple[str, Trajectory]] = (),
                  seed: int = 0, realtime: bool = True, verbose: bool = False) -> None:
-        """Build the 1-env env on device, load the checkpoint's policies, start the server on host:port."""
+        """Build the 1-env env on device (None or 'auto': ``VIEWER_AUTO_DEVICE``), load the checkpoint's policies,
+        start the server on host:port."""
         require_viser()
         import torch
         import warp as wp
@@ -139,7 +146,7 @@ class LiveViewer:
         ck = load_checkpoint(checkpoint)
         self.robot = robot or ck["robot"]
         spec = get_robot(self.robot)
-        dev = resolve_device(device)
+        dev = resolve_device(VIEWER_AUTO_DEVICE if device in (None, "auto") else device)
         cfg = evaluation_env_config(env_config_from_checkpoint(ck, source=checkpoint), seed=seed,
                                     episode_length_s=1.0e6)
         self.env = DuetEnv(self.robot, 1, device=dev, cfg=cfg, stage=2)
@@ -608,4 +615,4 @@ def viewer_main(args: Any, trajectory: Trajectory | None) -> int:
 
 __all__ = ["KEY_MAP", "KeyBinding", "Teleop", "LiveViewer", "RunStats", "HtmlResult", "export_html", "viewer_main",
            "command_frame", "command_to_local", "local_to_command", "tracking_errors", "command_range",
-           "key_map_markdown", "require_viser", "DEFAULT_HOST", "DEFAULT_PORT"]
+           "key_map_markdown", "require_viser", "DEFAULT_HOST", "DEFAULT_PORT", "VIEWER_AUTO_DEVICE"]
