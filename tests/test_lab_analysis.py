@@ -220,6 +220,8 @@ def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Pa
     assert "| a | x9 | 700 | 0 | 0.100 | 0.100 | 1.300 | 2.300 |" in text
     assert "| b | x8 | 800 | 0 | 1.100 | 1.100 | 0.800 | 1.800 |" in text
     assert "| a | x9 → x8 | -0.300 / -0.300 | +1.000 / +1.000 |" in text
+    # training means over each chunk's last 100 iterations: ee_tracking = i / 1000 -> mean of 601..700 and 701..800
+    assert "| a | x9 | 700 | – | – | 0.6505 |" in text and "| b | x8 | 800 | – | – | 0.7505 |" in text
     rows = [json.loads(ln) for ln in __import__("gzip").open(out / "b" / "metrics_every10.jsonl.gz", "rt")]
     assert [r["iteration"] for r in rows] == list(range(601, 801, 10))
     assert (out / "a" / "x8" / "note.md").read_text() == "a 1\n" and (out / "a" / "x8" / "eval.json").is_file()
@@ -238,6 +240,18 @@ def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Pa
     md = ab.summary_markdown(arms, {}, None, None, {"a": {"as trained": 0.488, "guidance cut": 0.45}})
     assert "| arm | as trained | guidance cut |" in md and "| a | +0.488 | +0.450 |" in md
     assert "Which channel" not in ab.summary_markdown(arms, {}, None, None, None)
+
+
+def test_ab_compare_training_means_per_chunk() -> None:
+    """training_means averages a metric over each chunk's last `window` iterations, stage-2 rows only, and gives
+    None for a chunk no row of which holds the key."""
+    ab = script("ab_compare", ANALYSIS)
+    rows = [{"iteration": i, "stage": 1 if i <= 10 else 2, "term/arm_guidance": float(i)} for i in range(1, 31)]
+    rows += [{"iteration": i, "stage": 2} for i in range(31, 41)]
+    chunks = [{"iteration": 12}, {"iteration": 25}, {"iteration": 40}]
+    got = ab.training_means(rows, chunks, "term/arm_guidance", window=5)
+    # chunk 1: iterations 8..12, of which 11 and 12 are stage 2; chunk 2: 21..25; chunk 3: no row has the key
+    assert got == [pytest.approx(11.5), pytest.approx(23.0), None]
 
 
 def test_ab_compare_matches_arms_at_equal_env_steps() -> None:

@@ -159,13 +159,39 @@ COMMAND_RESPONSE = "command response (+0.3 vs -0.2 rad)"
 loco that follows its pitch command exactly, 0 for one that ignores it."""
 
 
+TRAINING_TERMS: tuple[tuple[str, str], ...] = (
+    ("term/arm_guidance", "body pitch and roll from the guidance command, L1 [rad]"),
+    ("term/orientation_control", "orientation_control (squared) [rad²]"),
+    ("term/ee_tracking", "EE-tracking reward term"),
+)
+"""Training metrics the summary gives per chunk (mean over the chunk's last ``TRAINING_WINDOW`` iterations): how far
+the body stays from the pitch / roll the arm commands (the loco's command following, whatever the reward weights),
+and the EE-tracking term."""
+TRAINING_WINDOW = 100
+"""Iterations averaged for each chunk's training metrics (the last ones before the chunk's checkpoint)."""
+
+
+def training_means(rows: list[dict[str, Any]], chunks: list[dict[str, Any]], key: str,
+                   window: int = TRAINING_WINDOW) -> list[float | None]:
+    """Per chunk, the mean of metrics ``key`` over the stage-2 rows of its last ``window`` iterations (iteration in
+    (chunk iteration - window, chunk iteration]); None where no such row holds the key."""
+    out: list[float | None] = []
+    for c in chunks:
+        vals = [float(r[key]) for r in rows if c["iteration"] - window < int(r.get("iteration", -1)) <= c["iteration"]
+                and r.get("stage", 2) == 2 and key in r]
+        out.append(sum(vals) / len(vals) if vals else None)
+    return out
+
+
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
                      lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None,
                      transfers: dict[str, dict[str, Any]] | None = None,
-                     channels: dict[str, dict[str, float]] | None = None) -> str:
-    """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the low
-    targets' D (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm:
-    {condition: cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS)."""
+                     channels: dict[str, dict[str, float]] | None = None,
+                     metrics: dict[str, list[dict[str, Any]]] | None = None) -> str:
+    """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the training
+    metrics of ``TRAINING_TERMS`` per chunk (``metrics``: {arm: its last chunk's metrics rows}), the low targets' D
+    (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm: {condition:
+    cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS)."""
     head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
     lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -198,6 +224,19 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
         for arm, name, steps_m, dz, dd in versus:
             lines.append(f"| {arm} | {name} | {steps_m:.0f} | {dz['still']:+.3f} / {dz['move']:+.3f} | "
                          f"{dd['still']:+.3f} / {dd['move']:+.3f} |")
+    train_rows = []
+    for arm, chunks in arms.items():
+        rows = (metrics or {}).get(arm, [])
+        means = [training_means(rows, chunks, key) for key, _ in TRAINING_TERMS]
+        for k, c in enumerate(chunks):
+            if any(m[k] is not None for m in means):
+                train_rows.append(f"| {arm} | {c['name']} | {c['iteration']} | "
+                                  + " | ".join("–" if m[k] is None else f"{m[k]:.4f}" for m in means) + " |")
+    if train_rows:
+        lines += ["", f"Training, mean over each chunk's last {TRAINING_WINDOW} stage-2 iterations (metrics.jsonl; "
+                  "the loco follows the guidance when the first column is small):", "",
+                  "| arm | chunk | iteration | " + " | ".join(h for _, h in TRAINING_TERMS) + " |",
+                  "|---|---|---|" + "---|" * len(TRAINING_TERMS)] + train_rows
     if lows:
         lines += ["", "Low targets, last chunk (`error_breakdown.py`'s height bands; D over the samples without "
                   "self-collision, as the evaluation averages it):", "",
@@ -457,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
-    text = summary_markdown(arms, probes, lows, transfers, channels)
+    text = summary_markdown(arms, probes, lows, transfers, channels, metrics)
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
     tmp.rename(out)
