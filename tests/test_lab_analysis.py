@@ -240,6 +240,8 @@ def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Pa
     md = ab.summary_markdown(arms, {}, None, None, {"a": {"as trained": 0.488, "guidance cut": 0.45}})
     assert "| arm | as trained | guidance cut |" in md and "| a | +0.488 | +0.450 |" in md
     assert "Which channel" not in ab.summary_markdown(arms, {}, None, None, None)
+    md = ab.summary_markdown(arms, {}, None, None, None, None, {"a": [0.201, None]})
+    assert "| a | x9 | 0 | +0.201 |" in md and "| a | x8 | 0 |" not in md  # a chunk without a response: no row
 
 
 def test_ab_compare_training_means_per_chunk() -> None:

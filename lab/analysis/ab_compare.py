@@ -187,11 +187,13 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                      lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None,
                      transfers: dict[str, dict[str, Any]] | None = None,
                      channels: dict[str, dict[str, float]] | None = None,
-                     metrics: dict[str, list[dict[str, Any]]] | None = None) -> str:
+                     metrics: dict[str, list[dict[str, Any]]] | None = None,
+                     responses: dict[str, list[float | None]] | None = None) -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the training
     metrics of ``TRAINING_TERMS`` per chunk (``metrics``: {arm: its last chunk's metrics rows}), the low targets' D
     (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm: {condition:
-    cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS)."""
+    cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS), and (``responses``: {arm: one
+    command response [rad] or None per chunk}) the loco's command following chunk by chunk."""
     head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
     lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -283,6 +285,14 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                   "| arm | " + " | ".join(conds) + " |", "|---|" + "---|" * len(conds)]
         for arm, row in channels.items():
             lines.append(f"| {arm} | " + " | ".join(f"{row[c]:+.3f}" for c in conds) + " |")
+    if responses:
+        lines += ["", "The loco's response to a held pitch command, chunk by chunk (mean base pitch under +0.3 rad minus "
+                  "under -0.2 rad in place of the guidance, over the probed target heights; 0.5 = exact following):",
+                  "", "| arm | chunk | env-steps [M] | command response [rad] |", "|---|---|---|---|"]
+        for arm, rs in responses.items():
+            for c, r in zip(arms[arm], rs):
+                if r is not None:
+                    lines.append(f"| {arm} | {c['name']} | {c['env_steps'] / 1e6:.0f} | {r:+.3f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -393,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="run guidance_probe.py on each arm's last lean.pt (CPU, ~1 min each)")
     ap.add_argument("--channels", action="store_true",
                     help="with --probe: also the probe with the loco's target input and/or the guidance cut "
-                         "(guidance_probe.py --channels) and with constant pitch commands (~4 min more per arm)")
+                         "(guidance_probe.py --channels), and the loco's response to constant pitch commands on "
+                         "every chunk's lean.pt (~3 min more per arm, ~1 min more per chunk)")
     ap.add_argument("--height-transfer", action="store_true",
                     help="run the height-transfer scenario on each arm's last lean.pt (CPU, ~1.5 min each)")
     ap.add_argument("--trials", type=int, default=15, help="height-transfer trials per transition")
@@ -443,6 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     arms = {arm: [read_chunk(d) for d in ds] for arm, ds in dirs.items()}
     probes: dict[str, list[dict[str, float]]] = {}
     channels: dict[str, dict[str, float]] = {}
+    responses: dict[str, list[float | None]] = {}
     if a.probe:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from guidance_probe import CHANNELS, channels_markdown, command_response, markdown, probe
@@ -459,7 +471,9 @@ def main(argv: list[str] | None = None) -> int:
                     (name, probe(str(ds[-1] / "lean.pt"), device=a.device, **cut)) for name, cut in CHANNELS[1:]]
                 (ds[-1] / "guidance_channels.md").write_text(channels_markdown(runs))
                 channels[arm] = {name: cooperation_slope(rows) for name, rows in runs}
-                channels[arm][COMMAND_RESPONSE] = command_response(str(ds[-1] / "lean.pt"), device=a.device)
+                responses[arm] = [command_response(str(d / "lean.pt"), device=a.device)
+                                  if (d / "lean.pt").is_file() else None for d in ds]
+                channels[arm][COMMAND_RESPONSE] = responses[arm][-1]
     metrics = {arm: read_metrics(ds[-1] / "metrics.jsonl") for arm, ds in dirs.items()
                if (ds[-1] / "metrics.jsonl").is_file()}
     spi: dict[str, float] = {}
@@ -496,7 +510,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
-    text = summary_markdown(arms, probes, lows, transfers, channels, metrics)
+    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses)
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
     tmp.rename(out)
