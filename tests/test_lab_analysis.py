@@ -188,6 +188,35 @@ def test_recipe_reward_factors_weigh_one_rollout_both_ways() -> None:
         assert 0.0 < res[key] <= 1.0
 
 
+def test_recipe_reward_factors_by_height_uses_the_checkpoints_own_weights(capsys) -> None:
+    """--by-height weighs the rollout with the checkpoint's own stage-2 weights: the original recipe's run pays no
+    L1 guidance (factor exactly 1) and the paper recipe's shipped policy no orientation heuristic, while the other
+    recipe's term costs something; the bands split every recorded step once; an unknown term is one error line."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rrf", ANALYSIS / "recipe_reward_factors.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    terms = ("arm_guidance", "orientation_heuristic")
+    wide = ((-5.0, 0.3), (0.3, 5.0))
+    orig = mod.by_height(str(REPO / "checkpoints" / "training" / "original_recipe_lean.pt"), terms=terms, envs=8,
+                         steps=6, warmup=2, bands=wide)
+    paper = mod.by_height(str(REPO / "checkpoints" / "go1_arx5_roboduet.pt"), terms=terms, envs=8, steps=6,
+                          warmup=2, bands=wide)
+    for res in (orig, paper):
+        assert sum(r["n"] for r in res["bands"]) == 8 * 6
+    assert all(r["arm_guidance_arm"] == 1.0 for r in orig["bands"])
+    assert any(r["arm_guidance_arm"] < 1.0 for r in paper["bands"])
+    assert all(r["orientation_heuristic_arm"] == 1.0 for r in paper["bands"])
+    assert "orientation_heuristic=-2" in orig["weights"]
+    for r in orig["bands"] + paper["bands"]:
+        assert 0.0 < r["all_negative_arm"] <= 1.0 and r["arm_ee_tracking_after_factor"] <= r["ee_tracking"]
+    rc = mod.main(["--by-height", "--terms", "no_such_term", "--checkpoint",
+                   str(REPO / "checkpoints" / "go1_arx5_roboduet.pt")])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error")]
+    assert rc == 2 and len(err) == 1 and "no_such_term" in err[0]
+
+
 def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Path, capsys) -> None:
     """lab/analysis/ab_compare.py on two hand-made arms: chunk rows in training order (not by folder name) with the
     evaluation means, chunk-to-chunk steps, every N-th metrics row of the last chunk, the chunks' markdown files
