@@ -462,6 +462,54 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     assert "of 64" in sh(*tool, "size").stdout
 
 
+def test_install_wheels_reassembles_installs_and_checks_imports(tmp_path: Path) -> None:
+    """lab/device/install_wheels.sh with a stand-in python3: the last bundle joins the parts the earlier calls copied,
+    every wheel comes back byte for byte (parts in name order), pip installs them all under SITE with --no-index
+    --no-deps, the extra wheels after them with --upgrade, and the import check names viser when the extra holds it;
+    a failing import is exit 3 with one error line, a missing bundle exit 2."""
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "lab" / "device").mkdir(parents=True)
+    for f in ("install_wheels.sh", "gpu_env.sh"):
+        shutil.copy(DEVICE / f, repo / "lab" / "device")
+    for d in ("duetwarp", "kernels", "robots"):
+        (repo / d).mkdir()
+    rng = np.random.default_rng(1)
+    a, b = rng.bytes(3000), rng.bytes(500)
+    dw, last, extra = tmp_path / "dw", tmp_path / "t3", tmp_path / "viewer"
+    for d in (dw, last, extra):
+        d.mkdir()
+    (dw / "a-1.0-py3-none-any.whl.part.00").write_bytes(a[:1000])  # copied by call 1
+    (dw / "a-1.0-py3-none-any.whl.part.01").write_bytes(a[1000:2000])  # call 2
+    (last / "a-1.0-py3-none-any.whl.part.02").write_bytes(a[2000:])
+    (last / "b-2.0-py3-none-any.whl.part.00").write_bytes(b)
+    (extra / "viser-1.1.1-py3-none-any.whl").write_bytes(b"v")
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    log = tmp_path / "calls.log"
+    (fake / "python3").write_text(f'#!/usr/bin/env bash\necho "$*" >> {log}\n'
+                                  'if [ "$1" = -c ]; then echo "installed: warp 9.9"; exit "${FAKE_IMPORT_RC:-0}"; fi\n')
+    (fake / "python3").chmod(0o755)
+    env = {**os.environ, "PATH": f"{fake}:{os.environ['PATH']}", "DW": str(dw), "SITE": str(tmp_path / "site"),
+           "WARP_CACHE_PATH": str(tmp_path / "wpcache")}
+    cmd = ["bash", str(repo / "lab" / "device" / "install_wheels.sh"), str(last), str(extra)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert (dw / "a-1.0-py3-none-any.whl").read_bytes() == a and (dw / "b-2.0-py3-none-any.whl").read_bytes() == b
+    calls = log.read_text().splitlines()
+    assert calls[0].startswith(f"-m pip install -q --no-index --no-deps --no-compile --target {tmp_path / 'site'} ")
+    assert calls[0].endswith(f"{dw}/a-1.0-py3-none-any.whl {dw}/b-2.0-py3-none-any.whl")
+    assert "--upgrade" in calls[1] and calls[1].endswith(f"{extra}/viser-1.1.1-py3-none-any.whl")
+    assert calls[2].startswith("-c import warp, newton, mujoco_warp, torch, duetwarp, viser;")
+    assert "installed: warp 9.9" in r.stdout
+    failed = subprocess.run(cmd[:3], capture_output=True, text=True, env={**env, "FAKE_IMPORT_RC": "1"}, timeout=60)
+    err = [ln for ln in failed.stderr.splitlines() if ln.startswith("error")]
+    assert failed.returncode == 3 and len(err) == 1 and "viser" not in err[0]
+    missing = subprocess.run([*cmd[:2], str(tmp_path / "t9")], capture_output=True, text=True, env=env, timeout=60)
+    assert missing.returncode == 2 and "no such folder" in missing.stderr
+
+
 def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_path: Path) -> None:
     """lab/device/ab_chunk.sh with a stand-in train_chunk.sh: each arm runs with its own TRAIN_FLAGS and, where given,
     its own INIT / INIT_LOCO / EVAL_FLAGS (the common ones otherwise); its lean checkpoint comes back as <arm>.lean.pt

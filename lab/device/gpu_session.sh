@@ -7,11 +7,11 @@
 # (LZMA members, less usd-core and the unimported examples/tests/studio; `--lzma --max-mib 38` keeps everything in
 # four, .device/c1..c4). Calls 1..N-1:
 # `mkdir -p /tmp/dw && cp .device/tK/* /tmp/dw/` with carry [".device/tK"], back to back (a machine goes back
-# after ~30 s idle); call N copies the last bundle, reassembles and installs, then runs the work:
-#   cp .device/tN/* /tmp/dw/ && cd /tmp/dw && for w in $(ls *.part.* | sed 's/\.part\.[0-9]*$//' | sort -u); do
-#   cat "$w".part.* > "$w"; done && python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site
-#   /tmp/dw/*.whl; cd - && bash lab/device/gpu_session.sh ...   (or bash lab/device/train_chunk.sh; start that call
-#   with `export CALL_T0=$(date +%s);` so the chunk stops training in time to land its checkpoint and evaluation)
+# after ~30 s idle); call N copies the last bundle, reassembles and installs (lab/device/install_wheels.sh), then
+# runs the work:
+#   export CALL_T0=$(date +%s); bash lab/device/install_wheels.sh .device/tN [.device/viewer] && \
+#     bash lab/device/gpu_session.sh ...   (or bash lab/device/train_chunk.sh / ab_chunk.sh: CALL_T0 lets a chunk
+#   stop training in time to land its checkpoint and evaluation)
 # Carry ".device/kcache.tar.xz" too in call N when it exists (lab/device/prebuild_kernel_cache.py: the sm_90 kernel
 # cache built on the CPU; gpu_env.sh unpacks it, so a fresh machine loads the modules instead of compiling them).
 # Results land in $OUT. The suite writes its JSON after every part, so a call cut short by the time limit still
