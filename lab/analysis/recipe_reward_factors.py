@@ -22,7 +22,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
 from typing import Any
 
 import numpy as np
@@ -39,8 +38,8 @@ HEIGHT_BANDS: tuple[tuple[float, float], ...] = ((-1.0, 0.0), (0.0, 0.1), (0.1, 
 def rollout(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int,
             own_env: bool = False) -> tuple[dict, Any, np.ndarray, np.ndarray]:
     """Run a checkpoint's stochastic policies in a stage-2 CPU env (default EnvConfig, or with ``own_env`` the
-    checkpoint's): (checkpoint, env, raw term values (steps, envs, T), EE target height above the ground [m] (steps,
-    envs), the target each step was rewarded for)."""
+    checkpoint's): (checkpoint, env, raw term values (steps, envs, T), height above the ground [m] of the EE target
+    each step was rewarded for (steps, envs))."""
     import torch
 
     from duetwarp.checkpoint import env_config_from_checkpoint, load_checkpoint
