@@ -595,7 +595,7 @@ def viewer_main(args: Any, trajectory: Trajectory | None) -> int:
         return print_error(exc)
     trajs = [] if trajectory is None else [(Path(trajectory.source).stem or "trajectory", trajectory)]
     print(f"building the viewer ({args.robot or 'checkpoint robot'}, 1 env) ...", file=sys.stderr)
-    lv = LiveViewer(args.checkpoint, robot=args.robot, device=None if args.device == "auto" else args.device,
+    lv = LiveViewer(args.checkpoint, robot=args.robot, device=args.device,
                     host=args.host, port=args.port, trajectories=trajs, seed=args.seed, verbose=args.verbose)
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"warning: the viewer listens on {args.host}: anyone who reaches port {lv.port} there can drive the "

@@ -32,7 +32,8 @@ sys.path.insert(0, str(REPO))
 
 HEIGHT_BANDS: tuple[tuple[float, float], ...] = ((-1.0, 0.0), (0.0, 0.1), (0.1, 0.3), (0.3, 0.5), (0.5, 0.7),
                                                  (0.7, 2.0))
-"""--by-height bands of the EE target's height above the ground [m], [low, high)."""
+"""--by-height bands of the EE target's height above the ground [m], [low, high): up to above 0.7 m, where the
+original's orientation heuristic asks for nose up (error_breakdown.HEIGHT_EDGES stops at 0.3 m, its low targets)."""
 
 
 def rollout(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int,
