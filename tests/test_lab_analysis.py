@@ -293,13 +293,25 @@ def test_ab_compare_matches_arms_at_equal_env_steps() -> None:
     assert ab.interpolate([0.0, 10.0], [1.0, 3.0], 11.0) is None and ab.interpolate([5.0], [2.0], 5.0) == 2.0
 
     def chunk(name: str, steps: float, zeta: float, d: float) -> dict:
-        return {"name": name, "env_steps": steps, "modes": {m: {"zeta": zeta, "D": d} for m in ("still", "move")}}
+        return {"name": name, "env_steps": steps, "modes": {m: {"zeta": zeta, "D": d, "survival": 99.0,
+                                                                  "self_collision": 1.0} for m in ("still", "move")}}
 
     arms = {"ctl": [chunk("c1", 100, 1.0, 0.4), chunk("c2", 200, 0.8, 0.2)],
             "x": [chunk("c1", 150, 0.85, 0.35), chunk("c2", 250, 0.5, 0.1)]}
     (row,) = ab.matched_differences(arms)
     assert row[:3] == ("x", "c1", 150 / 1e6)
     assert row[3]["still"] == pytest.approx(-0.05) and row[4]["move"] == pytest.approx(0.05)
+    # at equal training minutes (an env-count A/B: the arm with more envs has more env-steps per minute)
+    for arms_c, secs in zip(arms.values(), ((600.0, 1200.0), (300.0, 900.0))):
+        for c, t in zip(arms_c, secs):
+            c["train_seconds"], c["iteration"] = t, int(t)
+    (row,) = ab.matched_differences(arms, "train-minutes")  # x c1 at 5 min is before ctl's first chunk
+    assert row[:3] == ("x", "c2", 15.0)
+    assert row[3]["still"] == pytest.approx(0.5 - 0.9) and row[4]["move"] == pytest.approx(0.1 - 0.3)
+    md = ab.summary_markdown(arms, {}, at="train-minutes")
+    assert "| arm | chunk | iteration | env-steps [M] | training minutes | D [m] still |" in md
+    assert "| x | c2 | 900 | 0 | 15.0 | 0.100 |" in md
+    assert "Against ctl at equal training minutes" in md and "| x | c2 | 15 | -0.400 / -0.400 |" in md
 
 
 def test_ab_compare_low_targets_reads_the_per_sample_arrays(tmp_path: Path) -> None:

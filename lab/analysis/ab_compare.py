@@ -10,8 +10,10 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
 
 - `summary.md`: per arm and chunk, env-steps, D [m], zeta [rad], survival and self-collision [%] in both modes
   (20,000-sample evaluations, still / move); the step from each chunk to the next (the checkpoint-to-checkpoint
-  swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
-  arm's values interpolated between its chunks: arms from other calls land at other env-steps); the low targets' D
+  swing the difference between the arms has to beat); each later arm against the first at equal env-steps, or with
+  `--at train-minutes` at equal training minutes (an env-count A/B: its arms share one GPU and differ in env-steps
+  per minute; the first arm's values interpolated between its chunks: arms from other calls land at other
+  env-steps); the low targets' D
   and self-collision of each arm's last chunk when it holds the per-sample arrays (`evaluate.py --per-sample`);
   with `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
   and, with `--probe`, the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height
@@ -48,6 +50,14 @@ METRICS: tuple[tuple[str, str, float, str], ...] = (
     ("self_collision", "self-collision [%]", 1.0, "{:.1f}"),
 )
 """Evaluation metrics of the summary table, each as still / move."""
+
+AXES: dict[str, tuple[str, str, float]] = {
+    "env-steps": ("env_steps", "env-steps [M]", 1e-6),
+    "train-minutes": ("train_seconds", "training minutes", 1.0 / 60.0),
+}
+"""What the arms are matched on (`--at`): {name: (progress.json key, label, scale to the label's unit)}. Training
+minutes are the run's own `train_seconds` (a checkpoint's count carries on through --init-from and --resume): equal
+GPU-minutes for arms that shared one GPU in the same calls, as an env-count A/B needs."""
 
 MODES: tuple[str, ...] = ("still", "move")
 """Evaluation modes (docs/CONVENTIONS.md)."""
@@ -94,13 +104,15 @@ def interpolate(xs: list[float], ys: list[float], x: float) -> float | None:
     return ys[-1]  # a single point, x == xs[0]
 
 
-def matched_differences(arms: dict[str, list[dict[str, Any]]]) -> list[tuple[str, str, float, dict, dict]]:
-    """Each later arm's evaluated chunks against the first arm at the same env-steps: (arm, chunk, env-steps [M],
-    {mode: Δζ [rad]}, {mode: ΔD [m]}), the first arm's values interpolated between its chunks; chunks outside its
-    env-step range are left out."""
+def matched_differences(arms: dict[str, list[dict[str, Any]]], at: str = "env-steps",
+                        ) -> list[tuple[str, str, float, dict, dict]]:
+    """Each later arm's evaluated chunks against the first arm at the same ``at`` (a key of AXES: env-steps or
+    training minutes): (arm, chunk, x in the axis' unit, {mode: Δζ [rad]}, {mode: ΔD [m]}), the first arm's values
+    interpolated between its chunks; chunks outside its range are left out."""
+    key, _, scale = AXES[at]
     names = list(arms)
     ref = [c for c in arms[names[0]] if c["modes"] is not None]
-    xs = [c["env_steps"] for c in ref]
+    xs = [c[key] for c in ref]
     out = []
     for arm in names[1:]:
         for c in arms[arm]:
@@ -108,13 +120,13 @@ def matched_differences(arms: dict[str, list[dict[str, Any]]]) -> list[tuple[str
                 continue
             dz, dd = {}, {}
             for m in MODES:
-                z = interpolate(xs, [r["modes"][m]["zeta"] for r in ref], c["env_steps"])
-                d = interpolate(xs, [r["modes"][m]["D"] for r in ref], c["env_steps"])
+                z = interpolate(xs, [r["modes"][m]["zeta"] for r in ref], c[key])
+                d = interpolate(xs, [r["modes"][m]["D"] for r in ref], c[key])
                 if z is None or d is None:
                     break
                 dz[m], dd[m] = c["modes"][m]["zeta"] - z, c["modes"][m]["D"] - d
             else:
-                out.append((arm, c["name"], c["env_steps"] / 1e6, dz, dd))
+                out.append((arm, c["name"], c[key] * scale, dz, dd))
     return out
 
 
@@ -188,13 +200,16 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                      transfers: dict[str, dict[str, Any]] | None = None,
                      channels: dict[str, dict[str, float]] | None = None,
                      metrics: dict[str, list[dict[str, Any]]] | None = None,
-                     responses: dict[str, list[float | None]] | None = None) -> str:
+                     responses: dict[str, list[float | None]] | None = None, at: str = "env-steps") -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the training
     metrics of ``TRAINING_TERMS`` per chunk (``metrics``: {arm: its last chunk's metrics rows}), the low targets' D
     (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm: {condition:
     cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS), and (``responses``: {arm: one
-    command response [rad] or None per chunk}) the loco's command following chunk by chunk."""
-    head = ["arm", "chunk", "iteration", "env-steps [M]"] + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES]
+    command response [rad] or None per chunk}) the loco's command following chunk by chunk; the arms are matched
+    at equal ``at`` (AXES), and with training minutes the evaluation rows give each chunk's minutes too."""
+    minutes = at == "train-minutes"
+    head = (["arm", "chunk", "iteration", "env-steps [M]"] + (["training minutes"] if minutes else [])
+            + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES])
     lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     steps: list[str] = []
@@ -204,6 +219,8 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
             if c["modes"] is None:
                 continue
             cells = [arm, c["name"], str(c["iteration"]), f"{c['env_steps'] / 1e6:.0f}"]
+            if minutes:
+                cells.append(f"{c['train_seconds'] / 60.0:.1f}")
             for key, _, scale, fmt in METRICS:
                 cells += [fmt.format(c["modes"][m][key] * scale) if m in c["modes"] else "–" for m in MODES]
             lines.append("| " + " | ".join(cells) + " |")
@@ -216,15 +233,16 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
     if steps:
         lines += ["", "Chunk-to-chunk steps (the swing a difference between the arms has to beat):", "",
                   "| arm | chunks | Δζ still / move [rad] | ΔD still / move [m] |", "|---|---|---|---|"] + steps
-    versus = matched_differences(arms)
+    versus = matched_differences(arms, at)
     if versus:
         first = next(iter(arms))
-        lines += ["", f"Against {first} at equal env-steps ({first}'s value interpolated linearly between its chunks; "
-                  "negative = lower than it):", "",
-                  "| arm | chunk | env-steps [M] | Δζ still / move [rad] | ΔD still / move [m] |",
+        label = AXES[at][1]
+        lines += ["", f"Against {first} at equal {label.split(' [')[0]} ({first}'s value interpolated linearly between "
+                  "its chunks; negative = lower than it):", "",
+                  f"| arm | chunk | {label} | Δζ still / move [rad] | ΔD still / move [m] |",
                   "|---|---|---|---|---|"]
-        for arm, name, steps_m, dz, dd in versus:
-            lines.append(f"| {arm} | {name} | {steps_m:.0f} | {dz['still']:+.3f} / {dz['move']:+.3f} | "
+        for arm, name, x, dz, dd in versus:
+            lines.append(f"| {arm} | {name} | {x:.0f} | {dz['still']:+.3f} / {dz['move']:+.3f} | "
                          f"{dd['still']:+.3f} / {dd['move']:+.3f} |")
     train_rows = []
     for arm, chunks in arms.items():
@@ -307,8 +325,10 @@ def read_metrics(path: Path) -> list[dict[str, Any]]:
 
 
 def plot(arms: dict[str, list[dict[str, Any]]], metrics: dict[str, list[dict[str, Any]]], out: Path,
-         *, steps_per_iteration: dict[str, float]) -> None:
-    """curves.png: evaluation zeta and D (still solid, move dashed) and two training curves, against env-steps."""
+         *, steps_per_iteration: dict[str, float], at: str = "env-steps") -> None:
+    """curves.png: evaluation zeta and D (still solid, move dashed) and two training curves, against ``at`` (AXES;
+    ``steps_per_iteration``: that axis' raw units per iteration of each arm, for the training curves)."""
+    xkey, label, scale = AXES[at]
     import matplotlib
 
     matplotlib.use("Agg")
@@ -318,22 +338,22 @@ def plot(arms: dict[str, list[dict[str, Any]]], metrics: dict[str, list[dict[str
     for i, (arm, chunks) in enumerate(arms.items()):
         color = f"C{i}"
         ev = [c for c in chunks if c["modes"] is not None]
-        x = [c["env_steps"] / 1e6 for c in ev]
+        x = [c[xkey] * scale for c in ev]
         for j, (key, title) in enumerate((("zeta", "ζ [rad] (evaluation)"), ("D", "D [m] (evaluation)"))):
             for m, style in zip(MODES, ("-", "--")):
                 ax[0, j].plot(x, [c["modes"][m][key] for c in ev], style, marker="o", color=color, label=f"{arm} {m}")
             ax[0, j].set_title(title)
         rows = metrics.get(arm, [])
         if rows:
-            it0 = rows[0]["iteration"]
-            xs = [(r["iteration"] - it0 + 1) * steps_per_iteration[arm] / 1e6 for r in rows]
+            last = chunks[-1]  # the last row sits at the last chunk's value, earlier ones one rate step per iteration
+            xs = [(last[xkey] - (last["iteration"] - r["iteration"]) * steps_per_iteration[arm]) * scale for r in rows]
             for j, (key, title) in enumerate((("term/ee_tracking", "EE-tracking reward term (training)"),
                                               ("arm/std_tanh", "guidance noise arm/std_tanh (training)"))):
                 ys = [r.get(key, float("nan")) for r in rows]
                 ax[1, j].plot(xs, ys, color=color, lw=0.6, label=arm)
                 ax[1, j].set_title(title)
     for a in ax.flat:
-        a.set_xlabel("env-steps [M]")
+        a.set_xlabel(label)
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
     fig.tight_layout()
@@ -410,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=15, help="height-transfer trials per transition")
     ap.add_argument("--metrics-every", type=int, default=5, help="keep every N-th iteration's metrics row")
     ap.add_argument("--device", default="cpu", help="device of the probe")
+    ap.add_argument("--at", choices=tuple(AXES), default="env-steps",
+                    help="match the arms at equal env-steps (recipe A/Bs) or at equal training minutes (env-count "
+                         "A/Bs, whose arms shared one GPU in the same calls)")
     a = ap.parse_args(argv)
     arms_in: dict[str, Path] = {}
     for spec in a.arm:
@@ -480,8 +503,13 @@ def main(argv: list[str] | None = None) -> int:
     for arm, chunks in arms.items():
         rows = metrics.get(arm, [])
         first_it = rows[0]["iteration"] if rows else 0
-        span = chunks[-1]["iteration"] - first_it + 1
-        spi[arm] = chunks[-1]["env_steps"] / span if span > 0 else 0.0
+        key = AXES[a.at][0]
+        if len(chunks) > 1 and chunks[-1]["iteration"] > chunks[0]["iteration"]:  # from the chunks: a count carried
+            spi[arm] = ((chunks[-1][key] - chunks[0][key])  # over from an --init-from checkpoint cancels
+                        / (chunks[-1]["iteration"] - chunks[0]["iteration"]))
+        else:
+            span = chunks[-1]["iteration"] - first_it + 1
+            spi[arm] = chunks[-1][key] / span if span > 0 else 0.0
     from duetwarp.simulation.env_config import EnvConfig
 
     frame_height = EnvConfig().commands.ee_frame_height
@@ -510,9 +538,9 @@ def main(argv: list[str] | None = None) -> int:
         plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
-    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses)
+    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses, a.at)
     (tmp / "summary.md").write_text(text)
-    plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi)
+    plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi, at=a.at)
     tmp.rename(out)
     print(text, end="")
     print(f"wrote {out}/ (summary.md, curves.png, {', '.join(arms)})")
