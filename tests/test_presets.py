@@ -75,8 +75,9 @@ def test_every_shipped_preset_parses_validates_and_is_packaged() -> None:
 
 
 def test_preset_schedules_and_recipes() -> None:
-    """paper = the defaults with the paper recipe; original and the ablation presets = the original recipe on the
-    paper's 10k + 40k schedule, one variant each, 4096 envs."""
+    """paper = the defaults with the paper recipe; original = the original recipe on the paper's 10k + 40k
+    schedule; the ablation presets = the original recipe, one variant each, 4096 envs, the two-stage ones with the
+    main run's 600 stage-1 iterations (its loco prior's) and no blend, the others stage 2 from iteration 0."""
     from duetwarp.presets import resolve_preset
 
     default = TrainConfig()
@@ -89,7 +90,8 @@ def test_preset_schedules_and_recipes() -> None:
     for variant in ("unified", "two_stage", "cooperated", "roboduet"):
         cfg = resolve_preset(f"ablation_{variant}")
         assert cfg.variant == variant and cfg.recipe == "original" and cfg.num_envs == 4096
-        assert (cfg.stage1_iterations, cfg.stage2_iterations) == (10_000, 40_000)
+        assert cfg.switch_iteration == (600 if variant in ("two_stage", "roboduet") else 0)
+        assert cfg.stage2_iterations == 40_000 and cfg.blend_iterations == 0
         assert cfg.stage2_weight_overrides()["arm_guidance"] == 0.0  # the recipe's switches were applied
         assert cfg.model.loco_ee_target == cfg.cooperative
 
