@@ -10,12 +10,11 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
 
 - `summary.md`: per arm and chunk, env-steps, D [m], zeta [rad], survival and self-collision [%] in both modes
   (20,000-sample evaluations, still / move); the step from each chunk to the next (the checkpoint-to-checkpoint
-  swing the difference between the arms has to beat); each later arm against the first at equal env-steps, or with
-  `--at train-minutes` at equal training minutes (an env-count A/B: its arms share one GPU and differ in env-steps
-  per minute; the first arm's values interpolated between its chunks: arms from other calls land at other
-  env-steps); the low targets' D
-  and self-collision of each arm's last chunk when it holds the per-sample arrays (`evaluate.py --per-sample`);
-  with `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
+  swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
+  arm's values interpolated between its chunks: arms from other calls land at other env-steps), or with `--at
+  train-minutes` at equal training minutes (an env-count A/B, whose arms share one GPU and differ in env-steps per
+  minute); the low targets' D and self-collision of each arm's last chunk when it holds the per-sample arrays
+  (`evaluate.py --per-sample`); with `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
   and, with `--probe`, the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height
   [m] per target latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the
   highest (0 for a body that ignores the target's height).
