@@ -258,7 +258,20 @@ def test_ab_compare_lands_arms_and_tabulates_chunks_and_cooperation(tmp_path: Pa
     probe_rows = [{"p": -1.2, "h": -0.1, "pitch": 0.3}, {"p": 0.0, "h": 0.4, "pitch": 0.1},
                   {"p": 0.8, "h": 0.8, "pitch": -0.1}]
     assert ab.cooperation_slope(probe_rows) == pytest.approx(0.4)
+    # --env-steps-offset adds to one arm's counter (a --init-loco-from run's loco prior) and says so: b's chunks move
+    # from 0.1 / 0.2 M to 0.15 / 0.25 M env-steps, so its last one falls outside a's range in the matched table
+    assert "| b | x9 | 0 | " in text and "| b | x8 | 0 | " in text  # matched rows without the offset
+    out_off = tmp_path / "out_off"
+    rc, err, _ = run_main(ab.main, ["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(out_off),
+                                    "--env-steps-offset", "b=0.05"], capsys)
+    text_off = (out_off / "summary.md").read_text()
+    assert rc == 0 and "--env-steps-offset: b +0.05 M" in text_off
+    assert "| b | x9 | 0 | " in text_off and "| b | x8 | 0 | " not in text_off
     for argv, msg in ((["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(out)], "exists already"),
+                      (["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(tmp_path / "o5"), "--env-steps-offset",
+                        "c=59"], "NAME=MILLIONS"),
+                      (["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(tmp_path / "o6"), "--env-steps-offset",
+                        "b=-1"], "NAME=MILLIONS"),
                       (["--arm", f"a={a}", "--out", str(tmp_path / "o2")], "two or more"),
                       (["--arm", str(a), "--arm", f"b={b}", "--out", str(tmp_path / "o3")], "NAME=DIR"),
                       (["--arm", f"a={a}", "--arm", f"b={b}", "--out", str(tmp_path / "o4"), "--channels"],

@@ -13,7 +13,9 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
   swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
   arm's values interpolated between its chunks: arms from other calls land at other env-steps), or with `--at
   train-minutes` at equal training minutes (an env-count A/B, whose arms share one GPU and differ in env-steps per
-  minute); the low targets' D and self-collision of each arm's last chunk when it holds the per-sample arrays
+  minute; `--env-steps-offset NAME=M` adds M million env-steps to an arm whose run's counter leaves them out, such
+  as a `--init-loco-from` run's loco prior, for the ablation table at equal env-steps); the low targets' D and
+  self-collision of each arm's last chunk when it holds the per-sample arrays
   (`evaluate.py --per-sample`); with `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
   and, with `--probe`, the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height
   [m] per target latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the
@@ -199,18 +201,24 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                      transfers: dict[str, dict[str, Any]] | None = None,
                      channels: dict[str, dict[str, float]] | None = None,
                      metrics: dict[str, list[dict[str, Any]]] | None = None,
-                     responses: dict[str, list[float | None]] | None = None, at: str = "env-steps") -> str:
+                     responses: dict[str, list[float | None]] | None = None, at: str = "env-steps",
+                     offsets: dict[str, float] | None = None) -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the training
     metrics of ``TRAINING_TERMS`` per chunk (``metrics``: {arm: its last chunk's metrics rows}), the low targets' D
     (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm: {condition:
     cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS), and (``responses``: {arm: one
     command response [rad] or None per chunk}) the loco's command following chunk by chunk; the arms are matched
-    at equal ``at`` (AXES), and with training minutes the evaluation rows give each chunk's minutes too."""
+    at equal ``at`` (AXES), and with training minutes the evaluation rows give each chunk's minutes too;
+    ``offsets`` ({arm: env-steps [M] added to its counter, --env-steps-offset}) are said under the heading."""
     minutes = at == "train-minutes"
     head = (["arm", "chunk", "iteration", "env-steps [M]"] + (["training minutes"] if minutes else [])
             + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES])
-    lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = ["## Evaluations (20,000 samples per mode, the paper's protocol)", ""]
+    if offsets:
+        said = ", ".join(f"{arm} +{m:g} M" for arm, m in offsets.items())
+        lines += [f"Env-steps include env-steps the runs' own counters leave out (--env-steps-offset: {said}; e.g. "
+                  "a --init-loco-from run's loco prior's stage 1), so all arms count from the same start.", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     steps: list[str] = []
     for arm, chunks in arms.items():
         prev = None
@@ -429,6 +437,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=15, help="height-transfer trials per transition")
     ap.add_argument("--metrics-every", type=int, default=5, help="keep every N-th iteration's metrics row")
     ap.add_argument("--device", default="cpu", help="device of the probe")
+    ap.add_argument("--env-steps-offset", action="append", default=[], metavar="NAME=MILLIONS",
+                    help="add this many million env-steps to an arm's counter, for arms whose runs count from "
+                         "different starts (a --init-loco-from run leaves out its loco prior's stage 1: 59 M for "
+                         "600 iterations at 4096 envs), as the ablation table at equal env-steps needs")
     ap.add_argument("--at", choices=tuple(AXES), default="env-steps",
                     help="match the arms at equal env-steps (recipe A/Bs) or at equal training minutes (env-count "
                          "A/Bs, whose arms shared one GPU in the same calls)")
@@ -473,7 +485,23 @@ def main(argv: list[str] | None = None) -> int:
     if a.trials < 1:
         print("error: --trials must be >= 1", file=sys.stderr)
         return 2
+    offsets: dict[str, float] = {}
+    for spec in a.env_steps_offset:
+        name, sep, value = spec.partition("=")
+        try:
+            millions = float(value)
+        except ValueError:
+            millions = float("nan")
+        if not sep or name not in arms_in or not millions >= 0.0:
+            print(f"error: --env-steps-offset {spec!r}: expected NAME=MILLIONS with NAME one of the arms "
+                  f"({', '.join(arms_in)}) and MILLIONS >= 0", file=sys.stderr)
+            return 2
+        offsets[name] = millions
     arms = {arm: [read_chunk(d) for d in ds] for arm, ds in dirs.items()}
+    for arm, millions in offsets.items():
+        for c in arms[arm]:
+            c["env_steps"] += int(round(millions * 1e6))
+            c["env_steps_offset"] = int(round(millions * 1e6))
     probes: dict[str, list[dict[str, float]]] = {}
     channels: dict[str, dict[str, float]] = {}
     responses: dict[str, list[float | None]] = {}
@@ -508,7 +536,8 @@ def main(argv: list[str] | None = None) -> int:
                         / (chunks[-1]["iteration"] - chunks[0]["iteration"]))
         else:
             span = chunks[-1]["iteration"] - first_it + 1
-            spi[arm] = chunks[-1][key] / span if span > 0 else 0.0
+            raw = chunks[-1][key] - (chunks[-1].get("env_steps_offset", 0) if key == "env_steps" else 0)
+            spi[arm] = raw / span if span > 0 else 0.0
     from duetwarp.simulation.env_config import EnvConfig
 
     frame_height = EnvConfig().commands.ee_frame_height
@@ -537,7 +566,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
-    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses, a.at)
+    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses, a.at, offsets)
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi, at=a.at)
     tmp.rename(out)
