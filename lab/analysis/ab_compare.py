@@ -13,10 +13,10 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
   swing the difference between the arms has to beat); each later arm against the first at equal env-steps (the first
   arm's values interpolated between its chunks: arms from other calls land at other env-steps), or with `--at
   train-minutes` at equal training minutes (an env-count A/B, whose arms share one GPU and differ in env-steps per
-  minute; `--env-steps-offset NAME=M` adds M million env-steps to an arm whose run's counter leaves them out, such
-  as a `--init-loco-from` run's loco prior, for the ablation table at equal env-steps); the low targets' D and
-  self-collision of each arm's last chunk when it holds the per-sample arrays
-  (`evaluate.py --per-sample`); with `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
+  minute), with `--env-steps-offset NAME=M` adding M million env-steps to an arm whose run's counter leaves them out
+  (a `--init-loco-from` run's loco prior, for the ablation table at equal env-steps); the low targets' D and
+  self-collision of each arm's last chunk when it holds the per-sample arrays (`evaluate.py --per-sample`); with
+  `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
   and, with `--probe`, the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height
   [m] per target latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the
   highest (0 for a body that ignores the target's height).
