@@ -498,10 +498,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         offsets[name] = millions
     arms = {arm: [read_chunk(d) for d in ds] for arm, ds in dirs.items()}
-    for arm, millions in offsets.items():
+    added = {arm: int(round(millions * 1e6)) for arm, millions in offsets.items()}  # env-steps per arm
+    for arm, n in added.items():
         for c in arms[arm]:
-            c["env_steps"] += int(round(millions * 1e6))
-            c["env_steps_offset"] = int(round(millions * 1e6))
+            c["env_steps"] += n
     probes: dict[str, list[dict[str, float]]] = {}
     channels: dict[str, dict[str, float]] = {}
     responses: dict[str, list[float | None]] = {}
@@ -536,7 +536,7 @@ def main(argv: list[str] | None = None) -> int:
                         / (chunks[-1]["iteration"] - chunks[0]["iteration"]))
         else:
             span = chunks[-1]["iteration"] - first_it + 1
-            raw = chunks[-1][key] - (chunks[-1].get("env_steps_offset", 0) if key == "env_steps" else 0)
+            raw = chunks[-1][key] - (added.get(arm, 0) if key == "env_steps" else 0)
             spi[arm] = raw / span if span > 0 else 0.0
     from duetwarp.simulation.env_config import EnvConfig
 
