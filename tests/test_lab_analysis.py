@@ -304,6 +304,10 @@ def test_ab_compare_matches_arms_at_equal_env_steps() -> None:
     ab = script("ab_compare", ANALYSIS)
     assert ab.interpolate([0.0, 10.0], [1.0, 3.0], 2.5) == pytest.approx(1.5)
     assert ab.interpolate([0.0, 10.0], [1.0, 3.0], 11.0) is None and ab.interpolate([5.0], [2.0], 5.0) == 2.0
+    # a point just past an end (within slack x that end) takes the end's value; further out it is still outside
+    assert ab.interpolate([2.0, 10.0], [1.0, 3.0], 10.04, slack=0.005) == 3.0
+    assert ab.interpolate([2.0, 10.0], [1.0, 3.0], 1.995, slack=0.005) == 1.0
+    assert ab.interpolate([2.0, 10.0], [1.0, 3.0], 10.06, slack=0.005) is None
 
     def chunk(name: str, steps: float, zeta: float, d: float) -> dict:
         return {"name": name, "env_steps": steps, "modes": {m: {"zeta": zeta, "D": d, "survival": 99.0,
@@ -325,6 +329,11 @@ def test_ab_compare_matches_arms_at_equal_env_steps() -> None:
     assert "| arm | chunk | iteration | env-steps [M] | training minutes | D [m] still |" in md
     assert "| x | c2 | 900 | 0 | 15.0 | 0.100 |" in md
     assert "Against ctl at equal training minutes" in md and "| x | c2 | 15 | -0.400 / -0.400 |" in md
+    # chunks cut by the same --max-minutes end a second or so apart: the later arm's last chunk, 0.8 s after the
+    # reference's last, is compared with it (END_SLACK), not left out as outside its range
+    arms["x"][1]["train_seconds"] = 1200.8
+    (row,) = ab.matched_differences(arms, "train-minutes")
+    assert row[:2] == ("x", "c2") and row[3]["still"] == pytest.approx(0.5 - 0.8)
 
 
 def test_ab_compare_low_targets_reads_the_per_sample_arrays(tmp_path: Path) -> None:

@@ -114,6 +114,16 @@ def test_first_layer_columns_are_the_weight_gradient_columns() -> None:
     assert sum(w for _, w in SG.input_blocks("arm", fk=True, error=True)) == 41
     assert sum(w for _, w in SG.input_blocks("arm", fk=False, error=False)) == 31
     assert sum(w for _, w in SG.input_blocks("loco", fk=True, error=True)) == 47
+    # the original recipe's inputs: the arm's FK EE position after its FK features, the loco's EE target after its
+    # observation (the model's widths: policy_io.build_algorithm)
+    from duetwarp.learning.policy_io import LOCO_TARGET_DIM
+    from duetwarp.ppo.arm_fk import feature_dim
+    arm = SG.input_blocks("arm", fk=True, error=False, position=True)
+    assert sum(w for _, w in arm) == 31 + feature_dim(fk=True, error=False, position=True) == 40
+    assert arm[-1] == ("fk_ee_position (feature)", 3)
+    loco = SG.input_blocks("loco", fk=True, error=False, position=True, loco_target=True)
+    assert sum(w for _, w in loco) == 47 + LOCO_TARGET_DIM == 56
+    assert [b for b, _ in loco[-2:]] == ["ee_target_lpy (target)", "ee_target_6d (target)"]
 
 
 def test_explained_variance_by_hand() -> None:

@@ -95,10 +95,18 @@ def cooperation_slope(rows: list[dict[str, float]]) -> float:
     return lo["pitch"] - hi["pitch"]
 
 
-def interpolate(xs: list[float], ys: list[float], x: float) -> float | None:
-    """ys at x by linear interpolation over increasing xs; None outside [xs[0], xs[-1]]."""
-    if not xs or x < xs[0] or x > xs[-1]:
+END_SLACK: float = 0.005
+"""How far past an end of the first arm's range (a fraction of that end's value) a chunk still counts as at that end:
+chunks cut by the same `--max-minutes` end a second or so apart (35.87 vs 35.88 training minutes), and a chunk that
+ends 0.8 s after the reference's last one is the same point in time, not outside the range."""
+
+
+def interpolate(xs: list[float], ys: list[float], x: float, slack: float = 0.0) -> float | None:
+    """ys at x by linear interpolation over increasing xs; None outside [xs[0], xs[-1]] widened at each end by
+    ``slack`` × |that end| (a point in the widening takes the end's value)."""
+    if not xs or x < xs[0] - slack * abs(xs[0]) or x > xs[-1] + slack * abs(xs[-1]):
         return None
+    x = min(max(x, xs[0]), xs[-1])
     for (x0, y0), (x1, y1) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
         if x0 <= x <= x1:
             return y0 if x1 == x0 else y0 + (y1 - y0) * (x - x0) / (x1 - x0)
@@ -109,7 +117,7 @@ def matched_differences(arms: dict[str, list[dict[str, Any]]], at: str = "env-st
                         ) -> list[tuple[str, str, float, dict, dict]]:
     """Each later arm's evaluated chunks against the first arm at the same ``at`` (a key of AXES: env-steps or
     training minutes): (arm, chunk, x in the axis' unit, {mode: Δζ [rad]}, {mode: ΔD [m]}), the first arm's values
-    interpolated between its chunks; chunks outside its range are left out."""
+    interpolated between its chunks; chunks outside its range (widened by END_SLACK) are left out."""
     key, _, scale = AXES[at]
     names = list(arms)
     ref = [c for c in arms[names[0]] if c["modes"] is not None]
@@ -121,8 +129,8 @@ def matched_differences(arms: dict[str, list[dict[str, Any]]], at: str = "env-st
                 continue
             dz, dd = {}, {}
             for m in MODES:
-                z = interpolate(xs, [r["modes"][m]["zeta"] for r in ref], c[key])
-                d = interpolate(xs, [r["modes"][m]["D"] for r in ref], c[key])
+                z = interpolate(xs, [r["modes"][m]["zeta"] for r in ref], c[key], END_SLACK)
+                d = interpolate(xs, [r["modes"][m]["D"] for r in ref], c[key], END_SLACK)
                 if z is None or d is None:
                     break
                 dz[m], dd[m] = c["modes"][m]["zeta"] - z, c["modes"][m]["D"] - d

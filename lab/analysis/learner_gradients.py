@@ -116,17 +116,24 @@ def explained_variance(returns: np.ndarray, values: np.ndarray) -> float:
     return float(1.0 - np.var(returns - values) / np.var(returns))
 
 
-def input_blocks(name: str, *, fk: bool, error: bool) -> list[tuple[str, int]]:
+def input_blocks(name: str, *, fk: bool, error: bool, position: bool = False,
+                 loco_target: bool = False) -> list[tuple[str, int]]:
     """(block name, width) of a learner's actor input, in column order: its observation layout, then the arm's
-    parameter-free features (FK orientation 6D, orientation error)."""
-    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT
-    from duetwarp.ppo.arm_fk import ERROR_DIM, FEATURE_DIM
+    parameter-free features (FK orientation 6D, orientation error, FK EE position: ArmOrientationFK's order), or the
+    loco's EE-target blocks of the arm observation (ModelConfig.loco_ee_target)."""
+    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, LOCO_TARGET_BLOCKS
+    from duetwarp.ppo.arm_fk import ERROR_DIM, FEATURE_DIM, POSITION_DIM
 
     blocks = [(b.name, b.size) for b in (ARM_OBS_LAYOUT if name == "arm" else LOCO_OBS_LAYOUT)]
     if name == "arm" and fk:
         blocks.append(("fk_orientation_6d (feature)", FEATURE_DIM))
     if name == "arm" and error:
         blocks.append(("orientation_error (feature)", ERROR_DIM))
+    if name == "arm" and position:
+        blocks.append(("fk_ee_position (feature)", POSITION_DIM))
+    if name == "loco" and loco_target:
+        size = {b.name: b.size for b in ARM_OBS_LAYOUT}
+        blocks += [(f"{b} (target)", size[b]) for b in LOCO_TARGET_BLOCKS]
     return blocks
 
 
@@ -230,7 +237,8 @@ def block_noise(per_rollout: np.ndarray, ac, name: str, cfg) -> list[dict]:
     """The noise-scale estimators on the first actor layer's weights of each input block."""
     first = next(m for m in ac.actor.modules() if isinstance(m, torch.nn.Linear))
     hidden, inputs = first.weight.shape
-    blocks = input_blocks(name, fk=cfg.model.arm_fk_orientation, error=cfg.model.arm_orientation_error)
+    blocks = input_blocks(name, fk=cfg.model.arm_fk_orientation, error=cfg.model.arm_orientation_error,
+                          position=cfg.model.arm_fk_position, loco_target=cfg.model.loco_ee_target)
     if sum(w for _, w in blocks) != inputs:
         raise ValueError(f"{name} actor has {inputs} inputs, its blocks {sum(w for _, w in blocks)}")
     out, start = [], 0
