@@ -141,30 +141,35 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
 
 
 def test_training_progress_trend_lines(tmp_path: Path, capsys) -> None:
-    """The trend table of training_progress.py: on chunks whose zeta falls exactly linearly (1 - 1e-5 per iteration)
-    the slope is -0.01 per 1k iterations with zero residual, the value at the schedule's end and the iteration that
-    meets the paper's zeta are the line's (hand-computed); a D that rises never meets the paper's (–); progress.md
-    carries the default spans (last 3, last 7); a --fit naming a missing chunk is one error line, rc 2."""
+    """The trend table of training_progress.py, in env-steps: on chunks whose zeta falls exactly linearly (1 - 1e-4
+    per M env-steps) the slope is -0.01 per 100 M with zero residual, the value at the paper's budget (4,915 M) and
+    the env-steps that meet the paper's zeta are the line's (hand-computed); the last chunk has 4x the envs, so its
+    iteration says nothing about its samples and a line in iteration would be bent: the fit is by env-steps; a D
+    that rises never meets the paper's (–); the table gives each chunk's env count; progress.md carries the default
+    spans (last 3, last 7); a --fit naming a missing chunk is one error line, rc 2."""
     tp = script("training_progress", DEVICE)
-    for n, it in enumerate((10000, 12000, 15000, 16000), start=1):
+    assert tp.PAPER_BUDGET_M == pytest.approx(4915.2)
+    for n, (it, steps_m, envs) in enumerate(((1000, 100, 4096), (1200, 120, 4096), (1500, 150, 4096),
+                                              (1550, 170, 16384)), start=1):
         d = tmp_path / f"chunk{n:02d}"
         (d / "eval").mkdir(parents=True)
-        (d / "progress.json").write_text(json.dumps({"iteration": it, "stage": 2, "env_steps": it * 1e5,
-                                                     "train_seconds": it * 0.3, "device": "cpu"}))
-        modes = {m: {"zeta": [1.0 - 1e-5 * it, 0.0], "D": [0.1 + 1e-6 * it, 0.0]} for m in ("still", "move")}
+        (d / "progress.json").write_text(json.dumps({"iteration": it, "stage": 2, "env_steps": steps_m * 1e6,
+                                                     "train_seconds": it * 0.3, "device": "cpu", "num_envs": envs}))
+        modes = {m: {"zeta": [1.0 - 1e-4 * steps_m, 0.0], "D": [0.12 + 1e-5 * steps_m, 0.0]} for m in ("still", "move")}
         (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
     rows = tp.read_chunks(tmp_path)
     paper_zeta = tp.paper_row()["zeta_still"]
-    t = tp.trend(rows, "zeta_still", 40600, paper_zeta)
-    assert t["slope_per_1k"] == pytest.approx(-0.01) and t["rms"] == pytest.approx(0.0, abs=1e-12)
-    assert t["at_end"] == pytest.approx(1.0 - 0.406) and t["reach"] == pytest.approx((1.0 - paper_zeta) / 1e-5)
-    d = tp.trend(rows, "D_still", 40600, tp.paper_row()["D_still"])
-    assert d["slope_per_1k"] == pytest.approx(0.001) and d["reach"] != d["reach"]  # rising: never
+    t = tp.trend(rows, "zeta_still", 4915.2, paper_zeta)
+    assert t["slope_per_100m"] == pytest.approx(-0.01) and t["rms"] == pytest.approx(0.0, abs=1e-12)
+    assert t["at_end"] == pytest.approx(1.0 - 0.49152) and t["reach"] == pytest.approx((1.0 - paper_zeta) / 1e-4)
+    d = tp.trend(rows, "D_still", 4915.2, tp.paper_row()["D_still"])
+    assert d["slope_per_100m"] == pytest.approx(0.001) and d["reach"] != d["reach"]  # rising: never
     assert tp.default_spans(rows) == [("chunk02", "chunk04"), ("chunk01", "chunk04")]
-    rc, _, _ = run_main(tp.main, [str(tmp_path), "--fit", "chunk01:chunk03"], capsys)
+    rc, _, _ = run_main(tp.main, [str(tmp_path), "--fit", "chunk02:chunk04"], capsys)
     text = (tmp_path / "progress.md").read_text()
-    assert rc == 0 and "| chunk01-chunk03 | 10000-15000 | zeta_still | -0.0100 | 0.0000 | 0.594 |" in text
-    assert "| chunk01-chunk03 | 10000-15000 | D_still | +0.0010 |" in text and text.count("chunk01-chunk03") == 4
+    assert rc == 0 and "| chunk02-chunk04 | 120-170 | zeta_still | -0.0100 | 0.0000 | 0.508 |" in text
+    assert "| chunk02-chunk04 | 120-170 | D_still | +0.0010 |" in text and text.count("chunk02-chunk04") == 4
+    assert "| chunk04 | cpu | 16384 | 1550 | 2 | 170 |" in text and "| paper (RoboDuet) | | 4096 | 50000 |" in text
     rc, errs, _ = run_main(tp.main, [str(tmp_path), "--fit", "chunk01:chunk09"], capsys)
     assert rc == 2 and len(errs) == 1 and "no chunk chunk09" in errs[0]
 

@@ -9,11 +9,14 @@ minutes):
 
     python lab/device/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16 [--fit chunk11:chunk17]
 
-Below the table, `progress.md` gets the trend of D and zeta: least-squares lines in iteration over runs of
-chunks (by default the last 3 and the last 7; `--fit FIRST:LAST` names others), with the slope per 1,000
-iterations, the value each line gives at the schedule's end (`--schedule-end`, 40,600) and the iteration at which
-it would reach the paper's value. The per-chunk values swing (~0.01 rad in zeta between checkpoints late in
-training), so a slope over few chunks is rough; the table gives the residual spread beside it.
+Below the table, `progress.md` gets the trend of D and zeta: least-squares lines in env-steps over runs of
+chunks (by default the last 3 and the last 7; `--fit FIRST:LAST` names others), with the slope per 100 M
+env-steps, the value each line gives at the paper's budget (`--budget`, 4,915 M env-steps: 50,000 iterations of
+4096 envs x 24 steps) and the env-steps at which it would reach the paper's value. Env-steps, not iterations,
+because a run may change its env count between chunks (the original-recipe run went from 4096 to 16,384 envs at
+its chunk04), and an iteration then stands for 4x the samples. The per-chunk values swing (~0.01 rad in zeta
+between checkpoints late in training), so a slope over few chunks is rough; the table gives the residual spread
+beside it.
 """
 
 from __future__ import annotations
@@ -76,15 +79,15 @@ def paper_row() -> dict[str, float]:
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The progress table (one row per chunk, then the paper's RoboDuet row)."""
-    head = ["chunk", "device", "iteration", "stage", "env-steps [M]", "train [min]"] + [c[2] for c in COLUMNS]
+    head = ["chunk", "device", "envs", "iteration", "stage", "env-steps [M]", "train [min]"] + [c[2] for c in COLUMNS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells = [r["chunk"], r.get("device", "?"), str(r["iteration"]), str(r["stage"]),
+        cells = [r["chunk"], r.get("device", "?"), str(r.get("num_envs", "?")), str(r["iteration"]), str(r["stage"]),
                  f"{r['env_steps'] / 1e6:.0f}", f"{r['train_seconds'] / 60:.1f}"]
         cells += ["" if r[f"{k}_{m}"] != r[f"{k}_{m}"] else f"{r[f'{k}_{m}']:.3f}" for k, m, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     p = paper_row()
-    lines.append("| paper (RoboDuet) | | 50000 | 2 | 4915 | | " + " | ".join(
+    lines.append("| paper (RoboDuet) | | 4096 | 50000 | 2 | 4915 | | " + " | ".join(
         "" if p[f"{k}_{m}"] != p[f"{k}_{m}"] else f"{p[f'{k}_{m}']:.3f}" for k, m, _, _ in COLUMNS) + " |")
     return "\n".join(lines) + "\n"
 
@@ -106,13 +109,17 @@ def fit_span(rows: list[dict[str, Any]], first: str, last: str) -> list[dict[str
     return rows[i:j + 1]
 
 
-def trend(rows: list[dict[str, Any]], key: str, schedule_end: int, target: float) -> dict[str, float]:
-    """Least-squares line of rows[key] against iteration: slope per 1,000 iterations, the residual RMS, the value at
-    schedule_end and the iteration past the last chunk where the line meets target (NaN if none: it moves away from
-    the target, or met it before)."""
+PAPER_BUDGET_M: float = 50000 * 4096 * 24 / 1e6
+"""The paper's training budget [M env-steps]: 50,000 iterations of 4096 envs x 24 steps (4,915 M)."""
+
+
+def trend(rows: list[dict[str, Any]], key: str, budget_m: float, target: float) -> dict[str, float]:
+    """Least-squares line of rows[key] against env-steps [M]: slope per 100 M env-steps, the residual RMS, the value
+    at budget_m and the env-steps [M] past the last chunk where the line meets target (NaN if none: it moves away
+    from the target, or met it before)."""
     import numpy as np
 
-    it = np.array([r["iteration"] for r in rows], dtype=float)
+    it = np.array([r["env_steps"] / 1e6 for r in rows], dtype=float)
     y = np.array([r[key] for r in rows], dtype=float)
     ok = np.isfinite(y)
     it, y = it[ok], y[ok]
@@ -123,24 +130,25 @@ def trend(rows: list[dict[str, Any]], key: str, schedule_end: int, target: float
     reach = (target - icpt) / slope if slope != 0 else float("nan")
     if not reach > it[-1]:  # the line met the target before the last chunk, or moves away from it
         reach = float("nan")
-    return {"slope_per_1k": float(slope * 1000.0), "rms": rms, "at_end": float(slope * schedule_end + icpt),
+    return {"slope_per_100m": float(slope * 100.0), "rms": rms, "at_end": float(slope * budget_m + icpt),
             "reach": float(reach)}
 
 
-def trend_markdown(rows: list[dict[str, Any]], spans: list[tuple[str, str]], schedule_end: int) -> str:
+def trend_markdown(rows: list[dict[str, Any]], spans: list[tuple[str, str]], budget_m: float) -> str:
     """The trend table: one row per (span, metric)."""
     p = paper_row()
-    lines = [f"Trend (least-squares line in iteration; value at iteration {schedule_end:,}, and where the line meets "
-             "the paper's):", "",
-             "| chunks | iterations | metric | slope per 1k iterations | residual RMS | at the schedule's end "
-             "| paper | reaches the paper at iteration |", "|---|---|---|---|---|---|---|---|"]
+    lines = [f"Trend (least-squares line in env-steps; value at {budget_m:,.0f} M env-steps, and where the line "
+             "meets the paper's):", "",
+             "| chunks | env-steps [M] | metric | slope per 100 M env-steps | residual RMS | at the budget "
+             "| paper | reaches the paper at env-steps [M] |", "|---|---|---|---|---|---|---|---|"]
     for first, last in spans:
         span = fit_span(rows, first, last)
         for key in TREND_COLUMNS:
-            t = trend(span, key, schedule_end, p[key])
+            t = trend(span, key, budget_m, p[key])
             reach = "–" if t["reach"] != t["reach"] else f"{t['reach']:,.0f}"
-            lines.append(f"| {first}-{last} | {span[0]['iteration']}-{span[-1]['iteration']} | {key} | "
-                         f"{t['slope_per_1k']:+.4f} | {t['rms']:.4f} | {t['at_end']:.3f} | {p[key]:.3f} | {reach} |")
+            lines.append(f"| {first}-{last} | {span[0]['env_steps'] / 1e6:.0f}-{span[-1]['env_steps'] / 1e6:.0f} | "
+                         f"{key} | {t['slope_per_100m']:+.4f} | {t['rms']:.4f} | {t['at_end']:.3f} | {p[key]:.3f} | "
+                         f"{reach} |")
     return "\n".join(lines) + "\n"
 
 
@@ -192,8 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fit", action="append", default=[], metavar="FIRST:LAST",
                     help="chunks (folder names, inclusive) to fit a trend line over; repeatable "
                          "(default: the last 3 and the last 7)")
-    ap.add_argument("--schedule-end", type=int, default=40600,
-                    help="iteration at which the trend lines are read off (the schedule's end)")
+    ap.add_argument("--budget", type=float, default=PAPER_BUDGET_M,
+                    help="env-steps [M] at which the trend lines are read off (default: the paper's 4,915 M)")
     args = ap.parse_args(argv)
     if not args.root.is_dir():
         print(f"error: {args.root} is not a folder", file=sys.stderr)
@@ -206,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         spans = [tuple(f.split(":")) for f in args.fit] or default_spans(rows)
         if any(len(sp) != 2 for sp in spans):
             raise ValueError("--fit takes FIRST:LAST (two chunk folder names)")
-        text = markdown(rows) + ("\n" + trend_markdown(rows, spans, args.schedule_end) if spans else "")
+        text = markdown(rows) + ("\n" + trend_markdown(rows, spans, args.budget) if spans else "")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
