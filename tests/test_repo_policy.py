@@ -46,6 +46,10 @@ ALLOWED_LARGE: dict[str, int] = {
 """Tracked files allowed above MAX_FILE_BYTES, each with its own ceiling [bytes]."""
 ALLOWED_LARGE_FOLDERS: dict[str, int] = {
     "benchmarks/results/training_go1_arx5_2026-12-16": 40 * MIB,  # 26.0 MiB on the policy date, 19.9 of them above
+    # the original-recipe run, the main run since 2026-12-24: ~160 KiB a landed chunk (metrics rows every 5th
+    # iteration ~100 KiB, the 20k evaluation's eval.json ~55 KiB); 0.9 MiB at chunk06 (344 M env-steps), room to
+    # ~2 B env-steps (~35 chunks at 4096 envs)
+    "benchmarks/results/training_go1_arx5_original_2026-12-24": 8 * MIB,
 }
 """Result folders allowed above MAX_RESULT_FOLDER_BYTES, each with its own ceiling [bytes]."""
 MODEL_SUFFIXES = (".pt", ".pth", ".ckpt", ".onnx", ".safetensors")
