@@ -4,8 +4,8 @@ Each chunk folder (written by one `lab/device/train_chunk.sh` call) holds `progr
 env steps, cumulative training time, device) and `eval/eval.json` (evaluate.py on that chunk's lean
 checkpoint). This script gathers them into `progress.md` (one table row per chunk, the paper's numbers
 beside; θ is the pointing error and success the share within 3 cm / 5°, the workspace's criterion) and
-`progress.png` (D, zeta, survival, workspace and move-mode velocity errors against training
-minutes):
+`progress.png` (D, zeta, survival, workspace and move-mode velocity errors against env-steps and against
+training minutes):
 
     python lab/device/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16 [--fit chunk11:chunk17]
 
@@ -165,28 +165,31 @@ def default_spans(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
 
 
 def plot(rows: list[dict[str, Any]], out: Path) -> None:
-    """progress.png: one panel per metric family against cumulative training minutes, paper values dashed."""
+    """progress.png: one panel per metric family, against env-steps [M] (top row) and cumulative training minutes
+    (bottom row: the GPU-minutes the chunks' training took), paper values dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = [r["train_seconds"] / 60 for r in rows]
+    axes_x = (("env-steps [M]", [r["env_steps"] / 1e6 for r in rows]),
+              ("training time [min]", [r["train_seconds"] / 60 for r in rows]))
     p = paper_row()
     panels = (("D [m]", ("D",)), ("ζ [rad]", ("zeta",)), ("survival [%]", ("survival",)),
               ("workspace [m³]", ("workspace",)), ("velocity error (move)", ("vx", "vy", "wz")))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.4))
-    for ax, (title, keys) in zip(axes, panels):
-        for key in keys:
-            modes = ("move",) if key in ("vx", "vy", "wz") else ("still", "move")
-            for mode in modes:
-                name = f"{key}_{mode}"
-                line, = ax.plot(t, [r[name] for r in rows], "o-", label=f"{key} {mode}")
-                if p[name] == p[name]:
-                    ax.axhline(p[name], ls="--", lw=0.8, color=line.get_color())
-        ax.set_title(title)
-        ax.set_xlabel("training time [min]")
-        ax.legend(fontsize=7)
+    fig, grid = plt.subplots(len(axes_x), len(panels), figsize=(4 * len(panels), 3.2 * len(axes_x)), squeeze=False)
+    for (xlabel, x), row_axes in zip(axes_x, grid):
+        for ax, (title, keys) in zip(row_axes, panels):
+            for key in keys:
+                modes = ("move",) if key in ("vx", "vy", "wz") else ("still", "move")
+                for mode in modes:
+                    name = f"{key}_{mode}"
+                    line, = ax.plot(x, [r[name] for r in rows], "o-", label=f"{key} {mode}")
+                    if p[name] == p[name]:
+                        ax.axhline(p[name], ls="--", lw=0.8, color=line.get_color())
+            ax.set_title(title)
+            ax.set_xlabel(xlabel)
+            ax.legend(fontsize=7)
     fig.suptitle("RoboDuet go1_arx5: paper-protocol evaluation per training chunk (dashed: paper)")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
