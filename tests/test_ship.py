@@ -87,6 +87,18 @@ def test_metadata_describes_the_file_and_the_run(shipped) -> None:
     assert f"still D {ev['modes']['still']['D'][0]:.3f} m" in line
 
 
+def test_metadata_names_the_training_recipe(tmp_path: Path) -> None:
+    """The original-recipe run's committed checkpoint ships with recipe "original" and no switch left out, as its
+    config has them; the iteration-20200 checkpoint, from before recipes, ships without the keys."""
+    ck = REPO / "checkpoints" / "training" / "original_recipe_lean.pt"
+    cfg = torch.load(ck, map_location="cpu", weights_only=False)["config"]
+    meta = SH.ship(ck, tmp_path / "orig" / "p.pt")
+    assert (meta["recipe"], meta["recipe_without"]) == (cfg["recipe"], cfg["recipe_without"]) == ("original", [])
+    assert json.loads((tmp_path / "orig" / "p.json").read_text())["recipe"] == "original"
+    assert "recipe" not in torch.load(LEAN, map_location="cpu", weights_only=False)["config"]
+    assert "recipe" not in SH.ship(LEAN, tmp_path / "old" / "p.pt")
+
+
 def test_training_minutes_per_device_from_hand_made_chunks(tmp_path: Path) -> None:
     """Minutes per device are the increases of the cumulative train_seconds, summed by GPU name."""
     for i, (sec, dev) in enumerate([(300.0, "A"), (900.0, "A"), (1500.0, "B")], start=1):

@@ -7,7 +7,8 @@
 writes ``go1_arx5_roboduet.pt`` (the policies' weights and normalizers, the run's settings and layout, the
 schedule position; no optimizer or RNG state, so it cannot be trained on: continue from the run's lean.pt) and
 ``go1_arx5_roboduet.json`` beside it: robot, variant, the settings preset the run started from (``preset``,
-``preset_version``, when its config has one: ``train.py --preset NAME`` retrains those settings), schedule,
+``preset_version``, when its config has one: ``train.py --preset NAME`` retrains those settings), the training
+recipe (``recipe``, ``recipe_without``: ``--recipe``, ``--recipe-without``, when its config has one), schedule,
 iterations, env-steps, training minutes per device, git commit, the evaluation summary and the SHA-256 of the .pt
 it describes. Both files are written
 atomically; evaluate.py uses the shipped policy when no --checkpoint is given and names it from the JSON.
@@ -146,6 +147,10 @@ def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: st
         "robot": ck["robot"],
         "variant": ck["variant"],
         **({"preset": cfg["preset"], "preset_version": cfg.get("preset_version")} if cfg.get("preset") else {}),
+        # the training recipe (--recipe, and the switches --recipe-without left out); checkpoints from before
+        # recipes existed (the iteration-20200 policy: the paper's text) have none, and the key is left out
+        **({"recipe": cfg["recipe"], "recipe_without": list(cfg.get("recipe_without") or [])}
+           if cfg.get("recipe") else {}),
         "num_envs": ck.get("num_envs"),
         "schedule": {**sched, "total_iterations": total},
         "iteration": int(ck["iteration"]),
