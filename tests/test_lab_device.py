@@ -558,6 +558,55 @@ def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_
     assert again.returncode == 2 and "exists already" in again.stderr
 
 
+def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
+    """lab/device/train_chunk.sh with stand-ins for train.py and the evaluation (a python3 on PATH that records its
+    arguments): CHUNK_MINUTES=fill gives train.py --max-minutes (CALL_S - elapsed - EVAL_RESERVE_S - 60 s) / 60, a
+    number of minutes passes through, and a chunk under a minute (a call too short for it) or a word other than fill
+    is one error line with rc 2 before train.py runs."""
+    import shutil
+    import time
+
+    repo = tmp_path / "repo"
+    (repo / "lab" / "device").mkdir(parents=True)
+    shutil.copy(DEVICE / "train_chunk.sh", repo / "lab" / "device")
+    (repo / "lab" / "device" / "gpu_env.sh").write_text("")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python3").write_text(
+        '#!/usr/bin/env bash\n'
+        'if [ "$1" = train.py ]; then echo "$@" > "$CALLS"; mkdir -p "$RUN/checkpoints";\n'
+        '  echo lean > "$RUN/checkpoints/lean.pt"; echo "{}" > "$RUN/metrics.jsonl";\n'
+        'elif [ "$1" = - ]; then cat > /dev/null; fi\n')
+    (bin_dir / "python3").chmod(0o755)
+
+    def run(**settings: str) -> tuple[subprocess.CompletedProcess, str]:
+        calls, out = tmp_path / "calls.txt", tmp_path / "out"
+        calls.unlink(missing_ok=True)
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir()
+        env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "OUT": str(out), "CALLS": str(calls),
+               "RUN": str(tmp_path / "run"), "INIT": "none", "CALL_T0": str(int(time.time())), **settings}
+        r = subprocess.run(["bash", str(repo / "lab" / "device" / "train_chunk.sh")], capture_output=True,
+                           text=True, env=env, timeout=60)
+        return r, calls.read_text() if calls.is_file() else ""
+
+    def max_minutes(argv: str) -> float:
+        words = argv.split()
+        return float(words[words.index("--max-minutes") + 1])
+
+    r, argv = run(CHUNK_MINUTES="fill", CALL_S="590", EVAL_RESERVE_S="120")
+    assert r.returncode == 0, r.stderr
+    assert max_minutes(argv) in (6.8, 6.9)  # (590 - 120 - 60) / 60 = 6.83, a second of elapsed time either way
+    r, argv = run(CHUNK_MINUTES="fill", CALL_S="400")  # the default reserve, 150 s: (400 - 150 - 60) / 60
+    assert r.returncode == 0 and max_minutes(argv) in (3.1, 3.2)
+    r, argv = run(CHUNK_MINUTES="4.5")
+    assert r.returncode == 0 and max_minutes(argv) == 4.5
+    for bad in ({"CHUNK_MINUTES": "fill", "CALL_S": "250"}, {"CHUNK_MINUTES": "six"}, {"CHUNK_MINUTES": "0.5"}):
+        r, argv = run(**bad)
+        errs = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]
+        assert r.returncode == 2 and len(errs) == 1 and "CHUNK_MINUTES" in errs[0] and argv == "", bad
+
+
 def test_viewer_check_drives_the_viewer_over_its_websocket(tmp_path: Path, capsys, monkeypatch) -> None:
     """lab/device/viewer_check.py on the CPU (1 s per target): the three drags arrive over the websocket as the
     command, the EE gets below D_BOUND after each, the paced loop holds real time (50 steps/s) while the free one runs

@@ -24,6 +24,9 @@
 # chunk to the call's own kill, and the evaluation gets what is left (at most 240 s). When the session has less
 # device time left than a full call, the device tool cuts the call at that budget: set CALL_S to the budget left
 # at the call (less ~40 s for the transfers) so the chunk still lands.
+# CHUNK_MINUTES=fill: the longest chunk the call leaves room for (CALL_S − elapsed − EVAL_RESERVE_S − FILL_STARTUP_S
+# (60)); with EVAL_RESERVE_S=120 (a 20k evaluation took 65-80 s on 2026-12-24, two arms sharing the GPU) a call of
+# CALL_S=590 trains 6.8 minutes, so the session's last call spends the budget it has instead of leaving it unspent.
 # EVAL_SAMPLES (20000), EVAL_FLAGS (extra evaluate.py flags, e.g. --per-sample), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
 # The FK arm input on the committed run, without losing its training: INIT=checkpoints/training/lean.pt
@@ -50,6 +53,17 @@ fi
 t0=$(date +%s)
 call_end=$(( ${CALL_T0:-$t0} + ${CALL_S:-600} ))
 chunk_min=${CHUNK_MINUTES:-6}
+if [ "$chunk_min" = fill ]; then
+  # the chunk that fills the call: what is left of it less the evaluation's reserve and FILL_STARTUP_S for the
+  # start-up and the final save (30-54 s measured on 2026-12-24: env build, checkpoint load, graph capture, save)
+  fill_s=$(( call_end - t0 - ${EVAL_RESERVE_S:-150} - ${FILL_STARTUP_S:-60} ))
+  chunk_min=$(awk -v s="$fill_s" 'BEGIN {printf "%.1f", s / 60}')
+fi
+if ! [[ "$chunk_min" =~ ^[0-9]+(\.[0-9]+)?$ ]] || [ "$(awk -v m="$chunk_min" 'BEGIN {print (m >= 1)}')" != 1 ]; then
+  echo "error: CHUNK_MINUTES=${CHUNK_MINUTES:-6} gives a ${chunk_min}-minute chunk: give minutes >= 1 or 'fill'" \
+    "(with CALL_T0/CALL_S leaving at least a minute of training)" >&2
+  exit 2
+fi
 train_timeout=$(( ${chunk_min%.*} * 60 + 280 ))
 left=$(( call_end - t0 - ${EVAL_RESERVE_S:-150} ))
 [ "$left" -lt "$train_timeout" ] && train_timeout=$left
