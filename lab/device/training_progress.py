@@ -13,8 +13,8 @@ Below the table, `progress.md` gets the trend of D and zeta: least-squares lines
 chunks (by default the last 3 and the last 7; `--fit FIRST:LAST` names others), with the slope per 100 M
 env-steps, the value each line gives at the paper's budget (`--budget`, 4,915 M env-steps: 50,000 iterations of
 4096 envs x 24 steps) and the env-steps at which it would reach the paper's value. Env-steps, not iterations,
-because a run may change its env count between chunks (the original-recipe run went from 4096 to 16,384 envs at
-its chunk04), and an iteration then stands for 4x the samples. The per-chunk values swing (~0.01 rad in zeta
+because a run may change its env count between chunks (the env-count A/B of 2026-12-24 tried continuing the
+original-recipe run at 16,384 envs), and an iteration then stands for other samples. The per-chunk values swing (~0.01 rad in zeta
 between checkpoints late in training), so a slope over few chunks is rough; the table gives the residual spread
 beside it.
 """
@@ -119,7 +119,7 @@ def trend(rows: list[dict[str, Any]], key: str, budget_m: float, target: float) 
     from the target, or met it before)."""
     import numpy as np
 
-    it = np.array([r["env_steps"] / 1e6 for r in rows], dtype=float)
+    it = np.array([r["env_steps"] / 1e6 for r in rows], dtype=float)  # the fit's x [M env-steps]
     y = np.array([r[key] for r in rows], dtype=float)
     ok = np.isfinite(y)
     it, y = it[ok], y[ok]
