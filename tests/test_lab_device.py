@@ -164,6 +164,8 @@ def test_training_progress_trend_lines(tmp_path: Path, capsys) -> None:
     assert t["at_end"] == pytest.approx(1.0 - 0.49152) and t["reach"] == pytest.approx((1.0 - paper_zeta) / 1e-4)
     d = tp.trend(rows, "D_still", 4915.2, tp.paper_row()["D_still"])
     assert d["slope_per_100m"] == pytest.approx(0.001) and d["reach"] != d["reach"]  # rising: never
+    one = tp.trend(rows[:1], "zeta_still", 4915.2, paper_zeta)  # one chunk: no line, the same keys, all NaN
+    assert one.keys() == t.keys() and all(v != v for v in one.values())
     assert tp.default_spans(rows) == [("chunk02", "chunk04"), ("chunk01", "chunk04")]
     rc, _, _ = run_main(tp.main, [str(tmp_path), "--fit", "chunk02:chunk04"], capsys)
     text = (tmp_path / "progress.md").read_text()

@@ -535,10 +535,10 @@ def main(argv: list[str] | None = None) -> int:
     metrics = {arm: read_metrics(ds[-1] / "metrics.jsonl") for arm, ds in dirs.items()
                if (ds[-1] / "metrics.jsonl").is_file()}
     spi: dict[str, float] = {}
+    key = AXES[a.at][0]
     for arm, chunks in arms.items():
         rows = metrics.get(arm, [])
         first_it = rows[0]["iteration"] if rows else 0
-        key = AXES[a.at][0]
         if len(chunks) > 1 and chunks[-1]["iteration"] > chunks[0]["iteration"]:  # from the chunks: a count carried
             spi[arm] = ((chunks[-1][key] - chunks[0][key])  # over from an --init-from checkpoint cancels
                         / (chunks[-1]["iteration"] - chunks[0]["iteration"]))

@@ -119,16 +119,16 @@ def trend(rows: list[dict[str, Any]], key: str, budget_m: float, target: float) 
     from the target, or met it before)."""
     import numpy as np
 
-    it = np.array([r["env_steps"] / 1e6 for r in rows], dtype=float)  # the fit's x [M env-steps]
+    x = np.array([r["env_steps"] / 1e6 for r in rows], dtype=float)  # [M env-steps]
     y = np.array([r[key] for r in rows], dtype=float)
     ok = np.isfinite(y)
-    it, y = it[ok], y[ok]
-    if len(it) < 2 or np.ptp(it) == 0:
-        return {"slope_per_1k": float("nan"), "rms": float("nan"), "at_end": float("nan"), "reach": float("nan")}
-    slope, icpt = np.polyfit(it, y, 1)
-    rms = float(np.sqrt(np.mean((y - (slope * it + icpt)) ** 2)))
+    x, y = x[ok], y[ok]
+    if len(x) < 2 or np.ptp(x) == 0:
+        return {"slope_per_100m": float("nan"), "rms": float("nan"), "at_end": float("nan"), "reach": float("nan")}
+    slope, icpt = np.polyfit(x, y, 1)
+    rms = float(np.sqrt(np.mean((y - (slope * x + icpt)) ** 2)))
     reach = (target - icpt) / slope if slope != 0 else float("nan")
-    if not reach > it[-1]:  # the line met the target before the last chunk, or moves away from it
+    if not reach > x[-1]:  # the line met the target before the last chunk, or moves away from it
         reach = float("nan")
     return {"slope_per_100m": float(slope * 100.0), "rms": rms, "at_end": float(slope * budget_m + icpt),
             "reach": float(reach)}
