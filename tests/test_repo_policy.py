@@ -26,8 +26,8 @@ ALLOWED_LARGE: dict[str, int] = {
     # in git; 13.7 MiB at iteration 20200, room to the 40,600-iteration schedule's end
     "benchmarks/results/training_go1_arx5_2026-12-16/metrics.jsonl.gz": 32 * MIB,
     "checkpoints/training/lean.pt": 12 * MIB,  # 8.9 MiB: the shipped policy's training checkpoint (resume point)
-    # 9.0 MiB: the original-recipe run's resume point, the recipe A/B's control arm (2026-12-24); replaced only when
-    # that run ships (then it becomes checkpoints/training/lean.pt)
+    # 9.0 MiB: the original-recipe run's resume point (2026-12-24; first the recipe A/B's control arm), replaced at
+    # most once per session; it goes when that run ships (then it becomes checkpoints/training/lean.pt)
     "checkpoints/training/original_recipe_lean.pt": 12 * MIB,
     "checkpoints/go1_arx5_roboduet.pt": 4 * MIB,  # 3.0 MiB: the shipped policy, weights only
     # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each;
