@@ -44,6 +44,35 @@ def test_error_breakdown_bins_hand_made_samples(tmp_path: Path, capsys) -> None:
     assert rc == 2 and len(errs) == 1 and "lacks err_theta" in errs[0]
 
 
+def test_error_breakdown_against_an_earlier_file_compares_on_the_common_sample_set(tmp_path: Path, capsys) -> None:
+    """--against: both files' means over the samples neither counts as self-collided (a drop in self-collision must
+    not read as worse tracking), the all-sample collision shares beside them; other targets are one error line."""
+    eb = script("error_breakdown", ANALYSIS)
+    base = {"target_roll": np.zeros(4), "target_pitch": np.zeros(4), "target_yaw": np.zeros(4),
+            "target_l": np.array([0.3, 0.4, 0.5, 0.6]), "target_p": np.array([-1.0, 0.1, 0.2, 0.3]),
+            "target_y": np.zeros(4), "err_theta": np.array([0.5, 0.1, 0.1, 0.1])}
+    early = {**base, "err_D": np.array([0.9, 0.10, 0.20, 0.30]), "err_zeta": np.array([2.0, 0.6, 0.8, 1.0]),
+             "self_collision": np.array([True, False, False, True])}
+    late = {**base, "err_D": np.array([0.5, 0.08, 0.16, 0.9]), "err_zeta": np.array([1.5, 0.5, 0.7, 0.1]),
+            "self_collision": np.array([False, False, False, True])}
+    # the evaluation's own means: the later file looks worse in D (it now includes the hard first sample) ...
+    assert eb.row(late, np.ones(4, bool))["D"] > eb.row(early, np.ones(4, bool))["D"]
+    c = eb.common_sample_means(late, early)
+    # ... but on the samples 1 and 2, kept in both, it tracks better
+    assert c["n"] == 2 and c["D"] == pytest.approx(0.12) and c["D_earlier"] == pytest.approx(0.15)
+    assert c["zeta"] == pytest.approx(0.6) and c["zeta_earlier"] == pytest.approx(0.7)
+    assert (c["collided"], c["collided_earlier"]) == (25.0, 50.0)
+    np.savez(tmp_path / "early.npz", **early)
+    np.savez(tmp_path / "late.npz", **late)
+    assert eb.main([str(tmp_path / "late.npz"), "--against", str(tmp_path / "early.npz"), "--robot", "none",
+                    "--out", str(tmp_path / "b.md")]) == 0
+    assert "| this file | 2 of 4 | 25.0 | 0.1200 | 0.6000 |" in (tmp_path / "b.md").read_text()
+    np.savez(tmp_path / "other.npz", **{**early, "target_l": early["target_l"] + 0.1})
+    rc, errs, _ = run_main(eb.main, [str(tmp_path / "late.npz"), "--against", str(tmp_path / "other.npz"),
+                                     "--robot", "none"], capsys)
+    assert rc == 2 and len(errs) == 1 and "different targets" in errs[0]
+
+
 def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -> None:
     """The default-orientation table: its quaternion (x, y, z, w) to matrix step agrees with scipy; targets rotated by
     known angles from a reference land in the right bins; the robot's default EE rotation is a rotation; --robot

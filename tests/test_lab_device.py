@@ -109,7 +109,7 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
     from each mode's [mean, spread] pair; a metric missing from an older eval.json is a blank cell, not an error;
     the paper row carries the paper's D; an empty folder is one error line."""
     tp = script("training_progress", DEVICE)
-    metrics = ("D", "zeta", "theta", "success", "survival", "workspace", "vx", "vy", "wz")
+    metrics = ("D", "zeta", "theta", "success", "survival", "workspace", "vx", "vy", "wz", "self_collision")
 
     def chunk(name: str, iteration: int, scale: float, drop: tuple[str, ...] = ()) -> None:
         d = tmp_path / name
@@ -133,6 +133,7 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
     c1, c2 = md[2].split(" | "), md[3].split(" | ")
     assert c1[head.index("θ still [rad]")] == "" and c2[head.index("θ still [rad]")] == "0.600"
     assert c2[head.index("succ. move [%]")] == "1.800"
+    assert c2[head.index("self-coll. move [%]")] == "3.000"  # beside D and ζ, which average the samples without it
     assert md[-1].startswith("| paper (RoboDuet) |") and "0.111" in md[-1]
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -1,6 +1,7 @@
 """Where the tracking error comes from: per-sample errors of `evaluate.py --per-sample` binned by target component.
 
-    python lab/analysis/error_breakdown.py eval_out/samples_go1_arx5_still.npz [--out breakdown.md]
+    python lab/analysis/error_breakdown.py eval_out/samples_go1_arx5_still.npz [--out breakdown.md] \\
+        [--against previous_chunk/samples_go1_arx5_still.npz]
 
 Prints (and writes with --out) markdown tables: the overall D [m], zeta and theta [rad] (means over the samples
 without self-collision, as the evaluation tables average them), the shares within the success thresholds, and
@@ -131,6 +132,36 @@ def markdown_height(rows: list[tuple[str, dict[str, float]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def common_sample_means(z: dict[str, np.ndarray], earlier: dict[str, np.ndarray]) -> dict[str, float]:
+    """Mean D [m], zeta and theta [rad] of both evaluations over the samples that neither counts as self-collided.
+
+    The evaluation averages its errors over the samples without self-collision, so a policy that collides less
+    adds hard targets (low, near the body) to its own means: its D and zeta can rise while it tracks every target
+    better. Two evaluations of the same targets (evaluate.py draws the same ones at a given --samples and seed)
+    compared on one common set say how the tracking itself changed. ValueError when the target sets differ."""
+    if z["err_D"].shape != earlier["err_D"].shape or any(
+            k in z and k in earlier and not np.allclose(z[k], earlier[k]) for k in ("target_l", "target_p", "target_y")):
+        raise ValueError("the two files hold different targets (another --samples or --seed?)")
+    kept = ~z["self_collision"].astype(bool) & ~earlier["self_collision"].astype(bool)
+    out: dict[str, float] = {"n": int(kept.sum()), "n_all": int(kept.size)}
+    for key in ("D", "zeta", "theta"):
+        out[f"{key}_earlier"] = float(earlier[f"err_{key}"][kept].mean()) if kept.any() else float("nan")
+        out[key] = float(z[f"err_{key}"][kept].mean()) if kept.any() else float("nan")
+    out["collided_earlier"] = float(100.0 * earlier["self_collision"].astype(bool).mean())
+    out["collided"] = float(100.0 * z["self_collision"].astype(bool).mean())
+    return out
+
+
+def markdown_common(c: dict[str, float]) -> str:
+    """The --against table: earlier and this file on the common set."""
+    return ("| on the samples without self-collision in both | n | self-collided [%] (all samples) | D [m] | ζ [rad] | "
+            "θ [rad] |\n|---|---|---|---|---|---|\n"
+            f"| earlier (--against) | {c['n']} of {c['n_all']} | {c['collided_earlier']:.1f} | {c['D_earlier']:.4f} | "
+            f"{c['zeta_earlier']:.4f} | {c['theta_earlier']:.4f} |\n"
+            f"| this file | {c['n']} of {c['n_all']} | {c['collided']:.1f} | {c['D']:.4f} | {c['zeta']:.4f} | "
+            f"{c['theta']:.4f} |\n")
+
+
 def markdown(tables: dict[str, list[tuple[str, dict[str, float]]]]) -> str:
     """The breakdown as one markdown table per target component."""
     head = ("| {} | n | self-collided [%] | D [m] | ζ [rad] | θ [rad] | D ≤ 3 cm [%] | θ ≤ 5° [%] | "
@@ -155,18 +186,32 @@ def main(argv: list[str] | None = None) -> int:
                     "compared with (default go1_arx5; 'none' skips that table)")
     ap.add_argument("--frame-height", type=float, default=0.38,
                     help="height of the EE target frame's origin above the ground [m] (CommandConfig.ee_frame_height)")
+    ap.add_argument("--against", metavar="EARLIER.npz",
+                    help="an earlier evaluation of the same targets (e.g. the previous chunk's): add a table of both "
+                    "files' D, zeta and theta on the samples that neither counts as self-collided")
     a = ap.parse_args(argv)
-    try:
-        with np.load(a.samples) as f:
-            z = {k: f[k] for k in f.files}
-        missing = sorted(({"err_D", "err_zeta", "err_theta", "self_collision"} | {b[1] for b in BINS}) - set(z))
-        if missing:
-            raise ValueError(f"lacks {', '.join(missing)} (not written by evaluate.py --per-sample?)")
-    except (OSError, ValueError) as exc:
-        print(f"error: {a.samples}: {exc}", file=sys.stderr)
-        return 2
+    files = {}
+    for name in [a.samples] + ([a.against] if a.against else []):
+        try:
+            with np.load(name) as f:
+                z = {k: f[k] for k in f.files}
+            missing = sorted(({"err_D", "err_zeta", "err_theta", "self_collision"} | {b[1] for b in BINS}) - set(z))
+            if missing:
+                raise ValueError(f"lacks {', '.join(missing)} (not written by evaluate.py --per-sample?)")
+        except (OSError, ValueError) as exc:
+            print(f"error: {name}: {exc}", file=sys.stderr)
+            return 2
+        files[name] = z
+    z = files[a.samples]
+    common = ""
+    if a.against:
+        try:
+            common = markdown_common(common_sample_means(z, files[a.against])) + "\n"
+        except ValueError as exc:
+            print(f"error: --against {a.against}: {exc}", file=sys.stderr)
+            return 2
     ref = None if a.robot == "none" else default_ee_rotation(a.robot)
-    text = markdown(breakdown(z, ref)) + "\n" + markdown_height(height_breakdown(z, a.frame_height))
+    text = common + markdown(breakdown(z, ref)) + "\n" + markdown_height(height_breakdown(z, a.frame_height))
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)

@@ -41,6 +41,10 @@ COLUMNS: tuple[tuple[str, str, str, float], ...] = (
     ("theta", "move", "θ move [rad]", 1.0),
     ("success", "still", "succ. still [%]", 1.0),
     ("success", "move", "succ. move [%]", 1.0),
+    # D, ζ and θ average the samples without self-collision (the evaluation's rule), so a falling self-collision share
+    # adds hard targets to those means: read them beside it
+    ("self_collision", "still", "self-coll. still [%]", 1.0),
+    ("self_collision", "move", "self-coll. move [%]", 1.0),
     ("workspace", "still", "WS still [m³]", 1.0),
     ("workspace", "move", "WS move [m³]", 1.0),
     ("vx", "move", "v_x move [m/s]", 1.0),
