@@ -146,7 +146,7 @@ def test_training_progress_trend_lines(tmp_path: Path, capsys) -> None:
     per M env-steps) the slope is -0.01 per 100 M with zero residual, the value at the paper's budget (4,915 M) and
     the env-steps that meet the paper's zeta are the line's (hand-computed); the last chunk has 4x the envs, so its
     iteration says nothing about its samples and a line in iteration would be bent: the fit is by env-steps; a D
-    that rises never meets the paper's (–); the table gives each chunk's env count; progress.md carries the default
+    that rises never meets the paper's (–), also when it is below the paper's and rises to it; the table gives each chunk's env count; progress.md carries the default
     spans (last 3, last 7); a --fit naming a missing chunk is one error line, rc 2."""
     tp = script("training_progress", DEVICE)
     assert tp.PAPER_BUDGET_M == pytest.approx(4915.2)
@@ -165,6 +165,9 @@ def test_training_progress_trend_lines(tmp_path: Path, capsys) -> None:
     assert t["at_end"] == pytest.approx(1.0 - 0.49152) and t["reach"] == pytest.approx((1.0 - paper_zeta) / 1e-4)
     d = tp.trend(rows, "D_still", 4915.2, tp.paper_row()["D_still"])
     assert d["slope_per_100m"] == pytest.approx(0.001) and d["reach"] != d["reach"]  # rising: never
+    # an error already below the paper's that rises meets the paper's value by getting worse: not a "reach"
+    worse = tp.trend(rows, "D_still", 4915.2, 0.123)  # the line (0.1217 at the last chunk) gets there at 300 M
+    assert worse["slope_per_100m"] == pytest.approx(0.001) and worse["reach"] != worse["reach"]
     one = tp.trend(rows[:1], "zeta_still", 4915.2, paper_zeta)  # one chunk: no line, the same keys, all NaN
     assert one.keys() == t.keys() and all(v != v for v in one.values())
     assert tp.default_spans(rows) == [("chunk02", "chunk04"), ("chunk01", "chunk04")]

@@ -97,7 +97,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 TREND_COLUMNS: tuple[str, ...] = ("zeta_still", "zeta_move", "D_still", "D_move")
-"""Row keys whose trend is fitted (rad, rad, m, m)."""
+"""Row keys whose trend is fitted (rad, rad, m, m): errors, lower is better."""
 
 
 def fit_span(rows: list[dict[str, Any]], first: str, last: str) -> list[dict[str, Any]]:
@@ -118,9 +118,10 @@ PAPER_BUDGET_M: float = 50000 * 4096 * 24 / 1e6
 
 
 def trend(rows: list[dict[str, Any]], key: str, budget_m: float, target: float) -> dict[str, float]:
-    """Least-squares line of rows[key] against env-steps [M]: slope per 100 M env-steps, the residual RMS, the value
-    at budget_m and the env-steps [M] past the last chunk where the line meets target (NaN if none: it moves away
-    from the target, or met it before)."""
+    """Least-squares line of rows[key] (a lower-is-better error: TREND_COLUMNS) against env-steps [M]: slope per
+    100 M env-steps, the residual RMS, the value at budget_m and the env-steps [M] past the last chunk where the
+    falling line comes down to target (NaN if none: the line rises or is flat, so it only meets a target it is
+    already below by getting worse, or it met the target before the last chunk)."""
     import numpy as np
 
     x = np.array([r["env_steps"] / 1e6 for r in rows], dtype=float)  # [M env-steps]
@@ -131,8 +132,8 @@ def trend(rows: list[dict[str, Any]], key: str, budget_m: float, target: float) 
         return {"slope_per_100m": float("nan"), "rms": float("nan"), "at_end": float("nan"), "reach": float("nan")}
     slope, icpt = np.polyfit(x, y, 1)
     rms = float(np.sqrt(np.mean((y - (slope * x + icpt)) ** 2)))
-    reach = (target - icpt) / slope if slope != 0 else float("nan")
-    if not reach > x[-1]:  # the line met the target before the last chunk, or moves away from it
+    reach = (target - icpt) / slope if slope < 0 else float("nan")
+    if not reach > x[-1]:  # the line met the target before the last chunk, or does not fall
         reach = float("nan")
     return {"slope_per_100m": float(slope * 100.0), "rms": rms, "at_end": float(slope * budget_m + icpt),
             "reach": float(reach)}
