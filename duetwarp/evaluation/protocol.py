@@ -56,6 +56,16 @@ def _lpy_to_xyz(lpy: torch.Tensor) -> torch.Tensor:
     return torch.stack([l * torch.cos(p) * torch.cos(y), l * torch.cos(p) * torch.sin(y), l * torch.sin(p)], -1)
 
 
+def rotation_angle(ra: torch.Tensor, rb: torch.Tensor) -> torch.Tensor:
+    """Angle [rad] (...,) of the rotation from ra to rb (..., 3, 3), i.e. of ra^T rb: the quaternion geodesic
+    distance (atan2 form, exact near 0 and pi)."""
+    rel = ra.transpose(-1, -2) @ rb
+    sin_axis = torch.stack([rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0],
+                            rel[..., 1, 0] - rel[..., 0, 1]], dim=-1)
+    two_cos = rel[..., 0, 0] + rel[..., 1, 1] + rel[..., 2, 2] - 1.0  # |sin_axis| = 2 sin(angle), this 2 cos(angle)
+    return torch.atan2(torch.linalg.vector_norm(sin_axis, dim=-1), two_cos)
+
+
 def _included_angles(m: torch.Tensor) -> torch.Tensor:
     """Rotation matrices (..., 3, 3) -> the paper's [alpha, beta, gamma] (rad), as metrics.included_angles."""
     return torch.stack([torch.atan2(m[..., 1, 0], m[..., 0, 0]), torch.atan2(m[..., 2, 1], m[..., 1, 1]),
@@ -85,11 +95,7 @@ def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch
     ra = rot6d_to_matrix(we[..., EE_ROT6D])
     dabg = _wrap(_included_angles(ra) - _included_angles(rt)).abs()
     out["alpha"], out["beta"], out["gamma"] = dabg[..., 0], dabg[..., 1], dabg[..., 2]
-    rel = rt.transpose(-1, -2) @ ra  # relative rotation; its angle is the quaternion geodesic distance
-    sin_axis = torch.stack([rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0],
-                            rel[..., 1, 0] - rel[..., 0, 1]], dim=-1)
-    two_cos = rel[..., 0, 0] + rel[..., 1, 1] + rel[..., 2, 2] - 1.0  # |sin_axis| = 2 sin(zeta), this 2 cos(zeta)
-    out["zeta"] = torch.atan2(torch.linalg.vector_norm(sin_axis, dim=-1), two_cos)
+    out["zeta"] = rotation_angle(rt, ra)  # the relative rotation's angle: the quaternion geodesic distance
     uu = torch.as_tensor(u, dtype=torch.float64, device=wv.device)
     uu = uu / torch.linalg.vector_norm(uu)
     vt, va = rt @ uu, ra @ uu

@@ -137,16 +137,6 @@ def commanded_arm_targets(arm_actions, default_q, scale: float, clip: float, low
     return raw, torch.minimum(torch.maximum(raw, lo), hi)
 
 
-def rotation_angle(Ra, Rb):
-    """Angle [rad] (..., ) of the rotation between Ra and Rb (..., 3, 3) (torch; atan2 form, exact near 0)."""
-    import torch
-
-    rel = Ra.transpose(-1, -2) @ Rb
-    sin2 = torch.stack([rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0],
-                        rel[..., 1, 0] - rel[..., 0, 1]], dim=-1)
-    return torch.atan2(torch.linalg.vector_norm(sin2, dim=-1), rel[..., 0, 0] + rel[..., 1, 1] + rel[..., 2, 2] - 1.0)
-
-
 def env_arm_limits(env) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) (6,) [rad] of the arm joints as the env clamps its targets (JointDefaults.q_lower/q_upper)."""
     from duetwarp.kernels.env_structs import LEG_JOINT_COUNT
@@ -234,7 +224,8 @@ class CommandGapRecorder:
         """Per-sample window means of this batch's readings."""
         import torch
 
-        from duetwarp.evaluation.protocol import rot6d_to_matrix, window_errors
+        from duetwarp.evaluation.protocol import _lpy_to_xyz as xyz
+        from duetwarp.evaluation.protocol import rot6d_to_matrix, rotation_angle, window_errors
         from duetwarp.tables import metrics as M
         from duetwarp.tables.obs_layout import EE_LPY, EE_ROT6D
 
@@ -250,11 +241,6 @@ class CommandGapRecorder:
             errs = window_errors(zero_vel, ee, *targets)
             for key in ERROR_KEYS:
                 out[f"{tag}_{key}"] = errs[key].numpy()
-
-        def xyz(ee):
-            return torch.stack([ee[..., 0] * torch.cos(ee[..., 1]) * torch.cos(ee[..., 2]),
-                                ee[..., 0] * torch.cos(ee[..., 1]) * torch.sin(ee[..., 2]),
-                                ee[..., 0] * torch.sin(ee[..., 1])], -1)
 
         ach, cmd, fkq = (st[k] for k in ("ee", "ee_cmd", "ee_fkq"))
         R = {k: rot6d_to_matrix(st[k][..., EE_ROT6D]) for k in ("ee", "ee_cmd", "ee_fkq")}
