@@ -124,7 +124,11 @@ def test_error_breakdown_by_target_height_with_the_ground_bound() -> None:
     assert below["D_share"] == pytest.approx(100 * 0.3 / total)
     assert sum(r["D_share"] for r in rows.values() if r["n"]) == pytest.approx(100.0)
     md = eb.markdown_height(list(rows.items()))
-    assert "| < 0.0 | 2 | 50.0 | 0.300 | 0.120 | 0.180 |" in md
+    assert "| < 0.0 | 2 | 50.0 | 0.300 | 0.120 | 0.180 |" in md and md.rstrip().endswith("| nan |")
+    # the push's minimum trunk heights: a sample at or below 0.26 m fell (self-collided ones count too)
+    rows = dict(eb.height_breakdown({**z, "min_base_height": np.array([0.30, 0.20, 0.26, 0.31, 0.1])}, 0.38))
+    assert rows["< 0.0"]["fell"] == 50.0 and rows[">= 0.3"]["fell"] == 100.0 and rows["[0.1, 0.2)"]["fell"] == 0.0
+    assert np.isnan(rows["[0.0, 0.1)"]["fell"])
 
 
 def _guidance_checkpoint(tmp_path: Path, guide_pitch_raw: float) -> Path:

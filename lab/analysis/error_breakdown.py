@@ -11,7 +11,8 @@ the same per bin of each target component: |roll|, |pitch|, |yaw| split at the t
 writes them) it also bins by how far each target orientation is from the arm's default EE orientation (the pose
 it starts from, from the robot's forward kinematics, `--robot`): whether the orientation error is the rotation
 the arm never made. Last, by the target's height above the ground, beside the ground's lower bound on D (targets
-below the ground cannot be reached) and each height band's share of the summed D.
+below the ground cannot be reached), each height band's share of the summed D and, where the file has the push's
+minimum trunk heights, the share of the band's samples that fell in the survival push.
 """
 
 from __future__ import annotations
@@ -100,10 +101,13 @@ HEIGHT_EDGES: tuple[float, ...] = (-10.0, 0.0, 0.1, 0.2, 0.3, 10.0)
 def height_breakdown(z: dict[str, np.ndarray], frame_height: float) -> list[tuple[str, dict[str, float]]]:
     """Rows by the target's height above the ground h = frame_height + l sin p [m] (a flat ground at z = 0; the
     target frame's origin is frame_height above it), each with the mean ground bound max(0, -h) of D (an EE point
-    cannot go below the ground) and D minus that bound, over the bin's samples without self-collision."""
+    cannot go below the ground) and D minus that bound, over the bin's samples without self-collision, and "fell":
+    the share [%] of all the bin's samples whose trunk went below the survival height in the push (NaN without
+    min_base_height in z; 100 minus it is the evaluation's survival rate of the bin)."""
     h = frame_height + z["target_l"] * np.sin(z["target_p"])
     bound = np.maximum(0.0, -h)
     kept_all = ~z["self_collision"].astype(bool)
+    fell = ~M.survival_mask(z["min_base_height"]) if "min_base_height" in z else None
     rows = []
     for lo, hi in zip(HEIGHT_EDGES[:-1], HEIGHT_EDGES[1:]):
         mask = (h >= lo) & (h < hi)
@@ -112,6 +116,7 @@ def height_breakdown(z: dict[str, np.ndarray], frame_height: float) -> list[tupl
         r["bound"] = float(bound[kept].mean()) if kept.any() else float("nan")
         r["excess"] = r["D"] - r["bound"]
         r["D_share"] = float(z["err_D"][kept].sum() / max(z["err_D"][kept_all].sum(), 1e-12) * 100.0)
+        r["fell"] = float(100.0 * fell[mask].mean()) if fell is not None and mask.any() else float("nan")
         if lo == HEIGHT_EDGES[0]:
             name = f"< {hi:.1f}"
         elif hi == HEIGHT_EDGES[-1]:
@@ -125,10 +130,11 @@ def height_breakdown(z: dict[str, np.ndarray], frame_height: float) -> list[tupl
 def markdown_height(rows: list[tuple[str, dict[str, float]]]) -> str:
     """The height breakdown as one markdown table."""
     lines = ["| target height above ground [m] | n | self-collided [%] | D [m] | ground bound of D [m] | "
-             "D − bound [m] | share of the summed D [%] | D ≤ 3 cm [%] |", "|---|---|---|---|---|---|---|---|"]
+             "D − bound [m] | share of the summed D [%] | D ≤ 3 cm [%] | fell in the push [%] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows:
         lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['bound']:.3f} | "
-                     f"{r['excess']:.3f} | {r['D_share']:.1f} | {r['D_ok']:.1f} |")
+                     f"{r['excess']:.3f} | {r['D_share']:.1f} | {r['D_ok']:.1f} | {r['fell']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
