@@ -289,3 +289,67 @@ def test_original_recipe_inputs_export_and_reload(tmp_path: Path) -> None:
         (res,) = E.run_exported(paths[key], lo, ao).values()
         torch.testing.assert_close(res[3], legs, atol=1e-4, rtol=0)
         torch.testing.assert_close(res[4], arm, atol=1e-4, rtol=0)
+
+
+def test_widen_learner_state_inserts_zero_columns_between_trained_ones() -> None:
+    """widen_learner_state with insert=[(at, count), ...]: the trained columns keep their weights and Adam moments in
+    order, each inserted block is zero-weighted with a zero first moment and its row's mean second moment, in the
+    place asked (numbered in the trained layer), and a width that does not add up is a ValueError."""
+    from duetwarp.ppo.arm_fk import widen_learner_state
+    from duetwarp.ppo.models import ActorCritic
+
+    old = ActorCritic(5, 5, 2, hidden=(4,))
+    new = ActorCritic(5 + 3, 5, 2, hidden=(4,))
+    opt = torch.optim.Adam(old.parameters(), lr=1e-3)
+    x = torch.randn(16, 5)
+    old.act_inference(x).square().sum().backward()
+    opt.step()
+    W = old.actor[0].weight.detach().clone()
+    k = [n for n, _ in old.named_parameters()].index("actor.0.weight")
+    state = {"model": old.state_dict(), "optimizer": opt.state_dict()}
+    out = widen_learner_state(state, new, insert=[(4, 1), (2, 2)])  # two blocks, given out of order
+    W2 = out["model"]["actor.0.weight"]
+    assert W2.shape == (4, 8)
+    trained, fresh = [0, 1, 4, 5, 7], [2, 3, 6]  # old columns 0 1 | new new | 2 3 | new | 4
+    assert torch.equal(W2[:, trained], W) and torch.count_nonzero(W2[:, fresh]) == 0
+    m, v = opt.state_dict()["state"][k]["exp_avg"], opt.state_dict()["state"][k]["exp_avg_sq"]
+    m2, v2 = out["optimizer"]["state"][k]["exp_avg"], out["optimizer"]["state"][k]["exp_avg_sq"]
+    assert torch.equal(m2[:, trained], m) and torch.count_nonzero(m2[:, fresh]) == 0
+    assert torch.equal(v2[:, trained], v)
+    torch.testing.assert_close(v2[:, fresh], v.mean(dim=1, keepdim=True).expand(-1, 3))
+    new.load_state_dict(out["model"])
+    xn = torch.cat([x[:, :2], torch.randn(16, 2), x[:, 2:4], torch.randn(16, 1), x[:, 4:]], dim=1)
+    with torch.no_grad():
+        torch.testing.assert_close(new.act_inference(xn), old.act_inference(x))
+    with pytest.raises(ValueError, match="does not give the target's"):
+        widen_learner_state(state, new, insert=[(2, 2)])
+    with pytest.raises(ValueError, match="cannot insert"):
+        widen_learner_state(state, new, insert=[(6, 3)])
+
+
+def test_init_from_an_fk_position_checkpoint_adds_the_error_between_orientation_and_position(tmp_path: Path) -> None:
+    """--init-from a checkpoint with the FK orientation and position (the original recipe's arm) into a run with
+    the orientation error as well: the error's 4 zero columns go between the 6 orientation and the 3 position
+    columns (where ArmOrientationFK puts it), the trained columns keep their weights, the actions are the
+    checkpoint's at the start, and training moves the new columns."""
+    base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
+    pos = ModelConfig(arm_fk_orientation=True, arm_fk_position=True)
+    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2,
+                                           model=pos, **base), quiet=True)
+    lean_path = src.learn().parent / "lean.pt"
+    every = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True, arm_fk_position=True)
+    cont = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
+                                            init_from=str(lean_path), model=every, **base), quiet=True)
+    W_old, W_new = src.alg.arm.actor_critic.actor[0].weight, cont.alg.arm.actor_critic.actor[0].weight
+    A = DuetEnv.ARM_OBS_DIM
+    assert W_new.shape == (W_old.shape[0], A + 13)
+    assert torch.equal(W_new[:, :A + 6], W_old[:, :A + 6]) and torch.equal(W_new[:, A + 10:], W_old[:, A + 6:])
+    assert torch.count_nonzero(W_new[:, A + 6:A + 10]) == 0
+    obs = cont.views.arm_obs.clone()
+    assert ArmOrientationFK("go1_arx5", with_error=True)(obs)[:, 6:].abs().max() > 0.1
+    with torch.no_grad():
+        torch.testing.assert_close(cont.alg.arm.act_inference(obs), src.alg.arm.act_inference(obs), atol=1e-6,
+                                   rtol=0)
+    out = cont.learn()
+    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A + 6:A + 10]) > 0
+    assert load_checkpoint(out)["config"]["model"]["arm_orientation_error"] is True

@@ -30,7 +30,7 @@ from duetwarp.learning.policy_io import (LOCO_TARGET_START, LOCO_TARGET_STOP, bu
                                          model_config_from_checkpoint, policy_meta, widen_loco_state,
                                          write_cooperative_actions, write_unified_actions)
 from duetwarp.ppo import distributed as dist_utils
-from duetwarp.ppo.arm_fk import feature_blocks, feature_dim, widen_learner_state
+from duetwarp.ppo.arm_fk import BLOCK_DIMS, feature_blocks, widen_learner_state
 from duetwarp.recipes import apply_env_overrides, env_overrides
 from duetwarp.tables.rewards import TERM_NAMES, blended_weights
 from duetwarp.tables.robot_spec import get_robot
@@ -403,28 +403,32 @@ class Runner:
 
     def _continue_from(self, ck: dict[str, Any]) -> None:
         """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset; a run
-        with --arm-fk-orientation (or --arm-orientation-error) continues a checkpoint without that input through a
-        zero-widened arm actor (same actions at the start; ppo/arm_fk.widen_learner_state)."""
+        with more FK inputs than the checkpoint's arm actor (--arm-fk-orientation, --arm-orientation-error,
+        --arm-fk-position: each block where it sits in the input, the error between a trained orientation and
+        position too) continues it through a zero-widened arm actor (same actions at the start;
+        ppo/arm_fk.widen_learner_state)."""
         ck_model, model = model_config_from_checkpoint(ck), self.cfg.model
         have = feature_blocks(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error,
                               position=ck_model.arm_fk_position)
         want = feature_blocks(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
                               position=model.arm_fk_position)
         if self.cooperative and want != have:
-            if want[:len(have)] != have:  # new feature columns can only be appended after the trained ones
+            if not set(have) <= set(want):  # _check_fk_input refused this already, naming the flag
                 raise CheckpointError(f"checkpoint {self.cfg.init_from}: its arm actor reads the FK inputs "
-                                      f"{'+'.join(have)}; this run's {'+'.join(want) or 'none'} do not extend them at "
-                                      "the end (train with the checkpoint's FK flags, or add inputs in the order "
-                                      "orientation, error, position)")
-            extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
-                                position=model.arm_fk_position)
-            extra -= feature_dim(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error,
-                                 position=ck_model.arm_fk_position)
+                                      f"{'+'.join(have)}; this run's {'+'.join(want) or 'none'} leave some out")
+            # each new block's zero columns go where the block sits in this run's input (observation, then the
+            # blocks in feature_blocks' order), numbered in the checkpoint's layer
+            insert, col = [], self.alg.arm.actor_critic.num_actor_obs
+            for b in want:
+                if b not in have:
+                    insert.append((col, BLOCK_DIMS[b]))
+                else:
+                    col += BLOCK_DIMS[b]
             policies = dict(ck["policies"])
-            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic, columns=extra)
+            policies["arm"] = widen_learner_state(policies["arm"], self.alg.arm.actor_critic, insert=insert)
             ck = {**ck, "policies": policies}
             if not self.quiet and self.rank == 0:
-                added = ", ".join(f"FK {b}" for b in want[len(have):])
+                added = ", ".join(f"FK {b}" for b in want if b not in have)
                 print(f"init-from: the checkpoint's arm actor gets the inputs {added}, zero-weighted (same actions "
                       "at the start)", file=sys.stderr)
         if self.cooperative and model.loco_ee_target and not ck_model.loco_ee_target:

@@ -20,6 +20,8 @@ observation), only the representation a controller uses, so the MLP need not lea
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
 import numpy as np
 import torch
@@ -43,6 +45,10 @@ def feature_dim(*, fk: bool, error: bool, position: bool = False) -> int:
         raise ValueError("the orientation-error and FK position inputs need the FK orientation input "
                          "(--arm-fk-orientation)")
     return (FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0) + (POSITION_DIM if position else 0)
+
+
+BLOCK_DIMS: dict[str, int] = {"orientation": FEATURE_DIM, "error": ERROR_DIM, "position": POSITION_DIM}
+"""Width of each FK feature block (feature_blocks' names), in input order."""
 
 
 def feature_blocks(*, fk: bool, error: bool, position: bool = False) -> tuple[str, ...]:
@@ -176,35 +182,50 @@ def target_rotation(six: torch.Tensor) -> torch.Tensor:
 
 
 def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "actor.0.weight", *,
-                        columns: int = FEATURE_DIM) -> dict:
-    """A PPO learner state (``{"model", "optimizer", ...}``) of an arm actor without the FK input (or with the FK
-    input but not the error), made to fit ``target`` (the same ActorCritic built with them): the first actor layer
-    gets ``columns`` zero input columns at the end (where ArmOrientationFK's output, or its error part, is
-    appended), so the widened actor's actions equal the original's until training moves them. Adam's first moment
-    of the new columns is 0 and its second moment the mean of its row's existing columns (per hidden unit), so their
-    first updates are as large as the trained columns' rather than sign-like steps of ~3 learning rates. Everything
-    else is returned unchanged."""
+                        columns: int = FEATURE_DIM, insert: Sequence[tuple[int, int]] | None = None) -> dict:
+    """A PPO learner state (``{"model", "optimizer", ...}``) of an arm actor without the FK input (or without some
+    of its blocks), made to fit ``target`` (the same ActorCritic built with them): the first actor layer gets zero
+    input columns, ``columns`` of them at the end (where ArmOrientationFK's output is appended) or, with
+    ``insert``, ``count`` of them before each trained column ``at`` of its ``(at, count)`` pairs (numbered in the
+    trained layer; a block between two trained ones, e.g. the error between the FK orientation and position, goes
+    in the middle), so the widened actor's actions equal the original's until training moves them. Adam's first
+    moment of the new columns is 0 and its second moment the mean of its row's existing columns (per hidden unit),
+    so their first updates are as large as the trained columns' rather than sign-like steps of ~3 learning rates.
+    Everything else is returned unchanged."""
     params = dict(target.named_parameters())
     want = params[first_layer].shape
     old = state["model"][first_layer]
-    if old.shape[0] != want[0] or old.shape[1] + columns != want[1]:
-        raise ValueError(f"{first_layer} is {tuple(old.shape)}; widening by {columns} input columns does not "
+    blocks = sorted(insert) if insert is not None else [(old.shape[1], columns)]
+    added = sum(n for _, n in blocks)
+    if old.shape[0] != want[0] or old.shape[1] + added != want[1]:
+        raise ValueError(f"{first_layer} is {tuple(old.shape)}; widening by {added} input columns does not "
                          f"give the target's {tuple(want)}")
+    if any(not 0 <= at <= old.shape[1] or n < 1 for at, n in blocks):
+        raise ValueError(f"{first_layer} has {old.shape[1]} input columns; cannot insert {blocks}")
+
+    def widened(x: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
+        """x [rows, old columns] with fill[:, :1]'s column repeated for each inserted one."""
+        parts, last = [], 0
+        for at, n in blocks:
+            parts += [x[:, last:at], fill.expand(-1, n)]
+            last = at
+        return torch.cat(parts + [x[:, last:]], dim=1)
+
     model = dict(state["model"])
-    model[first_layer] = torch.cat([old, old.new_zeros(old.shape[0], columns)], dim=1)
+    model[first_layer] = widened(old, old.new_zeros(old.shape[0], 1))
     opt = dict(state["optimizer"])
     opt_state = dict(opt["state"])
     k = list(params).index(first_layer)  # the optimizer numbers parameters in this order
     if k in opt_state:
         moments = dict(opt_state[k])
         m, v = moments["exp_avg"], moments["exp_avg_sq"]
-        moments["exp_avg"] = torch.cat([m, m.new_zeros(m.shape[0], columns)], dim=1)
-        moments["exp_avg_sq"] = torch.cat([v, v.mean(dim=1, keepdim=True).expand(-1, columns)], dim=1)
+        moments["exp_avg"] = widened(m, m.new_zeros(m.shape[0], 1))
+        moments["exp_avg_sq"] = widened(v, v.mean(dim=1, keepdim=True))
         opt_state[k] = moments
     opt["state"] = opt_state
     return {**state, "model": model, "optimizer": opt}
 
 
-__all__ = ["ArmOrientationFK", "ERROR_DIM", "FEATURE_DIM", "POSITION_DIM", "arm_chain", "arm_chain_offsets",
+__all__ = ["ArmOrientationFK", "BLOCK_DIMS", "ERROR_DIM", "FEATURE_DIM", "POSITION_DIM", "arm_chain", "arm_chain_offsets",
            "feature_blocks", "feature_dim", "target_rotation",
            "widen_learner_state"]
