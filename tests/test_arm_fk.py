@@ -189,33 +189,36 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
                            **base), quiet=True)
 
 
-def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path: Path) -> None:
-    """--init-from a checkpoint with the FK input into a run with the orientation error as well: the arm actor's
-    first layer gets 4 zero columns after the 6 FK ones (same actions at the start, old columns unchanged), training
-    moves them, and leaving the error input out when continuing such a checkpoint, or adding it on an exact
-    --resume, is a one-line CheckpointError."""
+@pytest.mark.parametrize("position", [False, True])
+def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path: Path, position: bool) -> None:
+    """--init-from a checkpoint with the FK input (and with position=True the FK position too, the original
+    recipe's arm) into a run with the orientation error as well: the arm actor's first layer gets 4 zero columns
+    right after the 6 FK orientation ones, before the 3 position ones (where ArmOrientationFK puts the error; same
+    actions at the start, old columns unchanged), training moves them, and leaving the error input out when
+    continuing such a checkpoint, or adding it on an exact --resume, is a one-line CheckpointError."""
     from duetwarp.checkpoint import CheckpointError
 
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
-    fk = ModelConfig(arm_fk_orientation=True)
+    fk = ModelConfig(arm_fk_orientation=True, arm_fk_position=position)
     src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2,
                                            model=fk, **base),
                  quiet=True)
     lean_path = src.learn().parent / "lean.pt"
-    both = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True)
+    both = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True, arm_fk_position=position)
     cont = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
                               init_from=str(lean_path), model=both, **base), quiet=True)
     W_old, W_new = src.alg.arm.actor_critic.actor[0].weight, cont.alg.arm.actor_critic.actor[0].weight
-    A = DuetEnv.ARM_OBS_DIM + 6
-    assert W_new.shape == (W_old.shape[0], A + 4)
-    assert torch.equal(W_new[:, :A], W_old) and torch.count_nonzero(W_new[:, A:]) == 0
+    A, P = DuetEnv.ARM_OBS_DIM + 6, 3 * position  # the error's first column; the position's width
+    assert W_new.shape == (W_old.shape[0], A + 4 + P)
+    assert torch.equal(W_new[:, :A], W_old[:, :A]) and torch.equal(W_new[:, A + 4:], W_old[:, A:])
+    assert torch.count_nonzero(W_new[:, A:A + 4]) == 0
     obs = cont.views.arm_obs.clone()
     assert ArmOrientationFK("go1_arx5", with_error=True)(obs)[:, 6:].abs().max() > 0.1
     with torch.no_grad():
         torch.testing.assert_close(cont.alg.arm.act_inference(obs), src.alg.arm.act_inference(obs), atol=1e-6,
                                    rtol=0)
     out = cont.learn()
-    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A:]) > 0
+    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A:A + 4]) > 0
     assert load_checkpoint(out)["config"]["model"]["arm_orientation_error"] is True
     with pytest.raises(CheckpointError, match="continue it with --arm-orientation-error"):
         Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
@@ -326,30 +329,3 @@ def test_widen_learner_state_inserts_zero_columns_between_trained_ones() -> None
     with pytest.raises(ValueError, match="cannot insert"):
         widen_learner_state(state, new, insert=[(6, 3)])
 
-
-def test_init_from_an_fk_position_checkpoint_adds_the_error_between_orientation_and_position(tmp_path: Path) -> None:
-    """--init-from a checkpoint with the FK orientation and position (the original recipe's arm) into a run with
-    the orientation error as well: the error's 4 zero columns go between the 6 orientation and the 3 position
-    columns (where ArmOrientationFK puts it), the trained columns keep their weights, the actions are the
-    checkpoint's at the start, and training moves the new columns."""
-    base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
-    pos = ModelConfig(arm_fk_orientation=True, arm_fk_position=True)
-    src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2,
-                                           model=pos, **base), quiet=True)
-    lean_path = src.learn().parent / "lean.pt"
-    every = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True, arm_fk_position=True)
-    cont = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
-                                            init_from=str(lean_path), model=every, **base), quiet=True)
-    W_old, W_new = src.alg.arm.actor_critic.actor[0].weight, cont.alg.arm.actor_critic.actor[0].weight
-    A = DuetEnv.ARM_OBS_DIM
-    assert W_new.shape == (W_old.shape[0], A + 13)
-    assert torch.equal(W_new[:, :A + 6], W_old[:, :A + 6]) and torch.equal(W_new[:, A + 10:], W_old[:, A + 6:])
-    assert torch.count_nonzero(W_new[:, A + 6:A + 10]) == 0
-    obs = cont.views.arm_obs.clone()
-    assert ArmOrientationFK("go1_arx5", with_error=True)(obs)[:, 6:].abs().max() > 0.1
-    with torch.no_grad():
-        torch.testing.assert_close(cont.alg.arm.act_inference(obs), src.alg.arm.act_inference(obs), atol=1e-6,
-                                   rtol=0)
-    out = cont.learn()
-    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A + 6:A + 10]) > 0
-    assert load_checkpoint(out)["config"]["model"]["arm_orientation_error"] is True
