@@ -204,7 +204,7 @@ def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "acto
         raise ValueError(f"{first_layer} has {old.shape[1]} input columns; cannot insert {blocks}")
 
     def widened(x: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
-        """x [rows, old columns] with fill[:, :1]'s column repeated for each inserted one."""
+        """x [rows, old columns] with the column fill [rows, 1] repeated at each insertion."""
         parts, last = [], 0
         for at, n in blocks:
             parts += [x[:, last:at], fill.expand(-1, n)]
@@ -226,6 +226,5 @@ def widen_learner_state(state: dict, target: nn.Module, first_layer: str = "acto
     return {**state, "model": model, "optimizer": opt}
 
 
-__all__ = ["ArmOrientationFK", "BLOCK_DIMS", "ERROR_DIM", "FEATURE_DIM", "POSITION_DIM", "arm_chain", "arm_chain_offsets",
-           "feature_blocks", "feature_dim", "target_rotation",
-           "widen_learner_state"]
+__all__ = ["ArmOrientationFK", "BLOCK_DIMS", "ERROR_DIM", "FEATURE_DIM", "POSITION_DIM", "arm_chain",
+           "arm_chain_offsets", "feature_blocks", "feature_dim", "target_rotation", "widen_learner_state"]
