@@ -96,6 +96,12 @@ def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -
     t = eb.breakdown(z, ref)[eb.DEFAULT_ANGLE_LABEL]
     assert [r["n"] for _, r in t] == [1, 1, 2, 0, 1]
     assert t[2][1]["zeta"] == pytest.approx(0.625)
+    # the rotation asked beside ζ: each bin's mean angle, and the share whose ζ exceeds it (none: ζ = angle / 2)
+    assert t[2][1]["asked"] == pytest.approx(1.25) and t[2][1]["zeta_above"] == 0.0
+    t_above = eb.breakdown({**z, "err_zeta": np.where(angles < 0.5, 0.3, angles * 0.5)}, ref)[eb.DEFAULT_ANGLE_LABEL]
+    assert t_above[0][1]["zeta_above"] == 100.0 and t_above[1][1]["zeta_above"] == 0.0
+    assert "asked" not in eb.breakdown(z, ref)["l [m]"][0][1]
+    assert "| [1.00, 1.50) | 2 | 0.0 | 0.100 | 0.62 | 1.25 | 0 | 0.30 |" in eb.markdown({"t": t})
     assert eb.DEFAULT_ANGLE_LABEL not in eb.breakdown(z)
     R0 = eb.default_ee_rotation("go1_arx5")
     np.testing.assert_allclose(R0.T @ R0, np.eye(3), atol=1e-6)

@@ -10,7 +10,8 @@ the same per bin of each target component: |roll|, |pitch|, |yaw| split at the t
 |y| in bands, with each bin's sample count and self-collision share. With the targets' quaternions (evaluate.py
 writes them) it also bins by how far each target orientation is from the arm's default EE orientation (the pose
 it starts from, from the robot's forward kinematics, `--robot`): whether the orientation error is the rotation
-the arm never made. Last, by the target's height above the ground, beside the ground's lower bound on D (targets
+the arm never made, with each bin's mean rotation asked and the share of targets the EE ended further from than
+the default pose is. Last, by the target's height above the ground, beside the ground's lower bound on D (targets
 below the ground cannot be reached), each height band's share of the summed D and, where the file has the push's
 minimum trunk heights, the share of the band's samples that fell in the survival push.
 """
@@ -41,17 +42,23 @@ BINS: tuple[tuple[str, str, bool, tuple[float, ...]], ...] = (
 """(label, npz key, absolute value?, bin edges) of each breakdown."""
 
 
-def row(z: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float]:
+def row(z: dict[str, np.ndarray], mask: np.ndarray, asked: np.ndarray | None = None) -> dict[str, float]:
     """n, self-collision share [%], mean D / zeta / theta over the non-collided samples of mask, and the shares [%]
-    of mask's samples with D <= 3 cm, theta <= 5 deg and both."""
+    of mask's samples with D <= 3 cm, theta <= 5 deg and both. With asked (the rotation [rad] each target is from
+    the arm's default EE orientation): also its mean ("asked") and the share [%] with zeta above it ("zeta_above":
+    the EE ended further from the target orientation than the default pose is), both over the non-collided ones."""
     coll = z["self_collision"].astype(bool)
     kept = mask & ~coll
     n = int(mask.sum())
     mean = lambda k: float(z[k][kept].mean()) if kept.any() else float("nan")  # noqa: E731
     share = lambda ok: float(100.0 * ok[mask].mean()) if n else float("nan")  # noqa: E731
     d_ok, t_ok = z["err_D"] <= D_SUCCESS, z["err_theta"] <= THETA_SUCCESS
-    return {"n": n, "collided": share(coll), "D": mean("err_D"), "zeta": mean("err_zeta"),
-            "theta": mean("err_theta"), "D_ok": share(d_ok), "theta_ok": share(t_ok), "both_ok": share(d_ok & t_ok)}
+    out = {"n": n, "collided": share(coll), "D": mean("err_D"), "zeta": mean("err_zeta"),
+           "theta": mean("err_theta"), "D_ok": share(d_ok), "theta_ok": share(t_ok), "both_ok": share(d_ok & t_ok)}
+    if asked is not None:
+        out["asked"] = float(asked[kept].mean()) if kept.any() else float("nan")
+        out["zeta_above"] = float(100.0 * (z["err_zeta"][kept] > asked[kept]).mean()) if kept.any() else float("nan")
+    return out
 
 
 DEFAULT_ANGLE_LABEL = "rotation from the default EE orientation [rad]"
@@ -85,12 +92,13 @@ def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None
     (3, 3) when it is given and z holds target_quat."""
     n = len(z["err_D"])
     out = {"all": [("all", row(z, np.ones(n, dtype=bool)))]}
-    binned = [(label, np.abs(z[key]) if absolute else z[key], edges) for label, key, absolute, edges in BINS]
+    binned = [(label, np.abs(z[key]) if absolute else z[key], edges, None) for label, key, absolute, edges in BINS]
     if default_rot is not None and "target_quat" in z:
-        binned.append((DEFAULT_ANGLE_LABEL, angle_from(M.quat_to_matrix(z["target_quat"]), default_rot),
-                       DEFAULT_ANGLE_EDGES))
-    for label, x, edges in binned:
-        out[label] = [(f"[{lo:.2f}, {hi:.2f})", row(z, (x >= lo) & (x < hi))) for lo, hi in zip(edges[:-1], edges[1:])]
+        asked = angle_from(M.quat_to_matrix(z["target_quat"]), default_rot)
+        binned.append((DEFAULT_ANGLE_LABEL, asked, DEFAULT_ANGLE_EDGES, asked))
+    for label, x, edges, asked in binned:
+        out[label] = [(f"[{lo:.2f}, {hi:.2f})", row(z, (x >= lo) & (x < hi), asked))
+                      for lo, hi in zip(edges[:-1], edges[1:])]
     return out
 
 
@@ -169,15 +177,18 @@ def markdown_common(c: dict[str, float]) -> str:
 
 
 def markdown(tables: dict[str, list[tuple[str, dict[str, float]]]]) -> str:
-    """The breakdown as one markdown table per target component."""
-    head = ("| {} | n | self-collided [%] | D [m] | ζ [rad] | θ [rad] | D ≤ 3 cm [%] | θ ≤ 5° [%] | "
-            "both [%] |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+    """The breakdown as one markdown table per target component (the default-orientation table with the rotation
+    asked beside ζ)."""
     parts = []
     for label, rows in tables.items():
-        lines = [head.format(label)]
+        asked = bool(rows) and all("asked" in r for _, r in rows)
+        cols = [label, "n", "self-collided [%]", "D [m]", "ζ [rad]"] + (
+            ["rotation asked [rad]", "ζ above it [%]"] if asked else []) + [
+            "θ [rad]", "D ≤ 3 cm [%]", "θ ≤ 5° [%]", "both [%]"]
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for name, r in rows:
-            lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['zeta']:.2f} | "
+            extra = f"{r['asked']:.2f} | {r['zeta_above']:.0f} | " if asked else ""
+            lines.append(f"| {name} | {r['n']} | {r['collided']:.1f} | {r['D']:.3f} | {r['zeta']:.2f} | {extra}"
                          f"{r['theta']:.2f} | {r['D_ok']:.1f} | {r['theta_ok']:.1f} | {r['both_ok']:.1f} |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts) + "\n"
