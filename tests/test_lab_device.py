@@ -146,8 +146,9 @@ def test_training_progress_trend_lines(tmp_path: Path, capsys) -> None:
     per M env-steps) the slope is -0.01 per 100 M with zero residual, the value at the paper's budget (4,915 M) and
     the env-steps that meet the paper's zeta are the line's (hand-computed); the last chunk has 4x the envs, so its
     iteration says nothing about its samples and a line in iteration would be bent: the fit is by env-steps; a D
-    that rises never meets the paper's (–), also when it is below the paper's and rises to it; the table gives each chunk's env count; progress.md carries the default
-    spans (last 3, last 7); a --fit naming a missing chunk is one error line, rc 2."""
+    that rises never meets the paper's (–), also when it is below the paper's and rises to it; the table gives each
+    chunk's env count; progress.md carries the default spans (last 3, last 7); a --fit naming a missing chunk is one
+    error line, rc 2."""
     tp = script("training_progress", DEVICE)
     assert tp.PAPER_BUDGET_M == pytest.approx(4915.2)
     for n, (it, steps_m, envs) in enumerate(((1000, 100, 4096), (1200, 120, 4096), (1500, 150, 4096),

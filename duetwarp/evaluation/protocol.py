@@ -50,7 +50,7 @@ def _wrap(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + torch.pi, 2 * torch.pi) - torch.pi
 
 
-def _lpy_to_xyz(lpy: torch.Tensor) -> torch.Tensor:
+def lpy_to_xyz(lpy: torch.Tensor) -> torch.Tensor:
     """Spherical (l m, p rad, y rad) (..., 3) -> Cartesian (..., 3) m, as metrics.lpy_to_xyz."""
     l, p, y = lpy.unbind(-1)
     return torch.stack([l * torch.cos(p) * torch.cos(y), l * torch.cos(p) * torch.sin(y), l * torch.sin(p)], -1)
@@ -91,7 +91,7 @@ def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch
     out["l"] = (al[..., 0] - tl[..., 0]).abs()
     out["p"] = _wrap(al[..., 1] - tl[..., 1]).abs()
     out["y"] = _wrap(al[..., 2] - tl[..., 2]).abs()
-    out["D"] = torch.linalg.vector_norm(_lpy_to_xyz(al) - _lpy_to_xyz(tl), dim=-1)
+    out["D"] = torch.linalg.vector_norm(lpy_to_xyz(al) - lpy_to_xyz(tl), dim=-1)
     ra = rot6d_to_matrix(we[..., EE_ROT6D])
     dabg = _wrap(_included_angles(ra) - _included_angles(rt)).abs()
     out["alpha"], out["beta"], out["gamma"] = dabg[..., 0], dabg[..., 1], dabg[..., 2]

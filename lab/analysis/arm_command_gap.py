@@ -224,7 +224,7 @@ class CommandGapRecorder:
         """Per-sample window means of this batch's readings."""
         import torch
 
-        from duetwarp.evaluation.protocol import _lpy_to_xyz as xyz
+        from duetwarp.evaluation.protocol import lpy_to_xyz as xyz
         from duetwarp.evaluation.protocol import rot6d_to_matrix, rotation_angle, window_errors
         from duetwarp.tables import metrics as M
         from duetwarp.tables.obs_layout import EE_LPY, EE_ROT6D

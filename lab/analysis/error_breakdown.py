@@ -154,7 +154,8 @@ def common_sample_means(z: dict[str, np.ndarray], earlier: dict[str, np.ndarray]
     better. Two evaluations of the same targets (evaluate.py draws the same ones at a given --samples and seed)
     compared on one common set say how the tracking itself changed. ValueError when the target sets differ."""
     if z["err_D"].shape != earlier["err_D"].shape or any(
-            k in z and k in earlier and not np.allclose(z[k], earlier[k]) for k in ("target_l", "target_p", "target_y")):
+            k in z and k in earlier and not np.allclose(z[k], earlier[k])
+            for k in ("target_l", "target_p", "target_y")):
         raise ValueError("the two files hold different targets (another --samples or --seed?)")
     kept = ~z["self_collision"].astype(bool) & ~earlier["self_collision"].astype(bool)
     out: dict[str, float] = {"n": int(kept.sum()), "n_all": int(kept.size)}
@@ -168,8 +169,8 @@ def common_sample_means(z: dict[str, np.ndarray], earlier: dict[str, np.ndarray]
 
 def markdown_common(c: dict[str, float]) -> str:
     """The --against table: earlier and this file on the common set."""
-    return ("| on the samples without self-collision in both | n | self-collided [%] (all samples) | D [m] | ζ [rad] | "
-            "θ [rad] |\n|---|---|---|---|---|---|\n"
+    return ("| on the samples without self-collision in both | n | self-collided [%] (all samples) | D [m] | "
+            "ζ [rad] | θ [rad] |\n|---|---|---|---|---|---|\n"
             f"| earlier (--against) | {c['n']} of {c['n_all']} | {c['collided_earlier']:.1f} | {c['D_earlier']:.4f} | "
             f"{c['zeta_earlier']:.4f} | {c['theta_earlier']:.4f} |\n"
             f"| this file | {c['n']} of {c['n_all']} | {c['collided']:.1f} | {c['D']:.4f} | {c['zeta']:.4f} | "
