@@ -47,8 +47,9 @@ class EvalArgs:
     transfer: bool = False
     """Also evaluate on go1_arx5, go2_arx5 and a1_arx5 and write the zero-shot transfer table."""
     per_sample: bool = False
-    """Also write samples_<robot>_<mode>.npz (first seed): every target and its per-sample errors, self-collision,
-    lowest base height during the push and success, for analyses beyond the table."""
+    """Also write samples_<robot>_<mode>.npz (first seed): every target and its per-sample errors, the EE pose at
+    the measurement window's last step (final_lpy, final_rot), self-collision, lowest base height during the push
+    and success, for analyses beyond the table."""
     env_defaults: bool = False
     """Build the env from this version's EnvConfig defaults (and the run's recipe) instead of the env config stored
     in the checkpoint (what it trained with: action scales and clips, control, observations); either way the

@@ -53,10 +53,21 @@ def test_evaluate_cli_end_to_end(tiny_checkpoint: Path, tmp_path: Path) -> None:
 
 
 def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny_checkpoint: Path,
-                                                                           tmp_path: Path) -> None:
+                                                                           tmp_path: Path, monkeypatch) -> None:
     """--per-sample: the npz holds the targets metrics.sample_commands draws for the seed (re-drawn here), one error
     per sample whose mean over the samples without self-collision is the reported metric, success = D <= 3 cm &
-    theta <= 5 deg, solvable = success without self-collision."""
+    theta <= 5 deg, solvable = success without self-collision, and each sample's final EE pose as run_batch
+    returned it, in sample order."""
+    from duetwarp.evaluation import protocol as evaluation
+
+    real, finals = evaluation.run_batch, []
+
+    def recording(*a, **kw):
+        res = real(*a, **kw)
+        finals.append((res["final_lpy"], res["final_rot"]))
+        return res
+
+    monkeypatch.setattr(evaluation, "run_batch", recording)
     out = tmp_path / "ev"
     rc = script("evaluate").main(["--samples", "6", "--num-envs", "3", "--device", "cpu", "--mode", "move",
                                   "--checkpoint", str(tiny_checkpoint), "--out", str(out), "--per-sample"])
@@ -74,6 +85,11 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
     want = (z["err_D"] <= 0.03) & (z["err_theta"] <= np.pi / 36)
     np.testing.assert_array_equal(z["success"], want)
     np.testing.assert_array_equal(z["solvable"], want & kept)
+    assert len(finals) == 2  # 6 samples in batches of 3 envs
+    np.testing.assert_array_equal(z["final_lpy"], np.concatenate([f[0] for f in finals]))
+    np.testing.assert_array_equal(z["final_rot"], np.concatenate([f[1] for f in finals]))
+    np.testing.assert_allclose(z["final_rot"] @ z["final_rot"].transpose(0, 2, 1), np.tile(np.eye(3), (6, 1, 1)),
+                               atol=1e-9)
     assert 100.0 * z["success"].mean() == pytest.approx(res["modes"]["move"]["success"][0])
     assert 100.0 * z["solvable"].mean() == pytest.approx(res["modes"]["move"]["solvability"][0])
     mv = res["modes"]["move"]  # at its own mean errors (the paper's FB+IK-comparison threshold)

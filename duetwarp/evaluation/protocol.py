@@ -202,8 +202,9 @@ a 520-env env over an 8-env one (~313 kB per env; the Warp arrays of Newton / Mu
 HOST_BYTES_PER_SAMPLE = 1_000
 """Host memory of one sample of a mode: its targets (152 B), per-batch errors and their concatenation (~240 B),
 the metric temporaries and, at worst, a workspace point as a Python list and JSON text (~600 B)."""
-PER_SAMPLE_BYTES = 500
-"""Extra host memory of one sample with --per-sample (its targets and errors kept for the .npz)."""
+PER_SAMPLE_BYTES = 700
+"""Extra host memory of one sample with --per-sample (its targets, errors and final EE pose, 96 B in float64, kept
+for the .npz, with their per-batch copies)."""
 
 
 def available_memory(device: str) -> int | None:
@@ -282,7 +283,9 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
 
     keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
-    per-sample error (``err_<metric>``, SI, window-averaged), ``self_collision``, ``min_base_height`` [m],
+    per-sample error (``err_<metric>``, SI, window-averaged), the EE pose at the window's last step in the yaw-only
+    base frame (``final_lpy`` (samples, 3) [l m, p rad, y rad], ``final_rot`` (samples, 3, 3) rotation matrix),
+    ``self_collision``, ``min_base_height`` [m],
     ``success`` (D <= 3 cm and theta <= 5 deg) and ``solvable`` (success without self-collision). The tables'
     tracking errors average the samples without self-collision (as the released evaluation code does).
 
@@ -343,7 +346,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 res = run_batch(env, policy, {k: v[idx] for k, v in cmds.items()}, proto, rng)
                 m = hi - lo
                 for k, val in (*res["errors"].items(), ("self_collision", res["self_collision"]),
-                               ("min_base_height", res["min_base_height"])):
+                               ("min_base_height", res["min_base_height"]), ("final_lpy", res["final_lpy"]),
+                               ("final_rot", res["final_rot"])):
                     acc.setdefault(k, []).append(val[:m])
                 for k, val in res["flags"].items():
                     flag_acc.setdefault(k, []).append(val[:m])
@@ -362,6 +366,7 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                              f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s{eta})", b + 1 == batches)
             cat = {k: np.concatenate(v) for k, v in acc.items()}
             coll, min_h = cat.pop("self_collision"), cat.pop("min_base_height")
+            final = {"final_lpy": cat.pop("final_lpy"), "final_rot": cat.pop("final_rot")}
             tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)
             thr = None if baseline is None else (baseline.ik_max_distance, baseline.ik_max_angle)
             summary = M.summarize_errors(cat, tl, coll, min_h, pose_thresholds=thr)
@@ -376,7 +381,7 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 if keep_samples:
                     per_sample[mode] = {**{f"target_{k}": v for k, v in cmds.items()},
                                         **{f"err_{k}": v for k, v in cat.items()},
-                                        "self_collision": coll, "min_base_height": min_h,
+                                        **final, "self_collision": coll, "min_base_height": min_h,
                                         "success": success, "solvable": ok}
         per_mode[mode] = M.aggregate_seeds(per_seed)
         if on_mode_done is not None:
