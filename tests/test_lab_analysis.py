@@ -111,6 +111,41 @@ def test_error_breakdown_by_angle_from_the_default_orientation(tmp_path: Path) -
     assert "default EE orientation" not in (tmp_path / "b.md").read_text()
 
 
+def test_error_breakdown_axis_gains_recover_a_known_per_axis_gain(tmp_path: Path) -> None:
+    """The axis-gain table: an EE that makes 0.5 of each asked yaw (plus an offset), 0.3 of the pitch and 0.9 of
+    the roll gets exactly those gains, within and outside the training ranges; a self-collided sample with a wild
+    final pose is left out; the Euler part agrees with scipy; the CLI prints the table only with final_rot."""
+    from scipy.spatial.transform import Rotation as Rot
+
+    eb = script("error_breakdown", ANALYSIS)
+    rng = np.random.default_rng(5)
+    n = 400
+    rpy = rng.uniform(-0.5 * np.pi, 0.5 * np.pi, (n, 3)) * [1.0, 0.95, 1.0]  # pitch off the gimbal lock
+    target = Rot.from_euler("ZYX", np.stack([rpy[:, 2], rpy[:, 1], rpy[:, 0]], 1))
+    made = Rot.from_euler("ZYX", np.stack([0.5 * rpy[:, 2] + 0.1, 0.3 * rpy[:, 1], 0.9 * rpy[:, 0]], 1)).as_matrix()
+    coll = np.zeros(n, bool)
+    coll[0] = True
+    made[0] = Rot.from_euler("ZYX", [3.0, -1.4, 2.0]).as_matrix()  # self-collided: not counted
+    np.testing.assert_allclose(eb.orientation_angles(made)[1:, :3],
+                               Rot.from_matrix(made[1:]).as_euler("ZYX"), atol=1e-9)
+    z = {"err_D": np.full(n, 0.1), "err_theta": np.full(n, 0.3), "err_zeta": np.full(n, 0.5),
+         "self_collision": coll, "target_quat": target.as_quat(), "final_rot": made,
+         "target_roll": rpy[:, 0], "target_pitch": rpy[:, 1], "target_yaw": rpy[:, 2],
+         "target_p": np.zeros(n), "target_y": np.zeros(n), "target_l": np.full(n, 0.5)}
+    rows = eb.axis_gains(z)
+    assert [r[0] for r in rows] == ["all", "within the training ranges", "outside them"]
+    assert rows[0][1] == n - 1 and rows[1][1] + rows[2][1] == n - 1 and min(rows[1][1], rows[2][1]) > 50
+    for _, _, gains in rows:
+        np.testing.assert_allclose(gains[:3], [0.5, 0.3, 0.9], atol=1e-9)
+    assert "| all | 399 | 0.50 | 0.30 | 0.90 |" in eb.markdown_gains(rows)
+    np.savez(tmp_path / "s.npz", **z)
+    assert eb.main([str(tmp_path / "s.npz"), "--robot", "none", "--out", str(tmp_path / "b.md")]) == 0
+    assert "pitch gain" in (tmp_path / "b.md").read_text()
+    np.savez(tmp_path / "old.npz", **{k: v for k, v in z.items() if k != "final_rot"})
+    assert eb.main([str(tmp_path / "old.npz"), "--robot", "none", "--out", str(tmp_path / "o.md")]) == 0
+    assert "pitch gain" not in (tmp_path / "o.md").read_text()
+
+
 def test_error_breakdown_by_target_height_with_the_ground_bound() -> None:
     """Target heights 0.38 + l sin p: a target 0.12 m below the ground has a ground bound of 0.12 m on D, targets
     above the ground none; the bound and the D share leave the self-collided sample out; shares sum to 100."""

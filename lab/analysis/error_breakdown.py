@@ -13,7 +13,11 @@ it starts from, from the robot's forward kinematics, `--robot`): whether the ori
 the arm never made, with each bin's mean rotation asked and the share of targets the EE ended further from than
 the default pose is. Last, by the target's height above the ground, beside the ground's lower bound on D (targets
 below the ground cannot be reached), each height band's share of the summed D and, where the file has the push's
-minimum trunk heights, the share of the band's samples that fell in the survival push.
+minimum trunk heights, the share of the band's samples that fell in the survival push. With the final EE pose
+(`final_rot`, evaluate.py since 2026-12-24), also each orientation axis's gain: the least-squares slope of the
+achieved angle on the asked one (Z-Y-X yaw, pitch, roll and the included angles alpha, beta, gamma), over the
+samples without self-collision, within the training ranges and outside them (1 = the axis tracked in full, 0 = the
+arm ignores that part of the target).
 """
 
 from __future__ import annotations
@@ -100,6 +104,52 @@ def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None
         out[label] = [(f"[{lo:.2f}, {hi:.2f})", row(z, (x >= lo) & (x < hi), asked))
                       for lo, hi in zip(edges[:-1], edges[1:])]
     return out
+
+
+TRAINING_RANGES: tuple[tuple[str, float], ...] = (("target_roll", 0.45 * PI), ("target_pitch", 0.33 * PI),
+                                                 ("target_yaw", 0.42 * PI))
+"""Half-widths [rad] of the training's Z-Y-X orientation ranges (docs/CONVENTIONS.md), for the axis-gain table."""
+GAIN_AXES: tuple[str, ...] = ("yaw", "pitch", "roll", "α", "β", "γ")
+"""Columns of the axis-gain table: Z-Y-X Euler angles, then the paper's included angles."""
+
+
+def orientation_angles(rot: np.ndarray) -> np.ndarray:
+    """(n, 6) [yaw, pitch, roll (Z-Y-X Euler), alpha, beta, gamma (included angles)] [rad] of rotations (n, 3, 3)."""
+    yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+    pitch = np.arcsin(np.clip(-rot[:, 2, 0], -1.0, 1.0))
+    roll = np.arctan2(rot[:, 2, 1], rot[:, 2, 2])
+    alpha = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])  # as metrics.included_angles, on matrices
+    beta = np.arctan2(rot[:, 2, 1], rot[:, 1, 1])
+    gamma = np.arctan2(rot[:, 0, 2], rot[:, 2, 2])
+    return np.stack([yaw, pitch, roll, alpha, beta, gamma], axis=1)
+
+
+def axis_gains(z: dict[str, np.ndarray]) -> list[tuple[str, int, np.ndarray]]:
+    """[(label, n, gains (6,) in GAIN_AXES order)] for the samples without self-collision: all, within the training
+    ranges, outside them. A gain is the least-squares slope (with intercept) of the achieved angle at the window's
+    last step on the target's; NaN for fewer than 3 samples."""
+    kept = ~z["self_collision"].astype(bool)
+    inside = np.all([np.abs(z[k]) <= h for k, h in TRAINING_RANGES], axis=0)
+    asked = orientation_angles(M.quat_to_matrix(z["target_quat"]))
+    made = orientation_angles(z["final_rot"])
+    out = []
+    for label, m in (("all", kept), ("within the training ranges", kept & inside),
+                     ("outside them", kept & ~inside)):
+        if m.sum() < 3:
+            out.append((label, int(m.sum()), np.full(len(GAIN_AXES), np.nan)))
+            continue
+        a, b = asked[m], made[m]
+        da, db = a - a.mean(0), b - b.mean(0)
+        out.append((label, int(m.sum()), (da * db).sum(0) / (da * da).sum(0)))
+    return out
+
+
+def markdown_gains(rows: list[tuple[str, int, np.ndarray]]) -> str:
+    """The axis-gain table."""
+    lines = ["| samples without self-collision | n | " + " | ".join(f"{a} gain" for a in GAIN_AXES) + " |",
+             "|" + "---|" * (2 + len(GAIN_AXES))]
+    lines += [f"| {label} | {n} | " + " | ".join(f"{g:.2f}" for g in gains) + " |" for label, n, gains in rows]
+    return "\n".join(lines) + "\n"
 
 
 HEIGHT_EDGES: tuple[float, ...] = (-10.0, 0.0, 0.1, 0.2, 0.3, 10.0)
@@ -230,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     ref = None if a.robot == "none" else default_ee_rotation(a.robot)
     text = common + markdown(breakdown(z, ref)) + "\n" + markdown_height(height_breakdown(z, a.frame_height))
+    if "final_rot" in z and "target_quat" in z:
+        text += "\n" + markdown_gains(axis_gains(z))
     print(text, end="")
     if a.out:
         Path(a.out).write_text(text)
