@@ -117,6 +117,11 @@ class ModelConfig:
     """With arm_fk_orientation: also feed the arm actor the rotation still to make from that orientation to the
     target's, E = R* R^T in the yaw-only frame, as sin(theta) * axis and cos(theta) (4 inputs; duetwarp/ppo/arm_fk.py).
     A parameter-free function of the observation (no new information), in the form a controller uses."""
+    arm_target_angles: bool = False
+    """With arm_fk_orientation: also feed the arm actor the target orientation as its three included angles alpha,
+    beta, gamma [rad] in the yaw-only frame (3 inputs, computed from the ee_target_6d block; duetwarp/ppo/arm_fk.py):
+    the coordinates the EE-tracking reward compares, and the form of the original's arm observation
+    (commands_arm_obs[:, 3:6]), beside our 6D. Appended after the other FK inputs."""
 
 
 @dataclass
@@ -326,6 +331,8 @@ class TrainConfig:
                              "actor sees the arm observation, target included")
         if self.model.arm_fk_position and not self.model.arm_fk_orientation:
             raise ValueError("--arm-fk-position needs --arm-fk-orientation (its features follow the orientation's)")
+        if self.model.arm_target_angles and not self.model.arm_fk_orientation:
+            raise ValueError("--arm-target-angles needs --arm-fk-orientation (its features follow the orientation's)")
         if self.model.arm_orientation_error and not self.model.arm_fk_orientation:
             raise ValueError("--arm-orientation-error needs --arm-fk-orientation (it is computed from that "
                              "orientation)")

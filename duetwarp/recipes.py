@@ -18,9 +18,10 @@ switches, applied by the Runner to the env's config.
 What the original recipe does not reproduce (documented in docs/CONVENTIONS.md): the 0.28 m base-height
 termination (our Go1 + ARX5 sags to 0.277 m at zero action: 0.28 would end almost every early episode), the arm
 actor's 29-frame history encoder and learned adaptation module (the FK inputs give its EE pose from the joint
-encoders and IMU instead), the target given to the arm as the reward's three angles instead of 6D, the loco's
-30-frame history, the guidance reaching the loco in the same step (here one step later), the WTW velocity-command
-curriculum, arm_control_limits, and the original's harder domain randomization.
+encoders and IMU instead), the target given to the arm as the reward's three angles instead of 6D
+(``--arm-target-angles`` adds them beside the 6D, for an A/B), the loco's 30-frame history, the guidance reaching
+the loco in the same step (here one step later), the WTW velocity-command curriculum, arm_control_limits, and the
+original's harder domain randomization.
 """
 
 from __future__ import annotations

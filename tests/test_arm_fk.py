@@ -189,43 +189,73 @@ def test_init_from_a_checkpoint_without_the_fk_input_widens_its_arm_actor(tmp_pa
                            **base), quiet=True)
 
 
-@pytest.mark.parametrize("position", [False, True])
-def test_init_from_an_fk_checkpoint_adds_the_error_input_zero_weighted(tmp_path: Path, position: bool) -> None:
+@pytest.mark.parametrize("added,position", [("error", False), ("error", True), ("target_angles", True)])
+def test_init_from_an_fk_checkpoint_adds_a_derived_input_zero_weighted(tmp_path: Path, added: str,
+                                                                       position: bool) -> None:
     """--init-from a checkpoint with the FK input (and with position=True the FK position too, the original
-    recipe's arm) into a run with the orientation error as well: the arm actor's first layer gets 4 zero columns
-    right after the 6 FK orientation ones, before the 3 position ones (where ArmOrientationFK puts the error; same
-    actions at the start, old columns unchanged), training moves them, and leaving the error input out when
-    continuing such a checkpoint, or adding it on an exact --resume, is a one-line CheckpointError."""
+    recipe's arm) into a run with one more derived input: the orientation error gets 4 zero columns right after the
+    6 FK orientation ones, before the 3 position ones; the target's included angles 3 zero columns at the end (where
+    ArmOrientationFK puts each; same actions at the start, old columns unchanged); training moves them; and leaving
+    the input out when continuing such a checkpoint, or adding it on an exact --resume, is a one-line
+    CheckpointError."""
     from duetwarp.checkpoint import CheckpointError
 
+    flag, field = {"error": ("--arm-orientation-error", "arm_orientation_error"),
+                   "target_angles": ("--arm-target-angles", "arm_target_angles")}[added]
     base = dict(device="cpu", tensorboard=False, seed=0, stage1_iterations=0, randomize=False, variant="cooperated")
     fk = ModelConfig(arm_fk_orientation=True, arm_fk_position=position)
     src = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "src"), stage2_iterations=2,
                                            model=fk, **base),
                  quiet=True)
     lean_path = src.learn().parent / "lean.pt"
-    both = ModelConfig(arm_fk_orientation=True, arm_orientation_error=True, arm_fk_position=position)
+    both = ModelConfig(arm_fk_orientation=True, arm_fk_position=position, **{field: True})
     cont = Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "err"), stage2_iterations=4,
                               init_from=str(lean_path), model=both, **base), quiet=True)
     W_old, W_new = src.alg.arm.actor_critic.actor[0].weight, cont.alg.arm.actor_critic.actor[0].weight
-    A, P = DuetEnv.ARM_OBS_DIM + 6, 3 * position  # the error's first column; the position's width
-    assert W_new.shape == (W_old.shape[0], A + 4 + P)
-    assert torch.equal(W_new[:, :A], W_old[:, :A]) and torch.equal(W_new[:, A + 4:], W_old[:, A:])
-    assert torch.count_nonzero(W_new[:, A:A + 4]) == 0
+    width = {"error": 4, "target_angles": 3}[added]
+    A = DuetEnv.ARM_OBS_DIM + 6 + (3 * position if added == "target_angles" else 0)  # the new block's first column
+    assert W_new.shape == (W_old.shape[0], W_old.shape[1] + width)
+    assert torch.equal(W_new[:, :A], W_old[:, :A]) and torch.equal(W_new[:, A + width:], W_old[:, A:])
+    assert torch.count_nonzero(W_new[:, A:A + width]) == 0
     obs = cont.views.arm_obs.clone()
-    assert ArmOrientationFK("go1_arx5", with_error=True)(obs)[:, 6:].abs().max() > 0.1
+    feats = ArmOrientationFK("go1_arx5", with_error=added == "error", with_position=position,
+                             with_target_angles=added == "target_angles")(obs)
+    assert feats[:, A - DuetEnv.ARM_OBS_DIM:].abs().max() > 0.1
     with torch.no_grad():
         torch.testing.assert_close(cont.alg.arm.act_inference(obs), src.alg.arm.act_inference(obs), atol=1e-6,
                                    rtol=0)
     out = cont.learn()
-    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A:A + 4]) > 0
-    assert load_checkpoint(out)["config"]["model"]["arm_orientation_error"] is True
-    with pytest.raises(CheckpointError, match="continue it with --arm-orientation-error"):
+    assert torch.count_nonzero(cont.alg.arm.actor_critic.actor[0].weight[:, A:A + width]) > 0
+    assert load_checkpoint(out)["config"]["model"][field] is True
+    with pytest.raises(CheckpointError, match=f"continue it with {flag}"):
         Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            init_from=str(out.parent / "lean.pt"), model=fk, **base), quiet=True)
-    with pytest.raises(CheckpointError, match="trained without --arm-orientation-error"):
+    with pytest.raises(CheckpointError, match=f"trained without {flag}"):
         Runner(TrainConfig.from_settings(num_envs=8, run_dir=str(tmp_path / "back"), stage2_iterations=8,
                            resume=str(lean_path.parent / "latest.pt"), model=both, **base), quiet=True)
+
+
+def test_target_angles_are_the_targets_included_angles() -> None:
+    """The target-angles feature of ArmOrientationFK is the target's included angles (metrics.included_angles of
+    its quaternion, the reward's coordinates) for random targets written into the ee_target_6d block, after the
+    other features (which it leaves unchanged); it needs the FK orientation input."""
+    from scipy.spatial.transform import Rotation
+
+    from duetwarp.tables import metrics as M
+    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, block_slots
+
+    n = 64
+    rot = Rotation.random(n, random_state=7)
+    m = rot.as_matrix()
+    obs = torch.randn(n, DuetEnv.ARM_OBS_DIM, generator=torch.Generator().manual_seed(2)) * 0.3
+    t = block_slots(ARM_OBS_LAYOUT)["ee_target_6d"].offset
+    obs[:, t:t + 6] = torch.as_tensor(np.concatenate([m[:, :, 0], m[:, :, 1]], axis=1), dtype=torch.float32)
+    out = ArmOrientationFK("go1_arx5", with_error=True, with_position=True, with_target_angles=True)(obs)
+    assert out.shape == (n, 6 + 4 + 3 + 3)
+    np.testing.assert_allclose(out[:, 13:].numpy(), M.included_angles(rot.as_quat()), atol=2e-5)
+    torch.testing.assert_close(out[:, :13], ArmOrientationFK("go1_arx5", with_error=True, with_position=True)(obs))
+    with pytest.raises(ValueError, match="--arm-target-angles needs --arm-fk-orientation"):
+        TrainConfig.from_settings(model=ModelConfig(arm_target_angles=True)).validate()
 
 
 @pytest.mark.parametrize("robot", ["go1_arx5", "a1_arx5"])
@@ -264,15 +294,17 @@ def test_fk_position_equals_the_simulated_ee_point(robot: str) -> None:
 
 
 def test_original_recipe_inputs_export_and_reload(tmp_path: Path) -> None:
-    """A policy with the original recipe's inputs (arm: FK orientation + position; loco: the EE target) saves,
-    reloads and exports (DeployPolicy, TorchScript, ONNX) to the in-process policies' leg and arm actions."""
+    """A policy with the original recipe's inputs (arm: FK orientation + position; loco: the EE target), and the
+    target's included angles, saves, reloads and exports (DeployPolicy, TorchScript, ONNX) to the in-process
+    policies' leg and arm actions."""
     from duetwarp.learning.policy_io import loco_input
 
     cfg = TrainConfig.from_settings(num_envs=8, device="cpu", run_dir=str(tmp_path / "run"), tensorboard=False, seed=0,
                       stage1_iterations=0, stage2_iterations=1, variant="cooperated", randomize=False,
-                      model=ModelConfig(arm_fk_orientation=True, arm_fk_position=True, loco_ee_target=True))
+                      model=ModelConfig(arm_fk_orientation=True, arm_fk_position=True, loco_ee_target=True,
+                                        arm_target_angles=True))
     r = Runner(cfg, quiet=True)
-    assert r.alg.arm.actor_critic.actor[0].in_features == DuetEnv.ARM_OBS_DIM + 9
+    assert r.alg.arm.actor_critic.actor[0].in_features == DuetEnv.ARM_OBS_DIM + 12
     assert r.alg.loco.actor_critic.actor[0].in_features == DuetEnv.LOCO_OBS_DIM + 9
     r.iterate()
     path = r.save(tmp_path / "orig.pt")

@@ -78,6 +78,8 @@ def _check_fk_input(ck: dict[str, Any], cfg: TrainConfig, path: str | os.PathLik
             ("--arm-orientation-error", ck_model.arm_orientation_error, cfg.model.arm_orientation_error,
              "the orientation error"),
             ("--arm-fk-position", ck_model.arm_fk_position, cfg.model.arm_fk_position, "the FK EE position"),
+            ("--arm-target-angles", ck_model.arm_target_angles, cfg.model.arm_target_angles,
+             "the target's included angles"),
             ("--loco-ee-target", ck_model.loco_ee_target, cfg.model.loco_ee_target, "the EE target")):
         if ck_on and not run_on:
             who = "loco policy" if flag == "--loco-ee-target" else "arm actor"

@@ -86,9 +86,9 @@ def build_policies(variant: str, device: torch.device, cfg: TrainConfig | None =
                            hidden=model.hidden, init_std=model.loco_init_std,
                            normalize_obs=model.normalize_obs).to(device)
         extra = feature_dim(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
-                            position=model.arm_fk_position)
-        fk = ArmOrientationFK(cfg.robot, with_error=model.arm_orientation_error,
-                              with_position=model.arm_fk_position) if extra else None
+                            position=model.arm_fk_position, target_angles=model.arm_target_angles)
+        fk = ArmOrientationFK(cfg.robot, with_error=model.arm_orientation_error, with_position=model.arm_fk_position,
+                              with_target_angles=model.arm_target_angles) if extra else None
         arm = ActorCritic(sizes.ARM_OBS_DIM, sizes.ARM_OBS_DIM + P, sizes.ARM_ACTION_DIM,
                           hidden=model.hidden, init_std=model.arm_init_std, tanh_last=model.arm_tanh_outputs,
                           normalize_obs=model.normalize_obs, actor_features=fk, actor_feature_dim=extra).to(device)

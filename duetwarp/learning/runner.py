@@ -404,14 +404,14 @@ class Runner:
     def _continue_from(self, ck: dict[str, Any]) -> None:
         """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset; a run
         with more FK inputs than the checkpoint's arm actor (--arm-fk-orientation, --arm-orientation-error,
-        --arm-fk-position: each block where it sits in the input, the error between a trained orientation and
+        --arm-fk-position, --arm-target-angles: each block where it sits in the input, the error between a trained orientation and
         position too) continues it through a zero-widened arm actor (same actions at the start;
         ppo/arm_fk.widen_learner_state)."""
         ck_model, model = model_config_from_checkpoint(ck), self.cfg.model
         have = feature_blocks(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error,
-                              position=ck_model.arm_fk_position)
+                              position=ck_model.arm_fk_position, target_angles=ck_model.arm_target_angles)
         want = feature_blocks(fk=model.arm_fk_orientation, error=model.arm_orientation_error,
-                              position=model.arm_fk_position)
+                              position=model.arm_fk_position, target_angles=model.arm_target_angles)
         if self.cooperative and want != have:
             if not set(have) <= set(want):  # _check_fk_input refused this already, naming the flag
                 raise CheckpointError(f"checkpoint {self.cfg.init_from}: its arm actor reads the FK inputs "

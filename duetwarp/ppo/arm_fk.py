@@ -16,6 +16,13 @@ v = vee((E - E^T) / 2) = sin(theta) * axis and c = (trace(E) - 1) / 2 = cos(thet
 of the evaluation at this instant). Smooth everywhere (no log map), near zero error v is the rotation vector
 theta * axis and c = 1; (v, c) together fix theta in [0, pi]. It adds no information (both rotations are in the
 observation), only the representation a controller uses, so the MLP need not learn the rotation algebra.
+
+With ``with_target_angles`` (``ModelConfig.arm_target_angles``) it also returns the target's three included angles
+(alpha, beta, gamma) [rad] in the yaw-only frame, from ``ee_target_6d``: the coordinates the EE-tracking reward
+compares (kernels/reward_terms.py, r_ee_tracking) and the form in which the original's arm observation carries the
+target (``commands_arm_obs[:, 3:6]`` from ``quat_to_angle``, go1_gym/envs/automatic/legged_robot.py). From the 6D
+the MLP would have to form beta and gamma itself (gamma = atan2(r13, r33) needs the third column, a cross product of
+the two it gets). Last in the output, after the position.
 """
 
 from __future__ import annotations
@@ -36,25 +43,30 @@ ERROR_DIM = 4
 """Width of the orientation-error feature: sin(theta) * axis (3) and cos(theta) (1) [-]."""
 POSITION_DIM = 3
 """Width of the FK position feature: the EE point relative to the trunk origin in the yaw-only frame [m]."""
+TARGET_ANGLES_DIM = 3
+"""Width of the target-angles feature: the target's included angles alpha, beta, gamma [rad]."""
 
 
-def feature_dim(*, fk: bool, error: bool, position: bool = False) -> int:
+def feature_dim(*, fk: bool, error: bool, position: bool = False, target_angles: bool = False) -> int:
     """Extra arm-actor inputs of a model: 6 with the FK orientation, + 4 with the orientation error, + 3 with the
-    FK position (in that order)."""
-    if (error or position) and not fk:
-        raise ValueError("the orientation-error and FK position inputs need the FK orientation input "
+    FK position, + 3 with the target's included angles (in that order)."""
+    if (error or position or target_angles) and not fk:
+        raise ValueError("the orientation-error, FK position and target-angle inputs need the FK orientation input "
                          "(--arm-fk-orientation)")
-    return (FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0) + (POSITION_DIM if position else 0)
+    return ((FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0) + (POSITION_DIM if position else 0)
+            + (TARGET_ANGLES_DIM if target_angles else 0))
 
 
-BLOCK_DIMS: dict[str, int] = {"orientation": FEATURE_DIM, "error": ERROR_DIM, "position": POSITION_DIM}
+BLOCK_DIMS: dict[str, int] = {"orientation": FEATURE_DIM, "error": ERROR_DIM, "position": POSITION_DIM,
+                              "target_angles": TARGET_ANGLES_DIM}
 """Width of each FK feature block (feature_blocks' names), in input order."""
 
 
-def feature_blocks(*, fk: bool, error: bool, position: bool = False) -> tuple[str, ...]:
-    """Names of the arm actor's FK feature blocks, in input order (orientation, error, position)."""
-    feature_dim(fk=fk, error=error, position=position)
-    return tuple(n for n, on in (("orientation", fk), ("error", error), ("position", position)) if on)
+def feature_blocks(*, fk: bool, error: bool, position: bool = False, target_angles: bool = False) -> tuple[str, ...]:
+    """Names of the arm actor's FK feature blocks, in input order (orientation, error, position, target_angles)."""
+    feature_dim(fk=fk, error=error, position=position, target_angles=target_angles)
+    return tuple(n for n, on in (("orientation", fk), ("error", error), ("position", position),
+                                 ("target_angles", target_angles)) if on)
 
 
 def arm_chain_offsets(robot: str) -> tuple[np.ndarray, np.ndarray]:
@@ -116,14 +128,17 @@ def _cross_matrices(axes: np.ndarray) -> np.ndarray:
 
 class ArmOrientationFK(nn.Module):
     """Arm observation [B, 31] -> current EE orientation in the yaw-only frame, 6D [B, 6], with ``with_error`` the
-    rotation to the target (v [B, 3], c [B, 1]) after it, and with ``with_position`` the EE point relative to the
-    trunk origin in the yaw-only frame [m] (B, 3) last (see the module doc)."""
+    rotation to the target (v [B, 3], c [B, 1]) after it, with ``with_position`` the EE point relative to the
+    trunk origin in the yaw-only frame [m] (B, 3), and with ``with_target_angles`` the target's included angles
+    [rad] (B, 3) last (see the module doc)."""
 
-    def __init__(self, robot: str, *, with_error: bool = False, with_position: bool = False) -> None:
+    def __init__(self, robot: str, *, with_error: bool = False, with_position: bool = False,
+                 with_target_angles: bool = False) -> None:
         """Chain constants of the robot's arm and the observation offsets of ARM_OBS_LAYOUT."""
         super().__init__()
         self.with_error = bool(with_error)
         self.with_position = bool(with_position)
+        self.with_target_angles = bool(with_target_angles)
         fixed, axes, joint_at = arm_chain(robot)
         body_pos, ee_offset = arm_chain_offsets(robot)
         spec = get_robot(robot)
@@ -169,6 +184,10 @@ class ArmOrientationFK(nn.Module):
             out += [v, c[:, None]]
         if self.with_position:
             out.append(p + R @ self.ee_offset)
+        if self.with_target_angles:
+            T = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6])
+            out.append(torch.stack([torch.atan2(T[:, 1, 0], T[:, 0, 0]), torch.atan2(T[:, 2, 1], T[:, 1, 1]),
+                                    torch.atan2(T[:, 0, 2], T[:, 2, 2])], dim=1))
         return torch.cat(out, dim=1) if len(out) > 1 else out[0]
 
 
