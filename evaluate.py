@@ -48,7 +48,8 @@ class EvalArgs:
     """Also evaluate on go1_arx5, go2_arx5 and a1_arx5 and write the zero-shot transfer table."""
     per_sample: bool = False
     """Also write samples_<robot>_<mode>.npz (first seed): every target and its per-sample errors, the EE pose at
-    the measurement window's last step (final_lpy, final_rot), self-collision, lowest base height during the push
+    the measurement window's last step (final_lpy, final_rot) and the trunk's (final_base_z, final_base_rp),
+    self-collision, lowest base height during the push
     and success, for analyses beyond the table."""
     env_defaults: bool = False
     """Build the env from this version's EnvConfig defaults (and the run's recipe) instead of the env config stored

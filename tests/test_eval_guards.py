@@ -54,7 +54,8 @@ def fake_batch(cut_at: int | None = None):
         n = env.num_envs
         return {"errors": {k: np.full(n, 1e-3) for k in ERROR_KEYS}, "self_collision": np.zeros(n, bool),
                 "min_base_height": np.full(n, 0.3), "final_lpy": np.zeros((n, 3)),
-                "final_rot": np.tile(np.eye(3), (n, 1, 1)), "flags": {}}
+                "final_rot": np.tile(np.eye(3), (n, 1, 1)), "final_base_z": np.full(n, 0.3),
+                "final_base_rp": np.zeros((n, 2)), "flags": {}}
 
     run.calls = calls
     return run

@@ -56,15 +56,15 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
                                                                            tmp_path: Path, monkeypatch) -> None:
     """--per-sample: the npz holds the targets metrics.sample_commands draws for the seed (re-drawn here), one error
     per sample whose mean over the samples without self-collision is the reported metric, success = D <= 3 cm &
-    theta <= 5 deg, solvable = success without self-collision, and each sample's final EE pose as run_batch
-    returned it, in sample order."""
+    theta <= 5 deg, solvable = success without self-collision, and each sample's final EE and trunk pose as
+    run_batch returned them, in sample order."""
     from duetwarp.evaluation import protocol as evaluation
 
     real, finals = evaluation.run_batch, []
 
     def recording(*a, **kw):
         res = real(*a, **kw)
-        finals.append((res["final_lpy"], res["final_rot"]))
+        finals.append((res["final_lpy"], res["final_rot"], res["final_base_z"], res["final_base_rp"]))
         return res
 
     monkeypatch.setattr(evaluation, "run_batch", recording)
@@ -88,6 +88,9 @@ def test_per_sample_arrays_are_the_sampled_targets_and_average_to_the_table(tiny
     assert len(finals) == 2  # 6 samples in batches of 3 envs
     np.testing.assert_array_equal(z["final_lpy"], np.concatenate([f[0] for f in finals]))
     np.testing.assert_array_equal(z["final_rot"], np.concatenate([f[1] for f in finals]))
+    np.testing.assert_array_equal(z["final_base_z"], np.concatenate([f[2] for f in finals]))
+    np.testing.assert_array_equal(z["final_base_rp"], np.concatenate([f[3] for f in finals]))
+    assert z["final_base_rp"].shape == (6, 2) and np.all((z["final_base_z"] > 0.1) & (z["final_base_z"] < 0.6))
     np.testing.assert_allclose(z["final_rot"] @ z["final_rot"].transpose(0, 2, 1), np.tile(np.eye(3), (6, 1, 1)),
                                atol=1e-9)
     assert 100.0 * z["success"].mean() == pytest.approx(res["modes"]["move"]["success"][0])
@@ -186,6 +189,24 @@ def test_zero_policy_tracks_its_own_pose_but_not_real_targets() -> None:
     assert res0["errors"]["D"].mean() > 0.2
     assert np.all(res0["min_base_height"] > M.SURVIVAL_HEIGHT)  # a standing robot survives a 10-20 N push
     assert all(np.isfinite(e).all() for e in res0["errors"].values())
+    # the trunk at the window's last step as the physics engine has it: the policy call after that step sees it
+    last = int(round(proto.reach_s / env.dt)) + int(round(proto.measure_s / env.dt))
+    seen, g = [], torch.Generator().manual_seed(4)
+
+    def moving_policy(v) -> None:
+        if len(seen) == last:
+            seen.append(env.sim.state_0.body_q.numpy().reshape(n, -1, 7)[:, int(env.index.base_body)].copy())
+        else:
+            seen.append(None)
+        v.leg_actions.copy_(0.5 * torch.randn(n, 12, generator=g))  # a trunk that rolls and pitches
+        v.arm_actions.zero_()
+
+    res_m = run_batch(env, moving_policy, probe, proto, np.random.default_rng(0))
+    bq = seen[last]
+    yaw_pitch_roll = Rotation.from_quat(bq[:, 3:7]).as_euler("ZYX")
+    np.testing.assert_allclose(res_m["final_base_z"], bq[:, 2], atol=1e-5)
+    np.testing.assert_allclose(res_m["final_base_rp"], yaw_pitch_roll[:, [2, 1]], atol=1e-4)
+    assert np.abs(res_m["final_base_rp"]).max() > 0.02  # the poses really differ from level
 
 
 def test_window_errors_match_numpy_metrics() -> None:

@@ -110,7 +110,8 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
 
     Returns {"errors": {metric: (n,) window-averaged error, SI}, "self_collision": (n,) bool, "min_base_height":
     (n,) m during the push (0 if the env terminated), "final_lpy": (n, 3) and "final_rot": (n, 3, 3) the EE pose
-    at the window's last step (yaw-only base frame), "flags": the policy's per-sample bool flags (e.g. a baseline's
+    at the window's last step (yaw-only base frame), "final_base_z" (n,) [m] and "final_base_rp" (n, 2) [rad] the
+    trunk's height above the ground and Z-Y-X roll, pitch (world) at that step, "flags": the policy's per-sample bool flags (e.g. a baseline's
     ik_failure), {} for learned policies}.  Only these (n,)-sized results leave the device.  A policy with a
     ``begin_batch(env, cmds)`` method gets it called once the batch's targets are set.
     """
@@ -135,6 +136,7 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
     win_vel = torch.zeros(meas, n, 3, device=dev)
     win_ee = torch.zeros(meas, n, 12, device=dev)
     min_h = torch.full((n,), float("inf"), device=dev)
+    final_base = np.zeros((n, len(BASE_FINAL_COLS)))
     for t in range(reach + meas + push):
         if t == reach + meas:
             ang = rng.uniform(0, 2 * np.pi, n)
@@ -149,6 +151,8 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
             k = t - reach
             win_vel[k] = base[:, BASE_VEL_COLS]
             win_ee[k] = ee_state
+            if k == meas - 1:
+                final_base = base[:, BASE_FINAL_COLS].double().cpu().numpy()
         if t >= reach + meas:
             min_h = torch.minimum(min_h, base[:, BASE_COL["z"]])
     min_h = torch.where(ended, torch.zeros_like(min_h), min_h)
@@ -159,6 +163,7 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
     return {"errors": {k: e.cpu().numpy() for k, e in errs.items()}, "self_collision": (collided | ended).cpu().numpy(),
             "min_base_height": min_h.cpu().numpy(), "final_lpy": win_ee[-1, :, EE_LPY].double().cpu().numpy(),
             "final_rot": rot6d_to_matrix(win_ee[-1, :, EE_ROT6D].double()).cpu().numpy(),
+            "final_base_z": final_base[:, 0], "final_base_rp": final_base[:, 1:],
             "flags": flags() if flags is not None else {}}
 
 
@@ -202,9 +207,13 @@ a 520-env env over an 8-env one (~313 kB per env; the Warp arrays of Newton / Mu
 HOST_BYTES_PER_SAMPLE = 1_000
 """Host memory of one sample of a mode: its targets (152 B), per-batch errors and their concatenation (~240 B),
 the metric temporaries and, at worst, a workspace point as a Python list and JSON text (~600 B)."""
+BASE_FINAL_COLS: list[int] = [BASE_COL["z"], BASE_COL["roll"], BASE_COL["pitch"]]
+"""``base_state`` columns of the trunk's height [m] and Z-Y-X roll, pitch [rad] kept at the window's last step."""
+FINAL_POSE_KEYS: tuple[str, ...] = ("final_lpy", "final_rot", "final_base_z", "final_base_rp")
+"""run_batch's per-sample results at the measurement window's last step that --per-sample keeps."""
 PER_SAMPLE_BYTES = 700
-"""Extra host memory of one sample with --per-sample (its targets, errors and final EE pose, 96 B in float64, kept
-for the .npz, with their per-batch copies)."""
+"""Extra host memory of one sample with --per-sample (its targets, errors and final EE and trunk pose, 120 B in
+float64, kept for the .npz, with their per-batch copies)."""
 
 
 def available_memory(device: str) -> int | None:
@@ -284,7 +293,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     keep_samples: also return 'per_sample': {mode: {name: (samples,) or (samples, k) numpy array}} of the first
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
     per-sample error (``err_<metric>``, SI, window-averaged), the EE pose at the window's last step in the yaw-only
-    base frame (``final_lpy`` (samples, 3) [l m, p rad, y rad], ``final_rot`` (samples, 3, 3) rotation matrix),
+    base frame (``final_lpy`` (samples, 3) [l m, p rad, y rad], ``final_rot`` (samples, 3, 3) rotation matrix) and
+    the trunk's there (``final_base_z`` [m] above the ground, ``final_base_rp`` (samples, 2) Z-Y-X roll, pitch [rad]),
     ``self_collision``, ``min_base_height`` [m],
     ``success`` (D <= 3 cm and theta <= 5 deg) and ``solvable`` (success without self-collision). The tables'
     tracking errors average the samples without self-collision (as the released evaluation code does).
@@ -346,8 +356,8 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 res = run_batch(env, policy, {k: v[idx] for k, v in cmds.items()}, proto, rng)
                 m = hi - lo
                 for k, val in (*res["errors"].items(), ("self_collision", res["self_collision"]),
-                               ("min_base_height", res["min_base_height"]), ("final_lpy", res["final_lpy"]),
-                               ("final_rot", res["final_rot"])):
+                               ("min_base_height", res["min_base_height"]),
+                               *((k, res[k]) for k in FINAL_POSE_KEYS)):
                     acc.setdefault(k, []).append(val[:m])
                 for k, val in res["flags"].items():
                     flag_acc.setdefault(k, []).append(val[:m])
@@ -366,7 +376,7 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                              f"({hi}/{samples} samples, {time.perf_counter() - t0:.0f} s{eta})", b + 1 == batches)
             cat = {k: np.concatenate(v) for k, v in acc.items()}
             coll, min_h = cat.pop("self_collision"), cat.pop("min_base_height")
-            final = {"final_lpy": cat.pop("final_lpy"), "final_rot": cat.pop("final_rot")}
+            final = {k: cat.pop(k) for k in FINAL_POSE_KEYS}
             tl = np.stack([cmds["l"], cmds["p"], cmds["y"]], axis=1)
             thr = None if baseline is None else (baseline.ik_max_distance, baseline.ik_max_angle)
             summary = M.summarize_errors(cat, tl, coll, min_h, pose_thresholds=thr)
