@@ -49,8 +49,7 @@ class EvalArgs:
     per_sample: bool = False
     """Also write samples_<robot>_<mode>.npz (first seed): every target and its per-sample errors, the EE pose at
     the measurement window's last step (final_lpy, final_rot) and the trunk's (final_base_z, final_base_rp),
-    self-collision, lowest base height during the push
-    and success, for analyses beyond the table."""
+    self-collision, lowest base height during the push and success, for analyses beyond the table."""
     env_defaults: bool = False
     """Build the env from this version's EnvConfig defaults (and the run's recipe) instead of the env config stored
     in the checkpoint (what it trained with: action scales and clips, control, observations); either way the
