@@ -111,9 +111,9 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
     Returns {"errors": {metric: (n,) window-averaged error, SI}, "self_collision": (n,) bool, "min_base_height":
     (n,) m during the push (0 if the env terminated), "final_lpy": (n, 3) and "final_rot": (n, 3, 3) the EE pose
     at the window's last step (yaw-only base frame), "final_base_z" (n,) [m] and "final_base_rp" (n, 2) [rad] the
-    trunk's height above the ground and Z-Y-X roll, pitch (world) at that step, "flags": the policy's per-sample bool flags (e.g. a baseline's
-    ik_failure), {} for learned policies}.  Only these (n,)-sized results leave the device.  A policy with a
-    ``begin_batch(env, cmds)`` method gets it called once the batch's targets are set.
+    trunk's height above the ground and Z-Y-X roll, pitch (world) at that step, "flags": the policy's per-sample
+    bool flags (e.g. a baseline's ik_failure), {} for learned policies}.  Only these (n,)-sized results leave the
+    device.  A policy with a ``begin_batch(env, cmds)`` method gets it called once the batch's targets are set.
     """
     n = env.num_envs
     v = env.torch()
@@ -136,7 +136,7 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
     win_vel = torch.zeros(meas, n, 3, device=dev)
     win_ee = torch.zeros(meas, n, 12, device=dev)
     min_h = torch.full((n,), float("inf"), device=dev)
-    final_base = np.zeros((n, len(BASE_FINAL_COLS)))
+    final_base = torch.zeros(n, len(BASE_FINAL_COLS), device=dev)
     for t in range(reach + meas + push):
         if t == reach + meas:
             ang = rng.uniform(0, 2 * np.pi, n)
@@ -152,7 +152,7 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
             win_vel[k] = base[:, BASE_VEL_COLS]
             win_ee[k] = ee_state
             if k == meas - 1:
-                final_base = base[:, BASE_FINAL_COLS].double().cpu().numpy()
+                final_base = base[:, BASE_FINAL_COLS]  # advanced indexing: a copy
         if t >= reach + meas:
             min_h = torch.minimum(min_h, base[:, BASE_COL["z"]])
     min_h = torch.where(ended, torch.zeros_like(min_h), min_h)
@@ -163,7 +163,8 @@ def run_batch(env: DuetEnv, policy: Callable, cmds: dict[str, np.ndarray], proto
     return {"errors": {k: e.cpu().numpy() for k, e in errs.items()}, "self_collision": (collided | ended).cpu().numpy(),
             "min_base_height": min_h.cpu().numpy(), "final_lpy": win_ee[-1, :, EE_LPY].double().cpu().numpy(),
             "final_rot": rot6d_to_matrix(win_ee[-1, :, EE_ROT6D].double()).cpu().numpy(),
-            "final_base_z": final_base[:, 0], "final_base_rp": final_base[:, 1:],
+            "final_base_z": final_base[:, 0].double().cpu().numpy(),
+            "final_base_rp": final_base[:, 1:].double().cpu().numpy(),
             "flags": flags() if flags is not None else {}}
 
 
@@ -294,9 +295,9 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
     seed: every target component as sampled (``target_<name>``, metrics.sample_commands' names and units), every
     per-sample error (``err_<metric>``, SI, window-averaged), the EE pose at the window's last step in the yaw-only
     base frame (``final_lpy`` (samples, 3) [l m, p rad, y rad], ``final_rot`` (samples, 3, 3) rotation matrix) and
-    the trunk's there (``final_base_z`` [m] above the ground, ``final_base_rp`` (samples, 2) Z-Y-X roll, pitch [rad]),
-    ``self_collision``, ``min_base_height`` [m],
-    ``success`` (D <= 3 cm and theta <= 5 deg) and ``solvable`` (success without self-collision). The tables'
+    the trunk's there (``final_base_z`` [m] above the ground, ``final_base_rp`` (samples, 2) Z-Y-X roll, pitch
+    [rad]), ``self_collision``, ``min_base_height`` [m], ``success`` (D <= 3 cm and theta <= 5 deg) and
+    ``solvable`` (success without self-collision). The tables'
     tracking errors average the samples without self-collision (as the released evaluation code does).
 
     baseline: a duetwarp.evaluation.baselines.BaselineConfig to evaluate FB+IK / AFB+ID instead of the checkpoint's
@@ -357,7 +358,7 @@ def evaluate(checkpoint: str | None, *, robot: str | None = None, samples: int =
                 m = hi - lo
                 for k, val in (*res["errors"].items(), ("self_collision", res["self_collision"]),
                                ("min_base_height", res["min_base_height"]),
-                               *((k, res[k]) for k in FINAL_POSE_KEYS)):
+                               *((key, res[key]) for key in FINAL_POSE_KEYS)):
                     acc.setdefault(k, []).append(val[:m])
                 for k, val in res["flags"].items():
                     flag_acc.setdefault(k, []).append(val[:m])
