@@ -12,6 +12,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from duetwarp.ppo.arm_fk import included_angles
 from duetwarp.tables import metrics as M
 from duetwarp.tables.obs_layout import BASE_COL, BASE_VEL_COLS, EE_LPY, EE_ROT6D
 from duetwarp.simulation.env import DuetEnv
@@ -66,12 +67,6 @@ def rotation_angle(ra: torch.Tensor, rb: torch.Tensor) -> torch.Tensor:
     return torch.atan2(torch.linalg.vector_norm(sin_axis, dim=-1), two_cos)
 
 
-def _included_angles(m: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices (..., 3, 3) -> the paper's [alpha, beta, gamma] (rad), as metrics.included_angles."""
-    return torch.stack([torch.atan2(m[..., 1, 0], m[..., 0, 0]), torch.atan2(m[..., 2, 1], m[..., 1, 1]),
-                        torch.atan2(m[..., 0, 2], m[..., 2, 2])], dim=-1)
-
-
 def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch.Tensor, target_lpy: torch.Tensor,
                   target_rot: torch.Tensor, u: Sequence[float] = M.THETA_AXIS) -> dict[str, torch.Tensor]:
     """Per-sample errors averaged over the measurement window, computed where the tensors live (float64).
@@ -93,7 +88,7 @@ def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch
     out["y"] = _wrap(al[..., 2] - tl[..., 2]).abs()
     out["D"] = torch.linalg.vector_norm(lpy_to_xyz(al) - lpy_to_xyz(tl), dim=-1)
     ra = rot6d_to_matrix(we[..., EE_ROT6D])
-    dabg = _wrap(_included_angles(ra) - _included_angles(rt)).abs()
+    dabg = _wrap(included_angles(ra) - included_angles(rt)).abs()
     out["alpha"], out["beta"], out["gamma"] = dabg[..., 0], dabg[..., 1], dabg[..., 2]
     out["zeta"] = rotation_angle(rt, ra)  # the relative rotation's angle: the quaternion geodesic distance
     uu = torch.as_tensor(u, dtype=torch.float64, device=wv.device)

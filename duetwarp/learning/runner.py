@@ -404,8 +404,8 @@ class Runner:
     def _continue_from(self, ck: dict[str, Any]) -> None:
         """--init-from: the learner and RNGs from a (lean or full) checkpoint, the env left at its fresh reset; a run
         with more FK inputs than the checkpoint's arm actor (--arm-fk-orientation, --arm-orientation-error,
-        --arm-fk-position, --arm-target-angles: each block where it sits in the input, the error between a trained orientation and
-        position too) continues it through a zero-widened arm actor (same actions at the start;
+        --arm-fk-position, --arm-target-angles: each block where it sits in the input, the error between a trained
+        orientation and position too) continues it through a zero-widened arm actor (same actions at the start;
         ppo/arm_fk.widen_learner_state)."""
         ck_model, model = model_config_from_checkpoint(ck), self.cfg.model
         have = feature_blocks(fk=ck_model.arm_fk_orientation, error=ck_model.arm_orientation_error,

@@ -47,26 +47,26 @@ TARGET_ANGLES_DIM = 3
 """Width of the target-angles feature: the target's included angles alpha, beta, gamma [rad]."""
 
 
-def feature_dim(*, fk: bool, error: bool, position: bool = False, target_angles: bool = False) -> int:
-    """Extra arm-actor inputs of a model: 6 with the FK orientation, + 4 with the orientation error, + 3 with the
-    FK position, + 3 with the target's included angles (in that order)."""
-    if (error or position or target_angles) and not fk:
-        raise ValueError("the orientation-error, FK position and target-angle inputs need the FK orientation input "
-                         "(--arm-fk-orientation)")
-    return ((FEATURE_DIM if fk else 0) + (ERROR_DIM if error else 0) + (POSITION_DIM if position else 0)
-            + (TARGET_ANGLES_DIM if target_angles else 0))
-
-
 BLOCK_DIMS: dict[str, int] = {"orientation": FEATURE_DIM, "error": ERROR_DIM, "position": POSITION_DIM,
                               "target_angles": TARGET_ANGLES_DIM}
 """Width of each FK feature block (feature_blocks' names), in input order."""
 
 
 def feature_blocks(*, fk: bool, error: bool, position: bool = False, target_angles: bool = False) -> tuple[str, ...]:
-    """Names of the arm actor's FK feature blocks, in input order (orientation, error, position, target_angles)."""
-    feature_dim(fk=fk, error=error, position=position, target_angles=target_angles)
+    """Names of the arm actor's FK feature blocks, in input order (orientation, error, position, target_angles);
+    ValueError if a block other than the orientation is asked for without it (they follow it in the input)."""
+    if (error or position or target_angles) and not fk:
+        raise ValueError("the orientation-error, FK position and target-angle inputs need the FK orientation input "
+                         "(--arm-fk-orientation)")
     return tuple(n for n, on in (("orientation", fk), ("error", error), ("position", position),
                                  ("target_angles", target_angles)) if on)
+
+
+def feature_dim(*, fk: bool, error: bool, position: bool = False, target_angles: bool = False) -> int:
+    """Extra arm-actor inputs of a model: 6 with the FK orientation, + 4 with the orientation error, + 3 with the
+    FK position, + 3 with the target's included angles (in that order)."""
+    return sum(BLOCK_DIMS[b] for b in feature_blocks(fk=fk, error=error, position=position,
+                                                      target_angles=target_angles))
 
 
 def arm_chain_offsets(robot: str) -> tuple[np.ndarray, np.ndarray]:
@@ -177,18 +177,25 @@ class ArmOrientationFK(nn.Module):
                 s, c = torch.sin(q[:, j])[:, None, None], torch.cos(q[:, j])[:, None, None]
                 R = R @ (self.eye + s * self.cross[j] + (1.0 - c) * self.cross_sq[j])
         out = [torch.cat([R[:, :, 0], R[:, :, 1]], dim=1)]
+        T = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6]) if (
+            self.with_error or self.with_target_angles) else R
         if self.with_error:
-            E = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6]) @ R.transpose(1, 2)
+            E = T @ R.transpose(1, 2)
             v = 0.5 * torch.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], dim=1)
             c = 0.5 * (E[:, 0, 0] + E[:, 1, 1] + E[:, 2, 2] - 1.0)
             out += [v, c[:, None]]
         if self.with_position:
             out.append(p + R @ self.ee_offset)
         if self.with_target_angles:
-            T = target_rotation(arm_obs[:, self.target_offset:self.target_offset + 6])
-            out.append(torch.stack([torch.atan2(T[:, 1, 0], T[:, 0, 0]), torch.atan2(T[:, 2, 1], T[:, 1, 1]),
-                                    torch.atan2(T[:, 0, 2], T[:, 2, 2])], dim=1))
+            out.append(included_angles(T))
         return torch.cat(out, dim=1) if len(out) > 1 else out[0]
+
+
+def included_angles(m: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> the paper's included angles [alpha, beta, gamma] (..., 3) [rad]:
+    atan2(r21, r11), atan2(r32, r22), atan2(r13, r33), as metrics.included_angles_of_matrix."""
+    return torch.stack([torch.atan2(m[..., 1, 0], m[..., 0, 0]), torch.atan2(m[..., 2, 1], m[..., 1, 1]),
+                        torch.atan2(m[..., 0, 2], m[..., 2, 2])], dim=-1)
 
 
 def target_rotation(six: torch.Tensor) -> torch.Tensor:

@@ -42,6 +42,7 @@ __all__ = [
     "euler_zyx_to_quat",
     "quat_to_matrix",
     "included_angles",
+    "included_angles_of_matrix",
     "velocity_errors",
     "position_errors",
     "orientation_errors",
@@ -243,7 +244,11 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def included_angles(q: np.ndarray) -> np.ndarray:
     """Paper's included angles [alpha, beta, gamma] (rad) of xyzw quaternions (..., 4) -> (..., 3)."""
-    m = quat_to_matrix(q)
+    return included_angles_of_matrix(quat_to_matrix(q))
+
+
+def included_angles_of_matrix(m: np.ndarray) -> np.ndarray:
+    """Paper's included angles [alpha, beta, gamma] (rad) of rotation matrices (..., 3, 3) -> (..., 3)."""
     alpha = np.arctan2(m[..., 1, 0], m[..., 0, 0])  # atan2(r21, r11)
     beta = np.arctan2(m[..., 2, 1], m[..., 1, 1])  # atan2(r32, r22)
     gamma = np.arctan2(m[..., 0, 2], m[..., 2, 2])  # atan2(r13, r33)

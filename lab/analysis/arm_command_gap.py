@@ -112,10 +112,10 @@ class ArmFK:
         gamma [rad], the 6D rotation (first two columns) -- what the evaluation's window_errors reads."""
         import torch
 
-        from duetwarp.evaluation.protocol import _included_angles
+        from duetwarp.ppo.arm_fk import included_angles
 
         point, R = self.pose(q, roll, pitch, z)
-        return torch.cat([lpy_from_point(point), _included_angles(R), R[:, :, 0], R[:, :, 1]], dim=1)
+        return torch.cat([lpy_from_point(point), included_angles(R), R[:, :, 0], R[:, :, 1]], dim=1)
 
 
 def lpy_from_point(p):

@@ -106,9 +106,9 @@ def breakdown(z: dict[str, np.ndarray], default_rot: np.ndarray | None = None
     return out
 
 
-TRAINING_RANGES: tuple[tuple[str, float], ...] = (("target_roll", 0.45 * PI), ("target_pitch", 0.33 * PI),
-                                                 ("target_yaw", 0.42 * PI))
-"""Half-widths [rad] of the training's Z-Y-X orientation ranges (docs/CONVENTIONS.md), for the axis-gain table."""
+TRAINING_RANGES: tuple[tuple[str, float], ...] = tuple((key, edges[1]) for _, key, _, edges in BINS
+                                                       if key in ("target_roll", "target_pitch", "target_yaw"))
+"""Half-widths [rad] of the training's Z-Y-X orientation ranges (BINS' inner edges), for the axis-gain table."""
 GAIN_AXES: tuple[str, ...] = ("yaw", "pitch", "roll", "α", "β", "γ")
 """Columns of the axis-gain table: Z-Y-X Euler angles, then the paper's included angles."""
 
@@ -118,10 +118,7 @@ def orientation_angles(rot: np.ndarray) -> np.ndarray:
     yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
     pitch = np.arcsin(np.clip(-rot[:, 2, 0], -1.0, 1.0))
     roll = np.arctan2(rot[:, 2, 1], rot[:, 2, 2])
-    alpha = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])  # as metrics.included_angles, on matrices
-    beta = np.arctan2(rot[:, 2, 1], rot[:, 1, 1])
-    gamma = np.arctan2(rot[:, 0, 2], rot[:, 2, 2])
-    return np.stack([yaw, pitch, roll, alpha, beta, gamma], axis=1)
+    return np.concatenate([np.stack([yaw, pitch, roll], axis=1), M.included_angles_of_matrix(rot)], axis=1)
 
 
 def axis_gains(z: dict[str, np.ndarray]) -> list[tuple[str, int, np.ndarray]]:
