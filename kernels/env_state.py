@@ -45,7 +45,8 @@ def write_base_state(e: int, idx: EnvIndex, sim: SimArrays, st: StepState):
 @wp.func
 def write_ee_state(e: int, idx: EnvIndex, sim: SimArrays, p_base: wp.vec3, q_base: wp.quat, frame_height: float,
                    st: StepState):  # fmt: skip
-    """EE spherical position and included angles of env e in the yaw frame into st.ee_state; returns (lpy, abg)."""
+    """EE spherical position and included angles of env e in the yaw frame into st.ee_state; returns (lpy, abg, R_rel):
+    R_rel the EE rotation in the yaw frame."""
     X_ee = sim.body_q[e * idx.body_count + idx.ee_body]
     p_ee = wp.transform_point(X_ee, idx.ee_offset)
     lpy, R_rel = km.ee_pose_in_yaw_frame(p_ee, wp.transform_get_rotation(X_ee), p_base, q_base, frame_height)
@@ -55,7 +56,7 @@ def write_ee_state(e: int, idx: EnvIndex, sim: SimArrays, p_base: wp.vec3, q_bas
         st.ee_state[e, wp.static(EE["alpha"]) + k] = abg[k]
         st.ee_state[e, wp.static(EE["r11"]) + k] = R_rel[k, 0]
         st.ee_state[e, wp.static(EE["r12"]) + k] = R_rel[k, 1]
-    return lpy, abg
+    return lpy, abg, R_rel
 
 
 @wp.func
@@ -143,6 +144,7 @@ def post_physics_kernel(
     sim: SimArrays,
     commands: wp.array2d(dtype=wp.float32),  # (N, 5) columns COMMAND_COLUMNS
     ee_target: wp.array2d(dtype=wp.float32),  # (N, 6) columns EE_TARGET_COLUMNS
+    ee_target_rpy: wp.array2d(dtype=wp.float32),  # (N, 3) the target's Z-Y-X roll, pitch, yaw in the yaw frame [rad]
     gait_phase: wp.array(dtype=wp.float32),  # (N,) gait counter [cycles]
     hist: Histories,  # read; last_dof_vel is updated to this step's joint velocity
     weights: wp.array2d(dtype=wp.float32),  # (2, T) raw weights: loco row, arm row
@@ -155,7 +157,7 @@ def post_physics_kernel(
     """Compute base/EE/foot/joint state, every reward term (by its table column) and both policies' rewards."""
     e = wp.tid()
     p_base, q_base, v_body, w_body, g_body, rpy = write_base_state(e, idx, sim, st)
-    lpy, abg = write_ee_state(e, idx, sim, p_base, q_base, rp.frame_height, st)
+    lpy, abg, R_ee = write_ee_state(e, idx, sim, p_base, q_base, rp.frame_height, st)
     shape0 = e * idx.shape_count
     n_coll = kr.r_collision(sim.shape_force, shape0, idx.shape_category, idx.shape_count, rp.collision_force)
     st.collision_flag[e] = kr.arm_in_contact(sim.shape_force, shape0, idx.shape_category, idx.shape_count,
@@ -220,6 +222,9 @@ def post_physics_kernel(
                     ee_target[e, wp.static(EE_TGT["gamma"])])
     term_values[e, wp.static(TERM["ee_tracking"])] = kr.r_ee_tracking(lpy, lpy_t, abg, abg_t, rp.ee_tracking_w,
                                                                       rp.k_lpy, rp.k_abg)
+    R_t = km.euler_zyx_to_mat(ee_target_rpy[e, 0], ee_target_rpy[e, 1], ee_target_rpy[e, 2])
+    term_values[e, wp.static(TERM["ee_tracking_rotation"])] = kr.r_ee_tracking_rotation(
+        lpy, lpy_t, R_ee, R_t, rp.ee_tracking_w, rp.k_lpy, rp.ee_rotation_k)
     term_values[e, wp.static(TERM["arm_smoothness"])] = kr.r_arm_smoothness(hist.arm_actions[e],
                                                                             hist.last_arm_actions[e], 0,
                                                                             ARM_ACTION_DIM)

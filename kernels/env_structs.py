@@ -214,6 +214,7 @@ class RewardParams:
     ee_tracking_w: float  # position weight w of r_chi [-]
     k_lpy: wp.vec3  # 1 / sampling range of l [1/m], p, y [1/rad]
     k_abg: wp.vec3  # 1 / sampling range of alpha, beta, gamma [1/rad]
+    ee_rotation_k: float  # k of ee_tracking_rotation's rotation-angle factor exp(-k theta) [1/rad]
     frame_height: float  # EE target frame height above the ground [m]
     heuristic_dz: wp.vec2  # orientation_heuristic: (low, high) target-minus-base height bounds [m]
     heuristic_pitch: wp.vec2  # orientation_heuristic: base pitch asked for below / above them [rad]

@@ -110,6 +110,16 @@ def included_angles(R: wp.mat33) -> wp.vec3:
     return wp.vec3(wp.atan2(R[1, 0], R[0, 0]), wp.atan2(R[2, 1], R[1, 1]), wp.atan2(R[0, 2], R[2, 2]))
 
 
+@wp.func
+def rotation_angle(R_a: wp.mat33, R_b: wp.mat33) -> float:
+    """Angle [rad, in [0, pi]] of the rotation that takes R_a to R_b (the geodesic distance, the evaluation's zeta):
+    atan2(|axial(E)|, (tr E - 1) / 2) of E = R_a^T R_b, exact near 0 where an arccos of the trace is not."""
+    E = wp.transpose(R_a) * R_b
+    s = 0.5 * wp.length(wp.vec3(E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]))
+    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    return wp.atan2(s, c)
+
+
 # ----------------------------------------------------------------------------------------------
 # spherical EE coordinates in the yaw-only base frame
 # ----------------------------------------------------------------------------------------------

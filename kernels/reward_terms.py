@@ -33,7 +33,7 @@ Choices where the paper and the original code differ (the paper wins):
 
 import warp as wp
 
-from duetwarp.kernels.math import quat_yaw
+from duetwarp.kernels.math import quat_yaw, rotation_angle
 
 wp.set_module_options({"enable_backward": False})
 
@@ -424,6 +424,19 @@ def r_ee_tracking(
     +-0.45 pi, beta +-0.33 pi, gamma +-0.42 pi in roll/pitch/yaw order).
     """
     return wp.exp(-w * ee_pos_error_weighted(lpy, lpy_cmd, k_lpy) - ee_ori_error_weighted(abg, abg_cmd, k_abg))
+
+
+@wp.func
+def r_ee_tracking_rotation(
+    lpy: wp.vec3, lpy_cmd: wp.vec3, R: wp.mat33, R_cmd: wp.mat33, w: float, k_lpy: wp.vec3, k_rot: float
+) -> float:
+    """r_chi with the rotation angle for the orientation part: exp(-w Delta(l, p, y)) exp(-k_rot theta) in (0, 1].
+
+    theta [rad]: angle of the rotation from the EE's R to the target's R_cmd (both in the yaw-only frame), the
+    evaluation's zeta; k_rot [1/rad] (RewardConfig.ee_rotation_k). Ours, in neither the paper nor the original: the
+    included angles of r_ee_tracking pay ~3x less per radian of zeta for pitch errors than for yaw errors
+    (benchmarks/results/axis_gains_cpu_2026-12-24/reward_vs_zeta.md); this form pays every axis alike."""
+    return wp.exp(-w * ee_pos_error_weighted(lpy, lpy_cmd, k_lpy) - k_rot * rotation_angle(R, R_cmd))
 
 
 @wp.func

@@ -94,6 +94,19 @@ lpy_from_point_batch = _map1_batch(km.lpy_from_point, wp.vec3, wp.vec3,
 
 
 @wp.kernel
+def _k_rotation_angle(R_a: wp.array(dtype=wp.mat33), R_b: wp.array(dtype=wp.mat33), out: wp.array(dtype=float)):
+    """Batched rotation_angle."""
+    i = wp.tid()
+    out[i] = km.rotation_angle(R_a[i], R_b[i])
+
+
+def rotation_angle_batch(R_a: Any, R_b: Any, device: str = "cpu") -> wp.array:
+    """rotation_angle [rad] of (N, 3, 3) rotation pairs."""
+    a = as_warp(R_a, wp.mat33, device)
+    return _run(_k_rotation_angle, a, [a, as_warp(R_b, wp.mat33, device)], device)
+
+
+@wp.kernel
 def _k_world_to_yaw_frame(q: wp.array(dtype=wp.quat), v: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
     """Batched world_to_yaw_frame."""
     i = wp.tid()
@@ -569,6 +582,24 @@ def ee_tracking_batch(lpy: Any, lpy_cmd: Any, abg: Any, abg_cmd: Any, w: float, 
     ins = [x, as_warp(lpy_cmd, wp.vec3, device), as_warp(abg, wp.vec3, device), as_warp(abg_cmd, wp.vec3, device),
            float(w), _vec3(k_lpy), _vec3(k_abg)]  # fmt: skip
     return _run(_k_ee_tracking, x, ins, device)
+
+
+@wp.kernel
+def _k_ee_tracking_rotation(lpy: wp.array(dtype=wp.vec3), lpy_cmd: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.mat33),
+                            R_cmd: wp.array(dtype=wp.mat33), w: float, k_lpy: wp.vec3, k_rot: float,
+                            out: wp.array(dtype=float)):  # fmt: skip
+    """Batched r_ee_tracking_rotation."""
+    i = wp.tid()
+    out[i] = kr.r_ee_tracking_rotation(lpy[i], lpy_cmd[i], R[i], R_cmd[i], w, k_lpy, k_rot)
+
+
+def ee_tracking_rotation_batch(lpy: Any, lpy_cmd: Any, R: Any, R_cmd: Any, w: float, k_lpy: tuple, k_rot: float,
+                               device: str = "cpu") -> wp.array:  # fmt: skip
+    """r_ee_tracking_rotation of (N, 3) measured / commanded (l, p, y), (N, 3, 3) rotations, weight w, k_rot [1/rad]."""
+    x = as_warp(lpy, wp.vec3, device)
+    ins = [x, as_warp(lpy_cmd, wp.vec3, device), as_warp(R, wp.mat33, device), as_warp(R_cmd, wp.mat33, device),
+           float(w), _vec3(k_lpy), float(k_rot)]  # fmt: skip
+    return _run(_k_ee_tracking_rotation, x, ins, device)
 
 
 def collision_batch(shape_force: Any, category: Any, threshold: float = 0.1, device: str = "cpu") -> tuple:

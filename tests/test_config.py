@@ -103,3 +103,20 @@ def test_an_old_orientation_heuristic_flag_resumes_as_its_weight_entry() -> None
         cfg = TrainConfig()
         inherit_settings(cfg, {"config": stored}, given=())
         assert cfg.stage2_reward_weights == want, stored
+
+
+def test_given_reward_weights_change_a_continuations_weights_per_term() -> None:
+    """--init-from / --resume with --stage2-reward-weights keeps the checkpoint's entries for the terms not given
+    (its recipe's), before the given ones; a given term replaces the stored entry; nothing given keeps the stored list."""
+    from duetwarp.learning.resume import inherit_settings
+
+    stored = {"stage2_reward_weights": ["arm_guidance=0", "orientation_heuristic=-2", "ee_tracking=1"]}
+    cfg = TrainConfig(stage2_reward_weights=["ee_tracking=0", "ee_tracking_rotation=1"])
+    taken = inherit_settings(cfg, {"config": dict(stored)}, given={"stage2_reward_weights"})
+    want = ["arm_guidance=0", "orientation_heuristic=-2", "ee_tracking=0", "ee_tracking_rotation=1"]
+    assert cfg.stage2_reward_weights == want and taken["stage2_reward_weights"] == want
+    assert dict(w for w in cfg.stage2_weight_overrides().items()) == {
+        "arm_guidance": 0.0, "orientation_heuristic": -2.0, "ee_tracking": 0.0, "ee_tracking_rotation": 1.0}
+    cfg = TrainConfig()
+    inherit_settings(cfg, {"config": dict(stored)}, given=())
+    assert cfg.stage2_reward_weights == stored["stage2_reward_weights"]

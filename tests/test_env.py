@@ -156,6 +156,7 @@ def test_ee_tracking_reward_is_one_at_the_current_pose() -> None:
     env.refresh_state()  # recompute every term on the current state (no physics step)
     r = env.term_values.numpy()[:, TERM_INDEX["ee_tracking"]]
     np.testing.assert_allclose(r, 1.0, atol=1e-4)
+    np.testing.assert_allclose(env.term_values.numpy()[:, TERM_INDEX["ee_tracking_rotation"]], 1.0, atol=1e-4)
     far = target.copy()
     far[:, 0] += 0.3
     far[:, 3] += 1.0
@@ -169,6 +170,13 @@ def test_ee_tracking_reward_is_one_at_the_current_pose() -> None:
     k_abg = np.array([k.k_abg[0], k.k_abg[1], k.k_abg[2]])
     expected = np.exp(-env.cfg.rewards.ee_tracking_w * k.k_lpy[0] * 0.3 - (d_abg * k_abg).sum(axis=1))
     np.testing.assert_allclose(r_far, expected, rtol=1e-3, atol=1e-5)
+    # the rotation-angle row: exp(-w k_l 0.3) * exp(-k theta), theta from the EE's rotation to the far target's
+    R_ee = Rotation.from_euler("ZYX", np.asarray(rpy)[:, ::-1])
+    theta = (R_ee.inv() * Rotation.from_euler("ZYX", far[:, 5:2:-1])).magnitude()
+    assert theta.min() > 0.3  # the far target turns the EE by a sizeable angle
+    expected_rot = np.exp(-env.cfg.rewards.ee_tracking_w * k.k_lpy[0] * 0.3 - env.cfg.rewards.ee_rotation_k * theta)
+    np.testing.assert_allclose(env.term_values.numpy()[:, TERM_INDEX["ee_tracking_rotation"]], expected_rot,
+                               rtol=1e-3, atol=1e-5)
 
 
 def test_standing_clock_and_observation_layout() -> None:

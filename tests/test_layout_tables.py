@@ -41,7 +41,7 @@ def step() -> dict:
     # non-default reward constants: the kernels must read them from the config (their one home)
     cfg = EnvConfig().replace(seed=21, lin_vel_sigma=0.3, ang_vel_sigma=0.2, contact_force_sigma=90.0, contact_vel_sigma=8.0,
                     soft_dof_pos_limit=0.85, foot_contact_force=1.5, collision_force=0.2, foot_clearance=0.07,
-                    stance_length=0.42, stance_width=0.32, gait_frequency=2.5, ee_tracking_w=2.5,
+                    stance_length=0.42, stance_width=0.32, gait_frequency=2.5, ee_tracking_w=2.5, ee_rotation_k=0.7,
                     orientation_heuristic_dz=(0.09, 0.11), orientation_heuristic_pitch=(0.35, -0.25))
     env = DuetEnv("go1_arx5", N, device=DEV, stage=2, cfg=cfg, capture=False)
     v = env.torch()
@@ -61,7 +61,7 @@ def step() -> dict:
         env.step()
     assert not env.dones.numpy().any(), "the hand-set step must not reset an env"
     after = {k: _np(getattr(env, k)) for k in (
-        "leg_actions", "arm_actions", "leg_target", "arm_target", "commands", "ee_target", "base_state", "ee_state", "term_values",
+        "leg_actions", "arm_actions", "leg_target", "arm_target", "commands", "ee_target", "ee_target_rpy", "base_state", "ee_state", "term_values",
         "loco_obs", "arm_obs", "priv_obs", "foot_contact", "friction", "added_mass", "motor_strength", "gait_phase")}
     nj = 18
     for k in ("jq", "jqd", "tau"):
@@ -122,6 +122,8 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
         "hip_action_l2": f(kh.hip_action_l2_batch(a["leg_actions"], DEV)),
         "ee_tracking": f(kh.ee_tracking_batch(ee[:, 0:3], tgt[:, 0:3], ee[:, 3:6], tgt[:, 3:6], cfg.rewards.ee_tracking_w,
                                               k_lpy, k_abg, DEV)),
+        "ee_tracking_rotation": _ee_tracking_rotation_reference(ee, tgt, a["ee_target_rpy"], cfg.rewards.ee_tracking_w,
+                                                                np.array(k_lpy), cfg.rewards.ee_rotation_k),
         "arm_smoothness": f(kh.arm_smoothness_batch(a["arm_actions"], b["last_arm_actions"], DEV)),
         "arm_action_rate": f(kh.action_rate_batch(a["arm_actions"][:, :6], b["last_arm_actions"][:, :6], DEV)),
         "arm_action_smoothness_1": f(kh.action_smoothness_1_batch(a["arm_target"], b["last_arm_target"],
@@ -139,6 +141,19 @@ def _expected_terms(d: dict) -> dict[str, np.ndarray]:
         "arm_dof_acc": f(kh.dof_acc_batch(a["jqd"][:, L:], b["last_dof_vel"][:, L:], cfg.policy_dt, DEV)),
         "arm_energy": f(kh.energy_batch(a["tau"][:, L:], a["jqd"][:, L:], DEV)),
     }
+
+
+def _ee_tracking_rotation_reference(ee: np.ndarray, tgt: np.ndarray, tgt_rpy: np.ndarray, w: float, k_lpy: np.ndarray,
+                                    k_rot: float) -> np.ndarray:  # fmt: skip
+    """numpy / scipy ee_tracking_rotation: exp(-w sum k|d(l, p, y)|) exp(-k_rot theta), theta between the EE rotation
+    (its 6D columns in ee_state, completed by their cross product) and the target's Z-Y-X roll, pitch, yaw."""
+    x, y = ee[:, EE["r11"]:EE["r31"] + 1], ee[:, EE["r12"]:EE["r32"] + 1]
+    R = np.stack([x, y, np.cross(x, y)], axis=2)
+    R_t = Rotation.from_euler("ZYX", tgt_rpy[:, ::-1]).as_matrix()
+    theta = (Rotation.from_matrix(R_t).inv() * Rotation.from_matrix(R)).magnitude()
+    d = ee[:, 0:3] - tgt[:, 0:3]
+    d[:, 1:] = (d[:, 1:] + np.pi) % (2 * np.pi) - np.pi
+    return np.exp(-w * (np.abs(d) @ k_lpy) - k_rot * theta)
 
 
 def wp_array(x: np.ndarray):

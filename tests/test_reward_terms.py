@@ -285,6 +285,43 @@ def test_ee_tracking() -> None:
     np.testing.assert_allclose(out, ref, rtol=1e-4)
 
 
+def test_rotation_angle_is_the_geodesic_distance() -> None:
+    """rotation_angle(R_a, R_b) = |log(R_a^T R_b)| (scipy's magnitude) for random pairs, near 0 and near pi."""
+    r = _rng(11)
+    Ra = Rot.random(N, random_state=r)
+    rel = Rot.random(N, random_state=r)
+    small = Rot.from_rotvec(r.normal(size=(8, 3)) * 1e-3)  # precise where an arccos of the trace is not
+    axes = r.normal(size=(8, 3))
+    big = Rot.from_rotvec(axes / np.linalg.norm(axes, axis=1, keepdims=True) * (np.pi - 1e-3))
+    rel = Rot.concatenate([rel[: N - 16], small, big])
+    Rb = Ra * rel
+    out = kh.rotation_angle_batch(Ra.as_matrix(), Rb.as_matrix(), DEV).numpy()
+    ref = (Ra.inv() * Rb).magnitude()
+    np.testing.assert_allclose(out, ref, atol=2e-5)
+    np.testing.assert_allclose(out[N - 16 : N - 8], small.magnitude(), rtol=2e-3)
+    np.testing.assert_allclose(kh.rotation_angle_batch(Rb.as_matrix(), Ra.as_matrix(), DEV).numpy(), ref, atol=2e-5)
+
+
+def test_ee_tracking_rotation() -> None:
+    """exp(-w Delta(l, p, y)) exp(-k theta): 1 at perfect tracking, k theta for a rotation about any one axis (the same
+    pay per radian for roll, pitch and yaw), and the numpy reference on random poses."""
+    lpy = _f32([[0.5, 0.2, -0.3]] * 4)
+    R = Rot.from_euler("ZYX", [0.3, -0.2, 0.1]).as_matrix()
+    Rs = np.stack([R] * 4)
+    Rc = np.stack([R, R @ Rot.from_euler("x", 0.4).as_matrix(), R @ Rot.from_euler("y", 0.4).as_matrix(),
+                   R @ Rot.from_euler("z", 0.4).as_matrix()])  # fmt: skip
+    out = kh.ee_tracking_rotation_batch(lpy, lpy, Rs, Rc, 3.0, K_LPY, 0.6, DEV).numpy()
+    np.testing.assert_allclose(out, [1.0] + [math.exp(-0.6 * 0.4)] * 3, rtol=1e-5)
+    r = _rng(12)
+    lpy, lpy_cmd = _f32(r.uniform(-1, 1, (N, 3))), _f32(r.uniform(-1, 1, (N, 3)))
+    Ra, Rb = Rot.random(N, random_state=r), Rot.random(N, random_state=r)
+    wrap = lambda x: (x + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    d_lpy = np.abs(np.concatenate([lpy[:, :1] - lpy_cmd[:, :1], wrap(lpy[:, 1:] - lpy_cmd[:, 1:])], 1)) @ np.array(K_LPY)
+    ref = np.exp(-2.0 * d_lpy - 0.8 * (Ra.inv() * Rb).magnitude())
+    out = kh.ee_tracking_rotation_batch(lpy, lpy_cmd, Ra.as_matrix(), Rb.as_matrix(), 2.0, K_LPY, 0.8, DEV).numpy()
+    np.testing.assert_allclose(out, ref, rtol=1e-4)
+
+
 def test_collision_counts() -> None:
     """Counts trunk/leg/arm shapes (category > 0) with |F| > 0.1 N; feet (0) and unsensed (-1) never count; the arm
     flag is set by an arm shape (category 2) only."""

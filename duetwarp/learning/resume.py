@@ -88,6 +88,8 @@ def inherit_settings(cfg: Any, ck: dict[str, Any], given: Iterable[str]) -> dict
     Settings are matched by their leaf names (cfg.ppo.lr is ``lr``), so flat configs of older checkpoints and
     nested ones read alike. Fields in INVOCATION_FIELDS and fields the checkpoint does not know (older or newer code)
     are left alone. The checkpoint's top-level robot / variant / num_envs are authoritative over its stored config.
+    Given stage-2 reward weights change the run's per term: the checkpoint's entries for the terms not given stay
+    (before the given ones), so ``--init-from X --stage2-reward-weights a=0`` keeps X's recipe weights.
     """
     from duetwarp.config import flat_settings, leaf_fields
 
@@ -104,6 +106,13 @@ def inherit_settings(cfg: Any, ck: dict[str, Any], given: Iterable[str]) -> dict
             stored[key] = ck[key]
     given = set(given)
     taken: dict[str, Any] = {}
+    if "stage2_reward_weights" in given and stored.get("stage2_reward_weights"):
+        # given weights change the run's per term: the run's other entries (its recipe's, say) are kept
+        named = {str(e).partition("=")[0] for e in cfg.stage2_reward_weights}
+        kept = [e for e in stored["stage2_reward_weights"] if str(e).partition("=")[0] not in named]
+        if kept:
+            cfg.stage2_reward_weights = kept + list(cfg.stage2_reward_weights)
+            taken["stage2_reward_weights"] = cfg.stage2_reward_weights
     for owner, f in leaf_fields(cfg):
         if f.name in INVOCATION_FIELDS or f.name in given or f.name not in stored:
             continue

@@ -484,7 +484,7 @@ class DuetEnv:
         """Launch the state/reward kernel with the given weight, episode-sum and reward buffers."""
         wp.launch(K.post_physics_kernel, dim=self.num_envs, block_dim=self.cfg.kernel_block_dim,
                   inputs=[self.index, self.reward_params, self.joint_defaults, self._sim_arrays(self.sim.state_0),
-                          self.commands, self.ee_target, self.gait_phase, self.histories, weights],
+                          self.commands, self.ee_target, self.ee_target_rpy, self.gait_phase, self.histories, weights],
                   outputs=[self.step_state, self.term_values, sums, rew_loco, rew_arm])
 
     def refresh_state(self) -> None:

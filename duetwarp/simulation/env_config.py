@@ -140,6 +140,13 @@ class RewardConfig:
 
     ee_tracking_w: float = 3.0
     """Weight w of the position part of r_chi (the original: 3)."""
+    ee_rotation_k: float = 0.6
+    """k of the reward row ee_tracking_rotation, exp(-w Delta(l, p, y)) exp(-k theta), theta the rotation angle from
+    the EE's rotation to the target's [rad] (the evaluation's zeta) [1/rad]. 0.6 makes its mean orientation factor
+    match r_chi's on the policies of 2026-12-24 (0.59-0.60 on their 20,000-sample still evaluations; the mean
+    included-angle cost per radian of zeta is 0.61-0.63), so the row moves the pay between axes, not its size. The
+    row is off (weight 0) unless given a stage-2 weight (``--stage2-reward-weights ee_tracking=0
+    ee_tracking_rotation=1`` puts it in r_chi's place)."""
     stage2_reward_weights: tuple[tuple[str, float], ...] = ()
     """Stage-2 raw weights replacing the reward table's, ((term, weight), ...), for both policies that receive the
     term (``train.py --stage2-reward-weights``, resolved from its NAME=WEIGHT entries by the runner)."""
@@ -315,6 +322,8 @@ class EnvConfig:
         from duetwarp.tables.rewards import parse_weight_overrides
 
         parse_weight_overrides(rw.stage2_reward_weights)  # the one reader of the overrides (one-line ValueError)
+        if not (math.isfinite(rw.ee_rotation_k) and rw.ee_rotation_k >= 0.0):
+            raise ValueError(f"invalid ee_rotation_k={rw.ee_rotation_k}: need a finite value >= 0 [1/rad]")
         lo, hi = rw.orientation_heuristic_dz
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise ValueError(f"invalid orientation_heuristic_dz=({lo}, {hi}): need finite low <= high")

@@ -23,7 +23,7 @@ def action_params(cfg: EnvConfig, leg_scale: wp.array) -> K.ActionParams:
 REWARD_SCALARS: tuple[str, ...] = (
     "lin_vel_sigma", "ang_vel_sigma", "contact_force_sigma", "contact_vel_sigma", "soft_dof_pos_limit",
     "foot_contact_force", "collision_force", "foot_clearance", "stance_length", "stance_width", "gait_frequency",
-    "ee_tracking_w")
+    "ee_tracking_w", "ee_rotation_k")
 """Scalars of RewardConfig that RewardParams holds under the same name."""
 
 

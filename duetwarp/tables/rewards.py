@@ -82,6 +82,11 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("hip_action_l2", 0.0, -0.05, doc="sum_hips a_t^2 [-]"),
     RewardTerm("ee_tracking", 0.0, 1.0,
                doc="exp(-w sum_{l,p,y} k_u|u - u*|) * exp(-sum_{alpha,beta,gamma} k_u|u - u*|), k_u = 1/range [-]"),
+    RewardTerm("ee_tracking_rotation", 0.0, 0.0,
+               doc="exp(-w sum_{l,p,y} k_u|u - u*|) * exp(-k theta), theta the angle of the rotation from the EE's"
+                   " to the target's (the evaluation's zeta) [rad], k = RewardConfig.ee_rotation_k [1/rad]: r_chi with"
+                   " every axis paid alike (ours, in neither the paper nor the original); off (weight 0) unless given a"
+                   " stage-2 weight (train.py --stage2-reward-weights ee_tracking=0 ee_tracking_rotation=1) [-]"),
     RewardTerm("arm_smoothness", 0.0, -0.1, doc="|a_arm_{t-1} - a_arm_t|^2 over the 8 arm actions [-]"),
     RewardTerm("arm_guidance", 0.0, -10.0,
                doc="|phi_t - a_G_t|_1: base (pitch, roll) vs the guidance commands [rad]"),
