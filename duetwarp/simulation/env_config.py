@@ -143,8 +143,8 @@ class RewardConfig:
     ee_rotation_k: float = 0.6
     """k of the reward row ee_tracking_rotation, exp(-w Delta(l, p, y)) exp(-k theta), theta the rotation angle from
     the EE's rotation to the target's [rad] (the evaluation's zeta) [1/rad]. 0.6 makes its mean orientation factor
-    match r_chi's on the policies of 2026-12-24 (0.59-0.60 on their 20,000-sample still evaluations; the mean
-    included-angle cost per radian of zeta is 0.61-0.63), so the row moves the pay between axes, not its size. The
+    match r_chi's on the policies of 2026-12-24 (k 0.59-0.60 on the 1,024 still samples of each in
+    benchmarks/results/axis_gains_cpu_2026-12-24/; their mean included-angle cost per radian of zeta is 0.61-0.63), so the row moves the pay between axes, not its size. The
     row is off (weight 0) unless given a stage-2 weight (``--stage2-reward-weights ee_tracking=0
     ee_tracking_rotation=1`` puts it in r_chi's place)."""
     stage2_reward_weights: tuple[tuple[str, float], ...] = ()
