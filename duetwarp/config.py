@@ -199,6 +199,10 @@ class TrainConfig:
     0.1 m below the base, 0.3 nose up for targets more than 0.4 m above it; names: the reward table,
     duetwarp.tables.rewards.TERM_NAMES), for both policies that receive the term. The one form of reward-weight
     overrides: presets and recipes write the same entries (docs/CONVENTIONS.md)."""
+    ee_rotation_k: Optional[float] = None
+    """k of the reward row ee_tracking_rotation, exp(-w Delta(l, p, y)) exp(-k theta) [1/rad] (None: the env's
+    default, duetwarp.simulation.env_config.RewardConfig.ee_rotation_k, 0.6). Only matters where that row has a
+    stage-2 weight (--stage2-reward-weights ee_tracking=0 ee_tracking_rotation=1)."""
     recipe: str = "paper"
     """Training recipe (duetwarp/recipes.py): 'paper' follows the paper's text, 'original' the released code that
     produced the paper's numbers (no L1 guidance penalty, the loco sees the EE target, orientation heuristic, reverse-
@@ -306,6 +310,8 @@ class TrainConfig:
                                 or 0 <= ppo.arm_entropy_coef < math.inf, ">= 0 and finite")):
             if not ok:  # NaN fails every comparison
                 raise ValueError(f"--{name.replace('_', '-')} must be {rule} (got {getattr(ppo, name)})")
+        if self.ee_rotation_k is not None and not 0 <= self.ee_rotation_k < math.inf:
+            raise ValueError(f"--ee-rotation-k must be >= 0 and finite (got {self.ee_rotation_k})")
         for name in ("hidden", "unified_hidden"):
             sizes = list(getattr(self.model, name))
             if not sizes or any(int(h) != h or h < 1 for h in sizes):
