@@ -428,6 +428,58 @@ def test_ab_compare_low_targets_reads_the_per_sample_arrays(tmp_path: Path) -> N
     assert near["n"] == 1 and near["D"] == pytest.approx(0.05)
 
 
+def test_ab_compare_common_samples_per_chunk(tmp_path: Path) -> None:
+    """common_samples compares each later arm with the first on the samples neither self-collided, chunk by chunk of
+    the same name: D and zeta means over that set (a sample either arm collided on is left out of both), the pitch
+    gain within the training ranges from the final EE pose; a chunk the first arm lacks, or of other targets, is
+    left out; summary_markdown tabulates the rows."""
+    from scipy.spatial.transform import Rotation
+
+    ab = script("ab_compare", ANALYSIS)
+    rng = np.random.default_rng(3)
+    n = 200
+    rpy = rng.uniform(-0.9, 0.9, (n, 3))  # roll, pitch, yaw within the training ranges
+    quat = Rotation.from_euler("ZYX", rpy[:, ::-1]).as_quat()
+    base = {"target_l": rng.uniform(0.3, 0.7, n), "target_p": rng.uniform(-1, 1, n), "target_y": rng.uniform(-1, 1, n),
+            "target_roll": rpy[:, 0], "target_pitch": rpy[:, 1], "target_yaw": rpy[:, 2], "target_quat": quat,
+            "err_theta": np.zeros(n)}
+
+    def write(d: Path, zeta: np.ndarray, D: np.ndarray, collided: np.ndarray, pitch_gain: float | None,
+              targets: dict | None = None) -> None:
+        (d / "eval").mkdir(parents=True)
+        z = {**(targets or base), "err_zeta": zeta, "err_D": D, "self_collision": collided}
+        if pitch_gain is not None:  # the EE makes pitch_gain x the asked pitch, the asked roll and yaw in full
+            z["final_rot"] = Rotation.from_euler("ZYX", np.stack([rpy[:, 2], pitch_gain * rpy[:, 1], rpy[:, 0]],
+                                                                 1)).as_matrix()
+        for m in ("still", "move"):
+            np.savez(d / "eval" / f"samples_go1_arx5_{m}.npz", **z)
+
+    za, zb = rng.uniform(0.2, 1.5, n), rng.uniform(0.2, 1.5, n)
+    Da, Db = rng.uniform(0.0, 0.3, n), rng.uniform(0.0, 0.3, n)
+    ca, cb = np.zeros(n, bool), np.zeros(n, bool)
+    ca[:20], cb[10:40] = True, True
+    write(tmp_path / "a" / "c1", za, Da, ca, 0.3)
+    write(tmp_path / "b" / "c1", zb, Db, cb, 0.6)
+    write(tmp_path / "b" / "c2", zb, Db, cb, 0.6)  # the first arm has no c2
+    other = {**base, "target_l": base["target_l"] + 0.1}
+    write(tmp_path / "a" / "c3", za, Da, ca, None)
+    write(tmp_path / "b" / "c3", zb, Db, cb, None, targets=other)  # other targets
+    dirs = {"a": [tmp_path / "a" / c for c in ("c1", "c3")], "b": [tmp_path / "b" / c for c in ("c1", "c2", "c3")]}
+    rows = ab.common_samples(dirs)
+    assert [(r[0], r[1], r[2]) for r in rows] == [("b", "c1", "still"), ("b", "c1", "move")]
+    keep = ~(ca | cb)
+    _, _, _, c, g, g_ref = rows[0]
+    assert c["n"] == int(keep.sum()) == 160
+    assert c["zeta"] - c["zeta_earlier"] == pytest.approx(zb[keep].mean() - za[keep].mean())
+    assert c["D"] - c["D_earlier"] == pytest.approx(Db[keep].mean() - Da[keep].mean())
+    assert g == pytest.approx(0.6, abs=0.02) and g_ref == pytest.approx(0.3, abs=0.02)
+    arms = {"a": [], "b": []}
+    md = ab.summary_markdown(arms, {}, commons=rows)
+    dz = zb[keep].mean() - za[keep].mean()
+    assert f"| b | c1 | still | 160 | {Da[keep].mean():.4f} / {Db[keep].mean():.4f} |" in md
+    assert f"| {dz:+.3f} | 0.30 / 0.60 |" in md
+
+
 def test_ab_compare_height_transfer_rows_and_a_failed_run(tmp_path: Path, monkeypatch) -> None:
     """The summary's height-transfer table gives each arm's strict and relaxed counts and its hold D per transition;
     a failing evaluate.py run is a RuntimeError naming its last stderr line."""

@@ -15,7 +15,8 @@ and optionally `lean.pt`. This script lands the arms in one result folder and wr
   train-minutes` at equal training minutes (an env-count A/B, whose arms share one GPU and differ in env-steps per
   minute), with `--env-steps-offset NAME=M` adding M million env-steps to an arm whose run's counter leaves them out
   (a `--init-loco-from` run's loco prior, for the ablation table at equal env-steps); the low targets' D and
-  self-collision of each arm's last chunk when it holds the per-sample arrays (`evaluate.py --per-sample`); with
+  self-collision of each arm's last chunk when it holds the per-sample arrays (`evaluate.py --per-sample`), and
+  then each later arm against the first on their common samples chunk by chunk (D, ζ, pitch gain); with
   `--height-transfer`, the height-transfer scenario of each last chunk (successes strict and relaxed, hold D);
   and, with `--probe`, the guidance probe of each arm's last chunk (`guidance_probe.py`: base pitch [rad] and height
   [m] per target latitude) with its cooperation slope, base pitch for the lowest target minus base pitch for the
@@ -161,6 +162,49 @@ def low_targets(chunk_dir: Path, frame_height: float) -> dict[str, dict[str, dic
     return out or None
 
 
+def common_samples(dirs: dict[str, list[Path]]) -> list[tuple[str, str, str, dict[str, float], float, float]]:
+    """Each later arm against the first on the samples neither counts as self-collided, chunk by chunk of the same
+    name where both hold the per-sample arrays (evaluate.py --per-sample draws the same targets at a given --samples
+    and seed): [(arm, chunk, mode, error_breakdown.common_sample_means(arm, first), the arm's pitch gain, the first
+    arm's pitch gain)], the gains within the training ranges (error_breakdown.axis_gains, NaN where the arrays
+    have no final EE pose). Chunks of other target sets are left out."""
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from error_breakdown import GAIN_AXES, axis_gains, common_sample_means
+
+    def arrays(chunk_dir: Path, mode: str) -> dict[str, Any] | None:
+        files = sorted((chunk_dir / "eval").glob(f"samples_*_{mode}.npz"))
+        if not files:
+            return None
+        with np.load(files[0]) as z:
+            return {k: z[k] for k in z.files}
+
+    def pitch_gain(z: dict[str, Any]) -> float:
+        if "final_rot" not in z:
+            return float("nan")
+        rows = dict((label, g) for label, _, g in axis_gains(z))
+        return float(rows["within the training ranges"][GAIN_AXES.index("pitch")])
+
+    names = list(dirs)
+    first = {d.name: d for d in dirs[names[0]]}
+    out = []
+    for arm in names[1:]:
+        for d in dirs[arm]:
+            if d.name not in first:
+                continue
+            for m in MODES:
+                z, ref = arrays(d, m), arrays(first[d.name], m)
+                if z is None or ref is None:
+                    continue
+                try:
+                    c = common_sample_means(z, ref)
+                except ValueError:
+                    continue
+                out.append((arm, d.name, m, c, pitch_gain(z), pitch_gain(ref)))
+    return out
+
+
 def height_transfer(lean: Path, out: Path, *, device: str, trials: int) -> dict[str, Any]:
     """evaluate.py --scenario height_transfer on a lean checkpoint (a subprocess, into `out`): its RoboDuet result
     (success / total at 3 cm / 5 deg, relaxed_success, per-transition hold errors). RuntimeError when it fails."""
@@ -210,14 +254,16 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                      channels: dict[str, dict[str, float]] | None = None,
                      metrics: dict[str, list[dict[str, Any]]] | None = None,
                      responses: dict[str, list[float | None]] | None = None, at: str = "env-steps",
-                     offsets: dict[str, float] | None = None) -> str:
+                     offsets: dict[str, float] | None = None,
+                     commons: list[tuple[str, str, str, dict[str, float], float, float]] | None = None) -> str:
     """The A/B's summary: per-chunk evaluation rows, chunk-to-chunk steps, the arms at equal env-steps, the training
     metrics of ``TRAINING_TERMS`` per chunk (``metrics``: {arm: its last chunk's metrics rows}), the low targets' D
     (``lows``: {arm: low_targets(...)} of its last chunk), the probe table and (``channels``: {arm: {condition:
     cooperation slope}}) the slope with each channel cut (guidance_probe.CHANNELS), and (``responses``: {arm: one
     command response [rad] or None per chunk}) the loco's command following chunk by chunk; the arms are matched
     at equal ``at`` (AXES), and with training minutes the evaluation rows give each chunk's minutes too;
-    ``offsets`` ({arm: env-steps [M] added to its counter, --env-steps-offset}) are said under the heading."""
+    ``offsets`` ({arm: env-steps [M] added to its counter, --env-steps-offset}) are said under the heading;
+    ``commons`` (common_samples) gives each later arm against the first on their common samples, chunk by chunk."""
     minutes = at == "train-minutes"
     head = (["arm", "chunk", "iteration", "env-steps [M]"] + (["training minutes"] if minutes else [])
             + [f"{h} {m}" for _, h, _, _ in METRICS for m in MODES])
@@ -283,6 +329,17 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                 if all(r is not None for r in rs):
                     lines.append(f"| {arm} | {band} | {rs[0]['n']} | {rs[0]['D']:.3f} / {rs[1]['D']:.3f} | "
                                  f"{rs[0]['collided']:.1f} / {rs[1]['collided']:.1f} |")
+    if commons:
+        first = next(iter(arms))
+        lines += ["", f"Against {first} on the common samples (the samples neither evaluation counts as self-collided, "
+                  "same chunk, same targets; `error_breakdown.py --against`), with each pitch gain (the slope of the "
+                  "achieved pitch on the asked one, within the training ranges):", "",
+                  f"| arm | chunk | mode | n | D {first} / arm [m] | ΔD [m] | ζ {first} / arm [rad] | Δζ [rad] | "
+                  f"pitch gain {first} / arm |", "|---|---|---|---|---|---|---|---|---|"]
+        for arm, chunk, m, c, g, g_ref in commons:
+            lines.append(f"| {arm} | {chunk} | {m} | {c['n']} | {c['D_earlier']:.4f} / {c['D']:.4f} | "
+                         f"{c['D'] - c['D_earlier']:+.4f} | {c['zeta_earlier']:.4f} / {c['zeta']:.4f} | "
+                         f"{c['zeta'] - c['zeta_earlier']:+.3f} | {g_ref:.2f} / {g:.2f} |")
     if transfers:
         lines += ["", "Height transfer, last chunk (`evaluate.py --scenario height_transfer`; successes at 3 cm / 5° "
                   "per hold, relaxed at 5 cm / 30°; pick / place D [m] per transition):", "",
@@ -574,7 +631,8 @@ def main(argv: list[str] | None = None) -> int:
         plot_probes(probes, tmp / "probe.png")
     if transfers:
         (tmp / "height_transfer.json").write_text(json.dumps(transfers, indent=1) + "\n")
-    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses, a.at, offsets)
+    text = summary_markdown(arms, probes, lows, transfers, channels, metrics, responses, a.at, offsets,
+                            common_samples(dirs))
     (tmp / "summary.md").write_text(text)
     plot(arms, metrics, tmp / "curves.png", steps_per_iteration=spi, at=a.at)
     tmp.rename(out)
