@@ -5,17 +5,21 @@
 # are not needed by a training or evaluation call, so take them out of the working tree for the calls and bring them
 # back from git after (the test suite wants them: restore before running tests on the GPU machine).
 #   bash lab/device/device_tree.sh size [CARRY...]  the call's size: present tracked + untracked-not-ignored + CARRY
-#   bash lab/device/device_tree.sh slim             delete those files (refuses if any has uncommitted changes)
+#   bash lab/device/device_tree.sh slim             delete those files (refuses if any has uncommitted changes);
+#                                                   SLIM_SHIPPED=1 also checkpoints/training/lean.pt (9 MiB)
 #   bash lab/device/device_tree.sh restore          bring the missing ones back from HEAD (git checkout)
 # Restore before landing a chunk (lab/device/land_chunk.sh appends to metrics.jsonl.gz); slim again only after
 # committing what was landed, so nothing uncommitted is deleted. Slimmed files are marked skip-worktree in the
 # index, so a `git commit -a` made while slim does not record them as deleted (restore clears the mark).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-archives() {  # result archives and JSON summaries, the viewer's HTML pages, and the original-recipe run's committed
-  # resume point (a call that continues that run carries it as .device/training/lean.pt): nothing a call reads
+archives() {  # result archives and JSON summaries, the viewer's HTML pages, and the original-recipe run's and the
+  # candidate arm's committed resume points (a call that continues them carries them from .device/): nothing a call reads
   { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt|json)$|/metrics\.jsonl$'; git ls-files docs/media | grep -E '\.html$'
-    git ls-files checkpoints/training/original_recipe_lean.pt; } || true
+    git ls-files checkpoints/training/original_recipe_lean.pt checkpoints/training/candidate_lean.pt
+    # the shipped policy's training checkpoint: with SLIM_SHIPPED=1 (A/B and training calls do not read it; the
+    # evaluation of gpu_session.sh does), and always for restore
+    if [ "${1:-}" = all ] || [ "${SLIM_SHIPPED:-0}" = 1 ]; then git ls-files checkpoints/training/lean.pt; fi; } || true
 }
 case "${1:-}" in
   size)
@@ -45,7 +49,7 @@ case "${1:-}" in
     echo "slimmed: ${#present[@]} result archives out of the working tree (bash $0 restore brings them back)"
     ;;
   restore)
-    mapfile -t files < <(archives)
+    mapfile -t files < <(archives all)
     missing=()
     for f in "${files[@]}"; do [ -e "$f" ] || missing+=("$f"); done
     [ ${#files[@]} -gt 0 ] && git update-index --no-skip-worktree -- "${files[@]}"
