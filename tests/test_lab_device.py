@@ -439,8 +439,10 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     shutil.copy(DEVICE / "device_tree.sh", repo / "lab" / "device")
     arch = {"benchmarks/results/run/metrics.jsonl.gz": b"m" * 1000, "benchmarks/results/run/s.npz": b"n" * 500,
             "benchmarks/results/run/metrics.jsonl": b"{}\n", "benchmarks/results/run/policy.pt": b"p" * 300}
-    keep = {"benchmarks/results/run/table.md": b"| a |\n", "README.md": b"readme\n"}
+    keep = {"benchmarks/results/run/table.md": b"| a |\n", "README.md": b"readme\n",
+            "checkpoints/training/lean.pt": b"s" * 200}  # the shipped training checkpoint: kept unless SLIM_SHIPPED=1
     for rel, data in {**arch, **keep}.items():
+        (repo / rel).parent.mkdir(parents=True, exist_ok=True)
         (repo / rel).write_bytes(data)
 
     def sh(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -472,6 +474,11 @@ def test_device_tree_slim_survives_commit_all_and_restore_brings_back_only_missi
     over = sh(*tool, "size", str(big), check=False)
     assert over.returncode == 1 and "over 64 MiB" in over.stderr
     assert "of 64" in sh(*tool, "size").stdout
+    (repo / "benchmarks/results/run/s.npz").write_bytes(arch["benchmarks/results/run/s.npz"])
+    r = subprocess.run(["bash", "lab/device/device_tree.sh", "slim"], cwd=repo, capture_output=True, text=True,
+                       timeout=60, env={**os.environ, "SLIM_SHIPPED": "1"})
+    assert r.returncode == 0 and "slimmed: 5" in r.stdout and not (repo / "checkpoints/training/lean.pt").exists()
+    assert "restored: 5" in sh(*tool, "restore").stdout and (repo / "checkpoints/training/lean.pt").read_bytes() == b"s" * 200
 
 
 def test_install_wheels_reassembles_installs_and_checks_imports(tmp_path: Path) -> None:
