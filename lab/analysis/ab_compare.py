@@ -144,20 +144,29 @@ LOW_BANDS: tuple[str, ...] = ("< 0.0", "[0.0, 0.1)")
 """Target-height bands of error_breakdown.height_breakdown reported as "low targets" (height above the ground [m])."""
 
 
-def low_targets(chunk_dir: Path, frame_height: float) -> dict[str, dict[str, dict[str, float]]] | None:
-    """{mode: {band: height_breakdown row}} of a chunk's per-sample arrays (eval/samples_*_<mode>.npz, written by
-    evaluate.py --per-sample) for the LOW_BANDS; None when the chunk has none."""
+def per_sample_arrays(chunk_dir: Path, mode: str) -> dict[str, Any] | None:
+    """A chunk's per-sample arrays of one mode (eval/samples_*_<mode>.npz, written by evaluate.py --per-sample) as
+    {name: array}; None when the chunk has none."""
     import numpy as np
 
+    files = sorted((chunk_dir / "eval").glob(f"samples_*_{mode}.npz"))
+    if not files:
+        return None
+    with np.load(files[0]) as z:
+        return {k: z[k] for k in z.files}
+
+
+def low_targets(chunk_dir: Path, frame_height: float) -> dict[str, dict[str, dict[str, float]]] | None:
+    """{mode: {band: height_breakdown row}} of a chunk's per-sample arrays for the LOW_BANDS; None when the chunk has
+    none."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from error_breakdown import height_breakdown
 
     out: dict[str, dict[str, dict[str, float]]] = {}
     for m in MODES:
-        files = sorted((chunk_dir / "eval").glob(f"samples_*_{m}.npz"))
-        if files:
-            with np.load(files[0]) as z:
-                rows = dict(height_breakdown({k: z[k] for k in z.files}, frame_height))
+        z = per_sample_arrays(chunk_dir, m)
+        if z is not None:
+            rows = dict(height_breakdown(z, frame_height))
             out[m] = {band: rows[band] for band in LOW_BANDS}
     return out or None
 
@@ -168,17 +177,8 @@ def common_samples(dirs: dict[str, list[Path]]) -> list[tuple[str, str, str, dic
     and seed): [(arm, chunk, mode, error_breakdown.common_sample_means(arm, first), the arm's pitch gain, the first
     arm's pitch gain)], the gains within the training ranges (error_breakdown.axis_gains, NaN where the arrays
     have no final EE pose). Chunks of other target sets are left out."""
-    import numpy as np
-
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from error_breakdown import GAIN_AXES, axis_gains, common_sample_means
-
-    def arrays(chunk_dir: Path, mode: str) -> dict[str, Any] | None:
-        files = sorted((chunk_dir / "eval").glob(f"samples_*_{mode}.npz"))
-        if not files:
-            return None
-        with np.load(files[0]) as z:
-            return {k: z[k] for k in z.files}
 
     def pitch_gain(z: dict[str, Any]) -> float:
         if "final_rot" not in z:
@@ -194,7 +194,7 @@ def common_samples(dirs: dict[str, list[Path]]) -> list[tuple[str, str, str, dic
             if d.name not in first:
                 continue
             for m in MODES:
-                z, ref = arrays(d, m), arrays(first[d.name], m)
+                z, ref = per_sample_arrays(d, m), per_sample_arrays(first[d.name], m)
                 if z is None or ref is None:
                     continue
                 try:
