@@ -26,11 +26,13 @@ ALLOWED_LARGE: dict[str, int] = {
     # in git; 13.7 MiB at iteration 20200, room to the 40,600-iteration schedule's end
     "benchmarks/results/training_go1_arx5_2026-12-16/metrics.jsonl.gz": 32 * MIB,
     "checkpoints/training/lean.pt": 12 * MIB,  # 8.9 MiB: the shipped policy's training checkpoint (resume point)
-    # 9.0 MiB: the original-recipe run's resume point (2026-12-24; first the recipe A/B's control arm), replaced at
-    # most once per session; it goes when that run ships (then it becomes checkpoints/training/lean.pt)
+    # 9.0 MiB: the main line's resume point (2026-12-24; first the recipe A/B's control arm; since 2026-12-25 the
+    # original recipe with the rotation-angle reward, rot's chunk18), replaced at most once per session; it goes
+    # when that run ships (then it becomes checkpoints/training/lean.pt)
     "checkpoints/training/original_recipe_lean.pt": 12 * MIB,
     # 9.0 MiB (2026-12-25): the resume point of the A/B arm on trial to replace the main line (BENCHMARKS.md names the
-    # arm and its chunk), replaced at most once per session, removed when that A/B decides
+    # arm and its chunk), replaced at most once per session, removed when that A/B decides (first rot's chunk15,
+    # removed the next session when rot replaced main; absent until the next arm needs one)
     "checkpoints/training/candidate_lean.pt": 12 * MIB,
     "checkpoints/go1_arx5_roboduet.pt": 4 * MIB,  # 3.0 MiB: the shipped policy, weights only
     # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each;
@@ -53,6 +55,10 @@ ALLOWED_LARGE_FOLDERS: dict[str, int] = {
     # iteration ~100 KiB, the 20k evaluation's eval.json ~55 KiB); 0.9 MiB at chunk06 (344 M env-steps), room to
     # ~2 B env-steps (~35 chunks at 4096 envs)
     "benchmarks/results/training_go1_arx5_original_2026-12-24": 8 * MIB,
+    # the main line since 2026-12-25 (the original recipe with the rotation-angle reward; its chunk01-12 are the
+    # original-recipe run's, chunk13-15 that run's side_runs/rot_chunk13-15): ~240 KiB a landed chunk with metrics
+    # rows every 10th iteration; 0.7 MiB at chunk18 (943 M env-steps)
+    "benchmarks/results/training_go1_arx5_rotation_2026-12-25": 8 * MIB,
 }
 """Result folders allowed above MAX_RESULT_FOLDER_BYTES, each with its own ceiling [bytes]."""
 MODEL_SUFFIXES = (".pt", ".pth", ".ckpt", ".onnx", ".safetensors")
