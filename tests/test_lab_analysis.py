@@ -602,3 +602,50 @@ def test_guidance_probe_channels_cut_the_guidance_and_the_loco_target(tmp_path: 
     assert md.count("\n") == 2 + 4 * len(gp.CHANNELS)
     rc, errs, _ = run_main(gp.main, ["--checkpoint", ck, "--channels", "--pitch-command", "0.3"], capsys)
     assert rc == 2 and len(errs) == 1 and "go apart" in errs[0]
+
+
+def _zeta_ratio():
+    spec = importlib.util.spec_from_file_location("zeta_ratio", ANALYSIS / "zeta_ratio.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_zeta_ratio_rows_paper_columns_and_wrap_check(tmp_path: Path, capsys) -> None:
+    """zeta_ratio.py: ζ / mean(α, β, γ) per evaluation and mode, a copied evaluation counted once, a baseline by its
+    name, unreadable files skipped; the paper's RoboDuet still column from its printed numbers; the wrap check's
+    wrapped and unwrapped readings of hand-built rotations; a missing root is one error line."""
+    zr = _zeta_ratio()
+
+    def ev(abg, zeta, baseline=None):
+        modes = {"still": {**{k: [v, 0.0] for k, v in zip(("alpha", "beta", "gamma"), abg)}, "zeta": [zeta, 0.0]}}
+        return json.dumps({"results": {"default": {"baseline": baseline, "modes": modes}}})
+
+    for sub, text in (("a", ev((0.4, 0.3, 0.5), 0.8)), ("copy", ev((0.4, 0.3, 0.5), 0.8)),
+                      ("ik", ev((0.5, 0.5, 0.5), 0.75, {"name": "FB+IK"})), ("bad", "{not json")):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / "eval.json").write_text(text)
+    rows = zr.eval_rows(sorted(tmp_path.rglob("eval.json")))
+    assert sorted((r["kind"], round(r["ratio"], 12)) for r in rows) == [("FB+IK", 1.5), ("learned", 2.0)]
+    paper = {(p["kind"], p["mode"]): p["ratio"] for p in zr.paper_rows()}
+    assert len(paper) == 8
+    assert paper[("paper RoboDuet", "still")] == pytest.approx(0.4714 / ((0.3917 + 0.4544 + 0.3938) / 3))
+
+    def rz(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    # sample 0: target alpha 3.1, achieved Rz(-3.1) (alpha -3.1, beta = atan2(0, cos) = pi, gamma 0); sample 1
+    # self-collided (left out); the released script's unwrapped |da| is 6.2, ours wrapped 2 pi - 6.2
+    npz = tmp_path / "s.npz"
+    np.savez(npz, self_collision=np.array([False, True]), target_alpha=np.array([3.1, 0.0]),
+             target_beta=np.array([0.5, 0.0]), target_gamma=np.array([0.0, 0.0]),
+             final_rot=np.stack([rz(-3.1), rz(1.0)]), err_zeta=np.array([0.2, 9.0]))
+    w = zr.wrap_check(npz)
+    assert w["n"] == 1 and w["zeta_window"] == pytest.approx(0.2)
+    assert w["unwrapped"] == pytest.approx([6.2, np.pi - 0.5, 0.0])
+    assert w["wrapped"] == pytest.approx([2 * np.pi - 6.2, np.pi - 0.5, 0.0])
+    assert w["crossing_pct"] == [100.0, 0.0, 0.0]
+    assert "| ours: learned | 1 |" in zr.report(rows, zr.paper_rows(), [w])
+    assert zr.main(["--roots", str(tmp_path / "nowhere")]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
