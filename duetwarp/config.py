@@ -207,7 +207,9 @@ class TrainConfig:
     """Training recipe (duetwarp/recipes.py): 'paper' follows the paper's text, 'original' the released code that
     produced the paper's numbers (no L1 guidance penalty, the loco sees the EE target, orientation heuristic, reverse-
     pitch termination, the code's arm smoothness terms, v_xy weight 0.7, l up to 0.77 m, random episode phases, arm
-    reset noise, the arm's EE-pose input). Flags given on the command line win over the recipe's settings."""
+    reset noise, the arm's EE-pose input), 'original_rotation' the original with the rotation-angle reward
+    (ee_tracking_rotation) in r_chi's place, the main training line since 2026-12-25. Flags given on the command line
+    win over the recipe's settings."""
     recipe_without: list[str] = field(default_factory=list)
     """Switches of --recipe to leave out (names in duetwarp.recipes, e.g. loco_sees_target), for A/Bs of the recipe
     one element at a time."""

@@ -7,6 +7,7 @@ the text is one named switch, so an A/B can run "original" against "paper", or "
     python train.py --recipe paper                                   # the paper's text (the default)
     python train.py --recipe original                                # the released code's training
     python train.py --recipe original --recipe-without loco_sees_target
+    python train.py --recipe original_rotation                       # ours: the original + a rotation-angle reward
 
 A switch sets TrainConfig settings (reward weights, model inputs) and EnvConfig settings (terminations, resets,
 command ranges). Settings given on the command line win over the recipe's: a stage-2 reward weight in
@@ -31,7 +32,7 @@ from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
-RECIPE_NAMES: tuple[str, ...] = ("paper", "original")
+RECIPE_NAMES: tuple[str, ...] = ("paper", "original", "original_rotation")
 """Known recipes (train.py --recipe)."""
 
 
@@ -112,8 +113,19 @@ ORIGINAL_SWITCHES: tuple[RecipeSwitch, ...] = (
 )
 """The original recipe's switches, in the order docs/CONVENTIONS.md lists them."""
 
-RECIPES: dict[str, tuple[RecipeSwitch, ...]] = {"paper": (), "original": ORIGINAL_SWITCHES}
-"""Switches of each recipe (the paper recipe is the code's defaults)."""
+ROTATION_REWARD = RecipeSwitch(
+    "rotation_reward",
+    "ours, in neither the paper nor the released code: the stage-2 EE-tracking reward pays the rotation angle from "
+    "the EE's orientation to the target's (the evaluation's zeta), exp(-w D(l, p, y)) exp(-k theta) "
+    "(ee_tracking_rotation, k = RewardConfig.ee_rotation_k), in place of r_chi's included-angle sum (ee_tracking 0); "
+    "it beat the original recipe by 0.026-0.056 rad of zeta on common samples (BENCHMARKS.md, 2026-12-25)",
+    reward_weights=(("ee_tracking", 0.0), ("ee_tracking_rotation", 1.0)))
+"""The main line's one change to the original recipe (2026-12-25)."""
+
+RECIPES: dict[str, tuple[RecipeSwitch, ...]] = {"paper": (), "original": ORIGINAL_SWITCHES,
+                                                "original_rotation": (*ORIGINAL_SWITCHES, ROTATION_REWARD)}
+"""Switches of each recipe (the paper recipe is the code's defaults); ``original_rotation`` less
+``rotation_reward`` is ``original``."""
 
 
 class UnknownRecipeError(ValueError):
@@ -179,6 +191,6 @@ def apply_env_overrides(env_cfg: Any, overrides: dict[str, Any]) -> Any:
     return env_cfg.replace(**flat) if flat else env_cfg
 
 
-__all__ = ["ORIGINAL_SWITCHES", "RECIPES", "RECIPE_NAMES", "RecipeSwitch", "UnknownRecipeError", "apply_env_overrides",
-           "apply_recipe", "env_overrides", "recipe_switches"]
+__all__ = ["ORIGINAL_SWITCHES", "RECIPES", "RECIPE_NAMES", "ROTATION_REWARD", "RecipeSwitch", "UnknownRecipeError",
+           "apply_env_overrides", "apply_recipe", "env_overrides", "recipe_switches"]
 

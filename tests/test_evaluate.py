@@ -241,7 +241,58 @@ def test_window_errors_match_numpy_metrics() -> None:
     zero = window_errors(torch.as_tensor(tv)[None], ee, torch.as_tensor(tv), torch.as_tensor(tl),
                          torch.as_tensor(M.quat_to_matrix(cmds["quat"])))
     for k, v in zero.items():
-        assert float(v.abs().max()) < 1e-6, k
+        if k == "hit_share":  # every step within 3 cm and 5 deg
+            assert float(v.min()) == 1.0
+        else:
+            assert float(v.abs().max()) < 1e-6, k
+
+
+def test_hit_share_and_the_any_step_workspace() -> None:
+    """hit_share is the share of window steps with D < 3 cm and zeta < 5 deg, in the device-side window errors and
+    in metrics.sample_errors alike (hand-built windows: radial misses of known D, rotations about the EE z axis of
+    known zeta that leave theta at 0); summarize_errors' any-step solvability and workspace count the samples with
+    a hit and no self-collision (a hand-made tetrahedron of known volume)."""
+    from scipy.spatial.transform import Rotation
+
+    from duetwarp.evaluation.protocol import window_errors
+
+    deg = np.pi / 180
+    # per sample, per step: (radial miss [m], rotation about the EE z axis [rad])
+    steps = [[(0.0, 0.0), (0.0, 0.0), (0.1, 0.0), (0.0, 0.2)],  # within at 2 of 4 steps
+             [(0.02, 6 * deg)] * 4,  # D inside, zeta outside
+             [(0.029, 4 * deg)] * 4,  # within at every step
+             [(0.05, 1 * deg)] * 4]  # D outside
+    want = [0.5, 0.0, 1.0, 0.0]
+    n, T = len(steps), 4
+    tl = np.array([[0.5, 0.3, -0.4], [0.6, -0.2, 0.1], [0.45, 0.0, 1.0], [0.7, 0.5, 0.2]])
+    rt = Rotation.from_euler("ZYX", [[0.3, -0.2, 0.5], [1.0, 0.4, -0.6], [-0.5, 0.1, 0.2], [0.0, 0.7, 0.0]])
+    win_ee = np.zeros((T, n, 12))
+    aq = np.zeros((T, n, 4))
+    for i in range(n):
+        for t, (dl, phi) in enumerate(steps[i]):
+            ra = rt[i] * Rotation.from_rotvec([0.0, 0.0, phi])  # about the EE z axis: theta stays 0
+            m = ra.as_matrix()
+            win_ee[t, i, 0:3] = tl[i] + [dl, 0.0, 0.0]
+            win_ee[t, i, 6:12] = np.concatenate([m[:, 0], m[:, 1]])
+            aq[t, i] = ra.as_quat()
+    vel = np.zeros((T, n, 3))
+    got = window_errors(torch.as_tensor(vel), torch.as_tensor(win_ee), torch.zeros(n, 3), torch.as_tensor(tl),
+                        torch.as_tensor(rt.as_matrix()))
+    np.testing.assert_allclose(got["hit_share"].numpy(), want)
+    ref = M.sample_errors(np.zeros((n, 3)), vel, tl, win_ee[..., 0:3], rt.as_quat(), aq, window_axis=0)
+    np.testing.assert_allclose(ref["hit_share"], want)
+    # any-step solvability and workspace: four hits at the corners of a tetrahedron (volume 0.5^3 / 6), a
+    # collided hit and a miss far outside it
+    lpy = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, np.pi / 2], [0.5, np.pi / 2, 0.0],
+                    [0.8, -np.pi / 2, 0.0], [0.8, 0.0, np.pi]])
+    errs = {k: np.full(6, 0.5) for k in ("vx", "vy", "wz", "l", "p", "y", "D", "alpha", "beta", "gamma", "zeta",
+                                         "theta")}
+    errs["hit_share"] = np.array([0.1, 1.0, 0.5, 0.02, 1.0, 0.0])
+    coll = np.array([False, False, False, False, True, False])
+    out = M.summarize_errors(errs, lpy, coll)
+    assert out["solvability_any_step"] == pytest.approx(100 * 4 / 6)
+    assert out["workspace_any_step"] == pytest.approx(0.5 ** 3 / 6)
+    assert out["workspace"] == 0.0  # window means of 0.5 m / 0.5 rad: nothing by our rule
 
 
 def test_zero_shot_transfer_and_size_mismatch(tiny_checkpoint: Path, tmp_path: Path) -> None:

@@ -49,6 +49,29 @@ def test_original_recipe_sets_every_switch_and_the_command_line_wins() -> None:
     assert not cfg.model.loco_ee_target and cfg.stage2_weight_overrides()["arm_guidance"] == 0.0
 
 
+def test_original_rotation_is_the_original_with_the_rotation_reward() -> None:
+    """original_rotation resolves to the original's settings plus r_chi's weight 0 and the rotation row's 1; without
+    its rotation_reward switch it is the original exactly (weights, model, env); a continuation's inherited weights
+    stay untouched by the idempotent second application."""
+    orig = TrainConfig(recipe="original")
+    apply_recipe(orig)
+    rot = TrainConfig(recipe="original_rotation")
+    apply_recipe(rot)
+    w, wo = rot.stage2_weight_overrides(), orig.stage2_weight_overrides()
+    assert w["ee_tracking"] == 0.0 and w["ee_tracking_rotation"] == 1.0
+    assert {k: v for k, v in w.items() if k not in ("ee_tracking", "ee_tracking_rotation")} == wo
+    assert "ee_tracking" not in wo and "ee_tracking_rotation" not in wo
+    assert rot.model == orig.model and env_overrides("original_rotation") == env_overrides("original")
+    back = TrainConfig(recipe="original_rotation", recipe_without=["rotation_reward"])
+    apply_recipe(back)
+    assert back.stage2_weight_overrides() == wo and back.model == orig.model
+    assert apply_recipe(rot) == [] and rot.stage2_weight_overrides() == w
+    # the command line still wins over the switch
+    cli = TrainConfig(recipe="original_rotation", stage2_reward_weights=["ee_tracking=0.5"])
+    apply_recipe(cli, given={"stage2_reward_weights"})
+    assert cli.stage2_weight_overrides()["ee_tracking"] == 0.5
+
+
 def test_recipe_env_overrides() -> None:
     """The original recipe's env settings land in an EnvConfig copy (ranges too); --recipe-without removes one."""
     base = EnvConfig()

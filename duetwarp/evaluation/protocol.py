@@ -96,6 +96,7 @@ def window_errors(win_vel: torch.Tensor, win_ee: torch.Tensor, target_vel: torch
     vt, va = rt @ uu, ra @ uu
     out["theta"] = torch.atan2(torch.linalg.vector_norm(torch.linalg.cross(vt.expand_as(va), va, dim=-1), dim=-1),
                                (vt * va).sum(-1))
+    out["hit_share"] = ((out["D"] < M.SUCCESS_DISTANCE) & (out["zeta"] < M.SUCCESS_ANGLE)).double()  # per step
     return {k: v.mean(0) for k, v in out.items()}
 
 

@@ -270,10 +270,13 @@ def baseline_table_markdown(rows: Mapping[str, Mapping[str, Any]], modes: Sequen
     """Solvability / workspace / IK failure / self-collision per method (rows[method][mode] = metrics dict, SI:
     solvability and rates in %, workspace m^3), with the paper's RoboDuet - FB+IK solvability gain beside ours.
     Solvability and workspace appear twice: at the protocol's success thresholds (3 cm / 5 deg) and, where the
-    metrics carry them, at RoboDuet's mean D and zeta (``*_at_thr``; the paper's "same error threshold")."""
+    metrics carry them, at RoboDuet's mean D and zeta (``*_at_thr``; the paper's "same error threshold") and by the
+    released script's any-step rule (``*_any_step``)."""
     cols = (("solvability", "Solvability (%)", 2), ("workspace", "Workspace (m³)", 4),
             ("solvability_at_thr", "Solvability at mean D, ζ (%)", 2),
             ("workspace_at_thr", "Workspace at mean D, ζ (m³)", 4),
+            ("solvability_any_step", "Solvability, any step (%)", 2),
+            ("workspace_any_step", "Workspace, any step (m³)", 4),
             ("ik_failure", "IK failure (%)", 2), ("self_collision", "Self-collision (%)", 2))
     header = ["Method"] + [f"{m.capitalize()}: {title}" for m in modes for _, title, _ in cols]
     out = []
@@ -287,7 +290,9 @@ def baseline_table_markdown(rows: Mapping[str, Mapping[str, Any]], modes: Sequen
     lines = [f"Solvability and workspace under the same protocol (paper: RoboDuet's solvability is "
              f"{PAPER_SOLVABILITY_GAIN:.2f} points above FB+IK's). \"at mean D, ζ\": a sample counts when D and ζ "
              "are within RoboDuet's mean errors (a RoboDuet run: its own; a baseline: the thresholds its IK was given) "
-             "instead of 3 cm / 5°.", "", _table(header, out)]
+             "instead of 3 cm / 5°. \"any step\": within D < 3 cm and ζ < 5° at any step of the measurement window "
+             "(the released evaluation script's rule for its workspace points) instead of window means of D and θ.",
+             "", _table(header, out)]
     if "RoboDuet" in rows and "FB+IK" in rows:
         for m in modes:
             for key, what in (("solvability", "solvability"), ("solvability_at_thr", "solvability at mean D, ζ")):

@@ -506,7 +506,10 @@ def sample_errors(
     u: Sequence[float] = THETA_AXIS,
 ) -> dict[str, np.ndarray]:
     """Per-sample errors {vx, vy, wz, l, p, y, D, alpha, beta, gamma, zeta, theta} in SI units (m/s, rad/s, m,
-    rad), flattened to (N,) and averaged over window_axis if given.
+    rad), flattened to (N,) and averaged over window_axis if given, and ``hit_share`` [0-1]: the share of the
+    window's steps at which D < SUCCESS_DISTANCE and zeta < SUCCESS_ANGLE (strict), the test of the released
+    evaluation script's workspace points (a sample with hit_share > 0 was within both at some step; see
+    summarize_errors' ``*_any_step``).
 
     Inputs as in velocity_errors / position_errors / orientation_errors (target arrays may be (N, k) even when
     achieved ones carry a window axis: they are broadcast).
@@ -515,11 +518,13 @@ def sample_errors(
     tv = np.broadcast_to(np.asarray(target_vel, dtype=np.float64), av.shape)
     tl = np.broadcast_to(np.asarray(target_lpy, dtype=np.float64), al.shape)
     tq = np.broadcast_to(np.asarray(target_quat, dtype=np.float64), aq.shape)
-    errs: dict[str, np.ndarray] = {}
-    errs.update(velocity_errors(tv, av, window_axis))
-    errs.update(position_errors(tl, al, window_axis))
-    errs.update(orientation_errors(tq, aq, u, window_axis))
-    return {k: v.reshape(-1) for k, v in errs.items()}
+    steps: dict[str, np.ndarray] = {}  # per step, then averaged over the window
+    steps.update(velocity_errors(tv, av))
+    steps.update(position_errors(tl, al))
+    steps.update(orientation_errors(tq, aq, u))
+    steps["hit_share"] = ((steps["D"] < SUCCESS_DISTANCE) & (steps["zeta"] < SUCCESS_ANGLE)).astype(np.float64)
+    ax = _window_axis(window_axis, av.ndim)
+    return {k: _window_mean(v, ax).reshape(-1) for k, v in steps.items()}
 
 
 def summarize_errors(
@@ -538,6 +543,11 @@ def summarize_errors(
     min_base_height is given), n (sample count).  Tracking errors average samples with finite errors and, if
     exclude_collided, no self-collision (as in the released evaluation code); success/solvability/workspace
     count over all samples.
+
+    With ``hit_share`` among the errors (sample_errors' share of window steps within 3 cm and 5 deg of zeta):
+    solvability_any_step (%) and workspace_any_step (m^3) count a sample that was within D < 3 cm and zeta < 5 deg
+    at any step of the window and never self-collided, the released evaluation script's rule for its workspace
+    points (docs/CONVENTIONS.md), beside ours (window-mean D <= 3 cm and theta <= 5 deg).
 
     The paper's FB+IK comparison judges both methods "under the same error threshold", RoboDuet's mean D and
     zeta (docs/CONVENTIONS.md): solvability_at_thr (%) and workspace_at_thr (m^3) are solvability and workspace
@@ -564,6 +574,10 @@ def summarize_errors(
     out["solvability_at_thr"] = solvability(flat["D"], flat["zeta"], coll, thr_d, thr_z)
     out["workspace_at_thr"] = workspace_volume(np.asarray(target_lpy).reshape(-1, 3), flat["D"], flat["zeta"], coll,
                                                thr_d, thr_z)
+    if "hit_share" in flat:
+        hit = (flat["hit_share"] > 0.0) & ~coll
+        out["solvability_any_step"] = float(100.0 * hit.mean()) if n else float("nan")
+        out["workspace_any_step"] = convex_hull_volume(lpy_to_xyz(np.asarray(target_lpy).reshape(-1, 3))[hit])
     if min_base_height is not None:
         out["survival"] = survival_rate(np.asarray(min_base_height).reshape(-1))
     out["n"] = float(n)
