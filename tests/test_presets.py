@@ -89,10 +89,11 @@ def test_preset_schedules_and_recipes() -> None:
     assert (original.stage1_iterations, original.stage2_iterations) == (10_000, 40_000)
     for variant in ("unified", "two_stage", "cooperated", "roboduet"):
         cfg = resolve_preset(f"ablation_{variant}")
-        assert cfg.variant == variant and cfg.recipe == "original" and cfg.num_envs == 4096
+        assert cfg.variant == variant and cfg.recipe == "original_rotation" and cfg.num_envs == 4096
         assert cfg.switch_iteration == (600 if variant in ("two_stage", "roboduet") else 0)
         assert cfg.stage2_iterations == 40_000 and cfg.blend_iterations == 0
-        assert cfg.stage2_weight_overrides()["arm_guidance"] == 0.0  # the recipe's switches were applied
+        w = cfg.stage2_weight_overrides()  # the recipe's switches were applied, the rotation reward's too
+        assert w["arm_guidance"] == 0.0 and (w["ee_tracking"], w["ee_tracking_rotation"]) == (0.0, 1.0)
         assert cfg.model.loco_ee_target == cfg.cooperative
 
 
