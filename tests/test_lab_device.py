@@ -646,3 +646,38 @@ def test_viewer_check_drives_the_viewer_over_its_websocket(tmp_path: Path, capsy
     assert rc == 1 and not errors and not res["passed"]
     assert [f for f in res["failures"] if "did not become the command" in f] == [
         f"target {k}: the drag did not become the command" for k in (1, 2, 3)]
+
+
+def test_training_progress_takes_a_lines_earlier_chunks_first(tmp_path: Path, capsys) -> None:
+    """A run whose landing.json names "earlier" chunks (another run's, and that run's side runs: the main line since
+    2026-12-25) lists them first, in landing.json's order and named label/chunk, then its own; the trend lines span
+    both; a named chunk without its files, or an entry without label / folder / chunks, is one error line, rc 2."""
+    tp = script("training_progress", DEVICE)
+
+    def chunk(d: Path, steps_m: float) -> None:
+        (d / "eval").mkdir(parents=True)
+        (d / "progress.json").write_text(json.dumps({"iteration": int(steps_m * 10), "stage": 2,
+                                                     "env_steps": steps_m * 1e6, "train_seconds": steps_m,
+                                                     "device": "cpu"}))
+        modes = {m: {"zeta": [1.0 - 1e-3 * steps_m, 0.0], "D": [0.2, 0.0]} for m in ("still", "move")}
+        (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+
+    old, new = tmp_path / "old_run", tmp_path / "new_run"
+    chunk(old / "chunk01", 10)
+    chunk(old / "chunk02", 20)
+    chunk(old / "chunk03", 30)  # the old line's own continuation: not this line's
+    chunk(old / "side_runs" / "b_chunk03", 31)
+    chunk(new / "chunk04", 40)
+    (new / "landing.json").write_text(json.dumps({"metrics_every": 10, "earlier": [
+        {"label": "old", "folder": "../old_run", "chunks": ["chunk01", "chunk02"]},
+        {"label": "b", "folder": "../old_run/side_runs", "chunks": ["b_chunk03"]}]}))
+    rows = tp.read_chunks(new)
+    assert [r["chunk"] for r in rows] == ["old/chunk01", "old/chunk02", "b/b_chunk03", "chunk04"]
+    assert [r["env_steps"] / 1e6 for r in rows] == [10, 20, 31, 40]
+    assert tp.trend(rows, "zeta_still", 100.0, 0.5)["slope_per_100m"] == pytest.approx(-0.1)
+    assert tp.default_spans(rows)[0] == ("old/chunk02", "chunk04")
+    assert [r["chunk"] for r in tp.read_chunks(old)] == ["chunk01", "chunk02", "chunk03"]  # no landing.json
+    for bad in ({"label": "old", "folder": "../old_run", "chunks": ["chunk09"]}, {"folder": "../old_run"}):
+        (new / "landing.json").write_text(json.dumps({"earlier": [bad]}))
+        rc, errs, _ = run_main(tp.main, [str(new)], capsys)
+        assert rc == 2 and len(errs) == 1 and errs[0].startswith("error: ")

@@ -9,6 +9,12 @@ training minutes):
 
     python lab/device/training_progress.py benchmarks/results/training_go1_arx5_2026-12-16 [--fit chunk11:chunk17]
 
+A run that continues another's line (the main line since 2026-12-25 took the original-recipe run's chunk01-12
+and that run's side run rot_chunk13-15) names those chunks in its `landing.json`, ``"earlier": [{"label":
+"original", "folder": "../training_go1_arx5_original_2026-12-24", "chunks": ["chunk01", ...]}, ...]`` (folder
+relative to the run's): they come first in the table and the plot, named ``label/chunkNN``, so the curve covers the
+whole line.
+
 Below the table, `progress.md` gets the trend of D and zeta: least-squares lines in env-steps over runs of
 chunks (by default the last 3 and the last 7; `--fit FIRST:LAST` names others), with the slope per 100 M
 env-steps, the value each line gives at the paper's budget (`--budget`, 4,915 M env-steps: 50,000 iterations of
@@ -54,19 +60,46 @@ COLUMNS: tuple[tuple[str, str, str, float], ...] = (
 """Table/plot columns: metric of eval.json, mode, header with unit, scale."""
 
 
-def read_chunks(root: Path) -> list[dict[str, Any]]:
-    """One row per chunk folder under root (sorted by name) that has both progress.json and eval/eval.json."""
+def _chunk_row(d: Path, name: str) -> dict[str, Any] | None:
+    """The row of one chunk folder (None without both progress.json and eval/eval.json)."""
+    prog, ev = d / "progress.json", d / "eval" / "eval.json"
+    if not (prog.is_file() and ev.is_file()):
+        return None
+    p = json.loads(prog.read_text())
+    modes = json.loads(ev.read_text())["results"]["default"]["modes"]
+    row = {"chunk": name, **p}
+    for key, mode, _, scale in COLUMNS:
+        row[f"{key}_{mode}"] = float(modes[mode][key][0]) * scale if key in modes[mode] else float("nan")
+    return row
+
+
+def earlier_chunks(root: Path) -> list[dict[str, Any]]:
+    """The rows of the chunks root's landing.json names under "earlier" (another run's line this one continues), in
+    its order, each named label/chunk; ValueError for a named chunk that has no progress.json and eval/eval.json."""
+    landing = root / "landing.json"
+    if not landing.is_file():
+        return []
     rows = []
+    for part in json.loads(landing.read_text()).get("earlier", []):
+        if not (isinstance(part, dict) and {"label", "folder", "chunks"} <= set(part)):
+            raise ValueError(f"{landing}: each \"earlier\" entry needs label, folder and chunks, got {part!r}")
+        folder = (root / part["folder"]).resolve()
+        for name in part["chunks"]:
+            row = _chunk_row(folder / name, f"{part['label']}/{name}")
+            if row is None:
+                raise ValueError(f"{landing}: earlier chunk {folder / name} has no progress.json and eval/eval.json")
+            rows.append(row)
+    return rows
+
+
+def read_chunks(root: Path) -> list[dict[str, Any]]:
+    """One row per chunk folder under root (sorted by name) that has both progress.json and eval/eval.json, after
+    the earlier chunks its landing.json names (earlier_chunks)."""
+    rows = earlier_chunks(root)
     for d in sorted(p for p in root.iterdir() if p.is_dir()):
-        prog, ev = d / "progress.json", d / "eval" / "eval.json"
-        if not (prog.is_file() and ev.is_file()):
-            continue
-        p = json.loads(prog.read_text())
-        modes = json.loads(ev.read_text())["results"]["default"]["modes"]
-        row = {"chunk": d.name, **p}
-        for key, mode, _, scale in COLUMNS:
-            row[f"{key}_{mode}"] = float(modes[mode][key][0]) * scale if key in modes[mode] else float("nan")
-        rows.append(row)
+        row = _chunk_row(d, d.name)
+        if row is not None:
+            rows.append(row)
     return rows
 
 
@@ -214,7 +247,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.root.is_dir():
         print(f"error: {args.root} is not a folder", file=sys.stderr)
         return 2
-    rows = read_chunks(args.root)
+    try:
+        rows = read_chunks(args.root)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if not rows:
         print(f"error: no chunk folder with progress.json and eval/eval.json under {args.root}", file=sys.stderr)
         return 2
