@@ -199,6 +199,11 @@ class TrainConfig:
     0.1 m below the base, 0.3 nose up for targets more than 0.4 m above it; names: the reward table,
     duetwarp.tables.rewards.TERM_NAMES), for both policies that receive the term. The one form of reward-weight
     overrides: presets and recipes write the same entries (docs/CONVENTIONS.md)."""
+    ee_tracking_w: Optional[float] = None
+    """w of both EE-tracking reward rows, the weight of the normalised position error Delta(l, p, y) in their exponent
+    (exp(-w Delta) ... ; dimensionless; None: the env's default, duetwarp.simulation.env_config.RewardConfig
+    .ee_tracking_w, 3.0, the original's manip_weight_lpy). With --ee-rotation-k it sets how sharp the rotation row is:
+    both scaled by one factor keep the balance of position and orientation and sharpen the peak."""
     ee_rotation_k: Optional[float] = None
     """k of the reward row ee_tracking_rotation, exp(-w Delta(l, p, y)) exp(-k theta) [1/rad] (None: the env's
     default, duetwarp.simulation.env_config.RewardConfig.ee_rotation_k, 0.6). Only matters where that row has a
@@ -208,8 +213,9 @@ class TrainConfig:
     produced the paper's numbers (no L1 guidance penalty, the loco sees the EE target, orientation heuristic, reverse-
     pitch termination, the code's arm smoothness terms, v_xy weight 0.7, l up to 0.77 m, random episode phases, arm
     reset noise, the arm's EE-pose input), 'original_rotation' the original with the rotation-angle reward
-    (ee_tracking_rotation) in r_chi's place, the main training line since 2026-12-25. Flags given on the command line
-    win over the recipe's settings."""
+    (ee_tracking_rotation) in r_chi's place, the main training line since 2026-12-25, 'original_rotation_wide' that
+    with the EE target orientations drawn in the evaluation's +-pi/2 ranges (an A/B candidate). Flags given on the
+    command line win over the recipe's settings."""
     recipe_without: list[str] = field(default_factory=list)
     """Switches of --recipe to leave out (names in duetwarp.recipes, e.g. loco_sees_target), for A/Bs of the recipe
     one element at a time."""
@@ -312,6 +318,8 @@ class TrainConfig:
                                 or 0 <= ppo.arm_entropy_coef < math.inf, ">= 0 and finite")):
             if not ok:  # NaN fails every comparison
                 raise ValueError(f"--{name.replace('_', '-')} must be {rule} (got {getattr(ppo, name)})")
+        if self.ee_tracking_w is not None and not 0 <= self.ee_tracking_w < math.inf:
+            raise ValueError(f"--ee-tracking-w must be >= 0 and finite (got {self.ee_tracking_w})")
         if self.ee_rotation_k is not None and not 0 <= self.ee_rotation_k < math.inf:
             raise ValueError(f"--ee-rotation-k must be >= 0 and finite (got {self.ee_rotation_k})")
         for name in ("hidden", "unified_hidden"):

@@ -122,18 +122,26 @@ def test_given_reward_weights_change_a_continuations_weights_per_term() -> None:
     assert cfg.stage2_reward_weights == stored["stage2_reward_weights"]
 
 
-def test_ee_rotation_k_reaches_the_env_and_is_checked(tmp_path) -> None:
-    """--ee-rotation-k sets the rotation-angle reward row's k in the env a run builds (its RewardParams and the run's
-    env config); unset, the env's default stays; a negative or non-finite k is one ValueError."""
+def test_ee_rotation_k_and_tracking_w_reach_the_env_and_are_checked(tmp_path) -> None:
+    """--ee-rotation-k and --ee-tracking-w set the EE-tracking rows' k and w in the env a run builds (its RewardParams
+    and the run's env config), each on its own; unset, the env's defaults stay; a negative or non-finite value is one
+    ValueError naming the flag."""
     from duetwarp.learning.runner import Runner
     from duetwarp.simulation.env_config import RewardConfig
 
-    for k, want in ((1.3, 1.3), (None, RewardConfig().ee_rotation_k)):
-        cfg = TrainConfig.from_settings(num_envs=2, device="cpu", run_dir=str(tmp_path / f"k{k}"), tensorboard=False,
-                                        ee_rotation_k=k, stage2_reward_weights=["ee_tracking=0", "ee_tracking_rotation=1"])
+    d = RewardConfig()
+    for k, w, want_k, want_w in ((1.3, None, 1.3, d.ee_tracking_w), (None, 4.5, d.ee_rotation_k, 4.5),
+                                 (None, None, d.ee_rotation_k, d.ee_tracking_w)):
+        cfg = TrainConfig.from_settings(num_envs=2, device="cpu", run_dir=str(tmp_path / f"k{k}w{w}"),
+                                        tensorboard=False, ee_rotation_k=k, ee_tracking_w=w,
+                                        stage2_reward_weights=["ee_tracking=0", "ee_tracking_rotation=1"])
         r = Runner(cfg, quiet=True)
-        assert r.env_cfg.rewards.ee_rotation_k == pytest.approx(want)
-        assert r.env.reward_params.ee_rotation_k == pytest.approx(want)
+        assert r.env_cfg.rewards.ee_rotation_k == pytest.approx(want_k)
+        assert r.env.reward_params.ee_rotation_k == pytest.approx(want_k)
+        assert r.env_cfg.rewards.ee_tracking_w == pytest.approx(want_w)
+        assert r.env.reward_params.ee_tracking_w == pytest.approx(want_w)
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="ee-rotation-k"):
             TrainConfig.from_settings(ee_rotation_k=bad).validate()
+        with pytest.raises(ValueError, match="ee-tracking-w"):
+            TrainConfig.from_settings(ee_tracking_w=bad).validate()

@@ -72,6 +72,37 @@ def test_original_rotation_is_the_original_with_the_rotation_reward() -> None:
     assert cli.stage2_weight_overrides()["ee_tracking"] == 0.5
 
 
+def test_original_rotation_wide_draws_the_evaluation_orientations() -> None:
+    """original_rotation_wide is original_rotation with the target's roll, pitch, yaw ranges set to the evaluation's
+    (weights and model alike; without eval_orientation_ranges it is original_rotation exactly), and an env built with
+    it draws each angle uniformly on +-pi/2 (tests/test_random_draws.py's tests), independent of the others."""
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.tables.metrics import EVAL_RANGES
+    from test_random_draws import assert_independent, assert_uniform
+
+    rot, wide = TrainConfig(recipe="original_rotation"), TrainConfig(recipe="original_rotation_wide")
+    apply_recipe(rot)
+    apply_recipe(wide)
+    assert wide.stage2_weight_overrides() == rot.stage2_weight_overrides() and wide.model == rot.model
+    ov, ov_rot = env_overrides("original_rotation_wide"), env_overrides("original_rotation")
+    assert {k: v for k, v in ov.items() if k not in ("ranges.alpha", "ranges.beta", "ranges.gamma")} == ov_rot
+    assert env_overrides("original_rotation_wide", ["eval_orientation_ranges"]) == ov_rot
+    env_cfg = apply_env_overrides(EnvConfig().replace(seed=5), ov)
+    r = env_cfg.commands.ranges
+    assert (r.alpha, r.beta, r.gamma) == (EVAL_RANGES["alpha"], EVAL_RANGES["beta"], EVAL_RANGES["gamma"])
+    assert (r.alpha, r.beta, r.gamma) != (CommandRanges().alpha, CommandRanges().beta, CommandRanges().gamma)
+    assert r.l == (0.30, 0.77) and r.p == CommandRanges().p  # positions keep the recipe's ranges
+    env = DuetEnv("go1_arx5", 1024, device="cpu", stage=2, cfg=env_cfg, capture=False)
+    rpy = []
+    for _ in range(4):
+        env.reset_all()
+        rpy.append(env.ee_target_rpy.numpy().copy())
+    rpy = np.concatenate(rpy)
+    for k, name in enumerate(("roll", "pitch", "yaw")):
+        assert_uniform(rpy[:, k], -0.5 * math.pi, 0.5 * math.pi, name)
+    assert_independent({"roll": rpy[:, 0], "pitch": rpy[:, 1], "yaw": rpy[:, 2]})
+
+
 def test_recipe_env_overrides() -> None:
     """The original recipe's env settings land in an EnvConfig copy (ranges too); --recipe-without removes one."""
     base = EnvConfig()

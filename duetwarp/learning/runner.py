@@ -129,6 +129,8 @@ class Runner:
         overrides = cfg.stage2_weight_overrides()  # --stage2-reward-weights (presets and recipes included)
         if overrides:
             ecfg = ecfg.replace(stage2_reward_weights=tuple(sorted(overrides.items())))
+        if cfg.ee_tracking_w is not None:  # --ee-tracking-w
+            ecfg = ecfg.replace(ee_tracking_w=cfg.ee_tracking_w)
         if cfg.ee_rotation_k is not None:  # --ee-rotation-k
             ecfg = ecfg.replace(ee_rotation_k=cfg.ee_rotation_k)
         self.env_cfg = ecfg
