@@ -107,6 +107,13 @@ ORIGINAL_SWITCHES: tuple[RecipeSwitch, ...] = (
         "the arm exactly at its default",
         env=(("init_arm_joint_scale", (0.5, 1.5)),)),
     RecipeSwitch(
+        "clipped_action_history",
+        "the clipped actions (+-clip_actions) replace the raw ones in the env's action buffers, so the observations' "
+        "previous actions and the action-rate / smoothness rewards read them (go1_gym/envs/automatic/legged_robot.py "
+        "step: self.actions = torch.clip(actions, -clip_actions, clip_actions)); the paper's text is silent, ours fed "
+        "back the raw policy actions (EnvConfig.actions.store_clipped_actions)",
+        env=(("store_clipped_actions", True),)),
+    RecipeSwitch(
         "arm_ee_pose_input",
         "the arm actor gets an estimate of its own EE pose (go1_gym_learn/ppo_cse_automatic/arm_ac.py: the adaptation "
         "module regresses EE l, p, y and quaternion from a 29-frame history); here the exact, deployable forward "

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from duetwarp.kernels.env_structs import (ARM_JOINT_COUNT, ActionParams, CMD, EnvIndex, GRIPPER_JOINT_COUNT,
-                                          Histories, JointDefaults, LEG_JOINT_COUNT)
+from duetwarp.kernels.env_structs import (ARM_ACTION_DIM, ARM_JOINT_COUNT, ActionParams, CMD, EnvIndex,
+                                          GRIPPER_JOINT_COUNT, Histories, JointDefaults, LEG_JOINT_COUNT)
 
 # actions -> PD targets (coordinate layout), guidance -> loco pitch/roll commands
 # ----------------------------------------------------------------------------------------------
@@ -17,22 +17,29 @@ def apply_actions_kernel(
     joints: JointDefaults,
     params: ActionParams,
     stage: wp.array(dtype=wp.int32),  # (1,) 1 or 2
-    hist: Histories,  # reads leg/arm actions, writes leg_target and arm_target
+    hist: Histories,  # reads leg/arm actions (clips them in place if params.store_clipped), writes leg/arm_target
     motor_offset: wp.array2d(dtype=wp.float32),  # (N, 12) [rad]
     commands: wp.array2d(dtype=wp.float32),  # (N, 5) out: pitch/roll overwritten in stage 2
     joint_target_q: wp.array(dtype=wp.float32),  # (N * coord_count,) out: Newton control targets (coord layout)
 ):
-    """Write leg/arm/gripper PD targets; in stage 2 turn the arm's 2 guidance actions into pitch/roll commands."""
+    """Write leg/arm/gripper PD targets; in stage 2 turn the arm's 2 guidance actions into pitch/roll commands. With
+    params.store_clipped the action buffers keep the clipped actions (the released code's self.actions)."""
     e = wp.tid()
     coord0 = e * idx.coord_count
     clip = params.clip_actions
+    keep = params.store_clipped != 0  # the clipped action replaces the raw one (the obs and rewards read it)
     for j in range(LEG_JOINT_COUNT):
         a = wp.clamp(hist.leg_actions[e, j], -clip, clip)
+        if keep:
+            hist.leg_actions[e, j] = a
         t = joints.leg_q[j] + params.leg_scale[j] * a + motor_offset[e, j]
         t = wp.clamp(t, joints.q_lower[j], joints.q_upper[j])
         hist.leg_target[e, j] = t
         joint_target_q[coord0 + idx.leg_coord[j]] = t
     arm_on = stage[0] == 2
+    if keep:
+        for j in range(ARM_ACTION_DIM):  # 6 joint + 2 guidance actions
+            hist.arm_actions[e, j] = wp.clamp(hist.arm_actions[e, j], -clip, clip)
     for j in range(ARM_JOINT_COUNT):
         t = joints.arm_q[j]
         if arm_on:

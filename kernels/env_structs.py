@@ -178,6 +178,7 @@ class ActionParams:
     leg_scale: wp.array(dtype=wp.float32)  # (12,) [rad per unit action]
     arm_scale: float  # [rad per unit action]
     clip_actions: float  # actions are clipped to +-clip_actions [-]
+    store_clipped: int  # 1: the clipped actions replace the raw ones in the action buffers (obs, rewards) [-]
     guidance_scale: float  # guidance command per unit action [rad]
     pitch_clip: wp.vec2  # (low, high) of the guidance pitch command [rad]
     roll_clip: wp.vec2  # (low, high) of the guidance roll command [rad]

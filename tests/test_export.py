@@ -147,6 +147,32 @@ def test_sidecar_contents(exported) -> None:
     assert meta["verification"]["max_abs_diff_onnx"] < (1e-4 if saturate else ATOL)
 
 
+def test_deploy_policy_returns_the_actions_the_next_observation_carries(tmp_path: Path) -> None:
+    """With store_clipped_actions the module's leg/arm actions are clip(a, +-10) (what the env feeds back, the
+    original recipe), without it the raw ones; the targets and guidance are the same either way; the sidecar says
+    which."""
+    from duetwarp.checkpoint import load_checkpoint
+
+    path, alg = _make_checkpoint(tmp_path, "roboduet", normalize=False, saturate=True)
+    ck = load_checkpoint(path)
+    lo, ao = _obs(64, 9)
+    raw = _reference(alg, "roboduet", lo, ao)
+    assert (np.abs(raw[3]) > 10).any() and (np.abs(raw[4]) > 10).any()  # the clip binds
+    for store in (False, True):
+        cfg = EnvConfig().replace(store_clipped_actions=store)
+        policy = E.deploy_policy_from_checkpoint(ck, cfg)
+        with torch.no_grad():
+            out = [o.numpy().astype(np.float64) for o in policy(lo, ao)]
+        for got, want in zip(out[:3], raw[:3]):
+            np.testing.assert_allclose(got, want, atol=ATOL)
+        for got, want in zip(out[3:], raw[3:]):
+            want = np.clip(want, -10, 10) if store else want
+            np.testing.assert_allclose(got, want, atol=SAT_RAW_REL * np.abs(raw[3:][0]).max() + ATOL)
+        meta = E.sidecar(ck, SPEC, "sha", cfg)
+        assert meta["actions"]["store_clipped_actions"] is store
+        assert meta["outputs"]["leg_actions"]["notes"].startswith("clipped" if store else "raw")
+
+
 def test_shipped_checkpoint_deploy_policy() -> None:
     """The H100 checkpoint loads into a DeployPolicy whose actions equal its learner's on realistic observations."""
     path = Path(__file__).resolve().parents[1] / "checkpoints" / "training" / "lean.pt"

@@ -109,7 +109,8 @@ def test_recipe_env_overrides() -> None:
     env = apply_env_overrides(base, env_overrides("original"))
     assert env.commands.ranges.l == (0.30, 0.77) and env.commands.ranges.p == base.commands.ranges.p
     assert env.resets.reverse_pitch_termination and env.resets.random_initial_episode_step
-    assert env.resets.init_arm_joint_scale == (0.5, 1.5)
+    assert env.resets.init_arm_joint_scale == (0.5, 1.5) and env.actions.store_clipped_actions
+    assert not base.actions.store_clipped_actions
     assert not base.resets.reverse_pitch_termination and base.commands.ranges.l == (0.30, 0.70)  # the default is untouched
     env = apply_env_overrides(base, env_overrides("original", ["l_range_0p77", "arm_reset_noise"]))
     assert env.commands.ranges.l == base.commands.ranges.l and env.resets.init_arm_joint_scale == (1.0, 1.0) and env.resets.reverse_pitch_termination
@@ -245,6 +246,48 @@ def test_original_arm_smoothness_terms_against_numpy(noisy_env) -> None:
             np.testing.assert_allclose(tv[:, TERM_INDEX[name]], want, rtol=1e-4, atol=1e-6, err_msg=name)
         checked += int(ok.sum())
     assert checked > 300
+
+
+@pytest.mark.parametrize("store", [True, False])
+def test_clipped_action_history(store: bool) -> None:
+    """With store_clipped_actions (the original recipe's clipped_action_history) the env's action buffers, the
+    observations' previous actions and the action-rate terms carry clip(a, +-10) as the released code's self.actions
+    does; without it (the paper recipe) the raw actions (the observation clipped at obs_clip 100). Against numpy on a
+    two-step rollout with actions beyond the clip."""
+    from duetwarp.simulation.env import DuetEnv
+    from duetwarp.tables.obs_layout import ARM_OBS_LAYOUT, LOCO_OBS_LAYOUT, block_slots
+    from duetwarp.tables.rewards import TERM_INDEX
+
+    cfg = EnvConfig().replace(seed=2, store_clipped_actions=store)
+    env = DuetEnv("go1_arx5", 8, device="cpu", stage=2, cfg=cfg)
+    v = env.torch()
+    c, oc = env.cfg.actions.clip_actions, env.cfg.obs_clip
+    g = torch.Generator().manual_seed(7)
+    acts = []
+    for _ in range(2):
+        leg = torch.randn(8, 12, generator=g) * 30.0  # most entries beyond +-10, a few beyond +-100
+        arm = torch.randn(8, 8, generator=g) * 30.0
+        v.leg_actions.copy_(leg)
+        v.arm_actions.copy_(arm)
+        env.step()
+        acts.append((leg.numpy(), arm.numpy()))
+    assert not v.dones.numpy().any()
+    (leg0, arm0), (leg1, arm1) = acts
+    kept = (lambda a: np.clip(a, -c, c)) if store else (lambda a: a)
+    np.testing.assert_allclose(env.leg_actions.numpy(), kept(leg1), rtol=1e-6)
+    np.testing.assert_allclose(env.arm_actions.numpy(), kept(arm1), rtol=1e-6)
+    lo = block_slots(LOCO_OBS_LAYOUT)["last_leg_action"]
+    ao = block_slots(ARM_OBS_LAYOUT)["last_arm_action"]
+    np.testing.assert_allclose(v.loco_obs.numpy()[:, lo.offset:lo.offset + lo.size], np.clip(kept(leg1), -oc, oc),
+                               rtol=1e-6)
+    np.testing.assert_allclose(v.arm_obs.numpy()[:, ao.offset:ao.offset + ao.size], np.clip(kept(arm1), -oc, oc),
+                               rtol=1e-6)
+    terms = env.term_values.numpy()
+    np.testing.assert_allclose(terms[:, TERM_INDEX["action_rate"]], np.sum((kept(leg1) - kept(leg0)) ** 2, 1),
+                               rtol=1e-4)
+    np.testing.assert_allclose(terms[:, TERM_INDEX["arm_action_rate"]],
+                               np.sum((kept(arm1[:, :6]) - kept(arm0[:, :6])) ** 2, 1), rtol=1e-4)
+    assert (np.abs(leg1) > c).mean() > 0.5  # the clip binds in this rollout
 
 
 def test_reverse_pitch_kernel_cases() -> None:

@@ -185,7 +185,8 @@ class DeployPolicy(nn.Module):
     ``leg_q_target = clip(default_leg + leg_scale * clip(a_leg, +-c), q_lower, q_upper)`` (hip scale 0.125,
     thigh/calf 0.25), ``arm_q_target = clip(default_arm + 0.25 * clip(a_arm[:6], +-c), arm limits)``,
     ``guidance = (clip(0.4 a_arm[6], -0.3, 0.4), clip(0.4 a_arm[7], -0.4, 0.4))`` (pitch, roll command for the
-    NEXT loco observation), then the raw ``leg_actions [B, 12]`` and ``arm_actions [B, 8]``.
+    NEXT loco observation), then the raw ``leg_actions [B, 12]`` and ``arm_actions [B, 8]`` (clipped to +-c where
+    the env config's ``actions.store_clipped_actions`` is set: the actions the next observation carries).
     """
 
     def __init__(self, actors: nn.Module, spec: RobotSpec, env_cfg: EnvConfig | None = None) -> None:
@@ -211,6 +212,7 @@ class DeployPolicy(nn.Module):
         self.clip_actions = float(cfg.actions.clip_actions)
         self.guidance_scale = float(cfg.actions.guidance_scale)
         self.obs_clip = float(cfg.obs_clip)
+        self.store_clipped = bool(cfg.actions.store_clipped_actions)
 
     def forward(self, loco_obs: torch.Tensor, arm_obs: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -224,6 +226,8 @@ class DeployPolicy(nn.Module):
         leg_t = torch.maximum(torch.minimum(leg_t, self.leg_q_upper), self.leg_q_lower)
         arm_t = self.default_arm_q + self.arm_scale * arm_a[:, :6].clamp(-c, c)
         arm_t = torch.maximum(torch.minimum(arm_t, self.arm_q_upper), self.arm_q_lower)
+        if self.store_clipped:  # the actions the next observation carries (EnvConfig.actions.store_clipped_actions)
+            leg_a, arm_a = leg_a.clamp(-c, c), arm_a.clamp(-c, c)
         g = self.guidance_scale * arm_a[:, 6:8]
         g = torch.maximum(torch.minimum(g, self.guidance_upper), self.guidance_lower)
         return leg_t, arm_t, g, leg_a, arm_a
@@ -269,6 +273,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
     leg_scale = [cfg.actions.leg_action_scale * (cfg.actions.hip_scale_reduction if j % 3 == 0 else 1.0)
                  for j in range(12)]
     cooperative = is_cooperative(ck["variant"])
+    kept = "clipped to +-clip_actions" if cfg.actions.store_clipped_actions else "raw"
     return {
         "format": "duetwarp-deploy-1",
         "robot": spec.name,
@@ -300,9 +305,10 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
             "arm_q_target": {"shape": ["batch", 6], "unit": "rad", "joints": list(spec.arm_joint_names)},
             "guidance": {"shape": ["batch", 2], "unit": "rad", "entries": ["pitch_command", "roll_command"],
                          "into_next_loco_obs_index": [29, 30]},
-            "leg_actions": {"shape": ["batch", 12], "unit": "-", "notes": "raw; next loco_obs[35:47]"},
+            "leg_actions": {"shape": ["batch", 12], "unit": "-",
+                            "notes": f"{kept}; next loco_obs[35:47]"},
             "arm_actions": {"shape": ["batch", 8], "unit": "-",
-                            "notes": "raw 6 joint + 2 guidance (0 for unified); next arm_obs[23:31]"},
+                            "notes": f"{kept} 6 joint + 2 guidance (0 for unified); next arm_obs[23:31]"},
         },
         "guidance_wiring": GUIDANCE_NOTE,
         "actions": {
@@ -314,6 +320,7 @@ def sidecar(ck: dict[str, Any], spec: RobotSpec, checkpoint_sha256: str, env_cfg
             "leg_scale": leg_scale,
             "arm_scale": cfg.actions.arm_action_scale,
             "clip_actions": cfg.actions.clip_actions,
+            "store_clipped_actions": cfg.actions.store_clipped_actions,
             "guidance_scale": cfg.actions.guidance_scale,
             "guidance_pitch_clip": list(cfg.actions.guidance_pitch_clip),
             "guidance_roll_clip": list(cfg.actions.guidance_roll_clip),

@@ -108,6 +108,12 @@ class ActionConfig:
     """Arm target = default + scale * action [rad per unit action]."""
     clip_actions: float = 10.0
     """Actions are clipped to +-clip_actions before scaling."""
+    store_clipped_actions: bool = False
+    """True: the clipped actions replace the raw ones in the env's action buffers, so the observations' previous
+    actions and the action-rate / smoothness / hip rewards read them, as the released code's step() does
+    (go1_gym/envs/automatic/legged_robot.py: self.actions = torch.clip(actions, -clip_actions, clip_actions)). False
+    (the paper recipe, the shipped policy): they read the raw policy actions (the observation clipped at obs_clip).
+    The original recipe's switch clipped_action_history sets it (docs/CONVENTIONS.md)."""
     guidance_scale: float = 0.4
     """Guidance command = clip(scale * a_G) [rad per unit action]."""
     guidance_pitch_clip: tuple[float, float] = (-0.3, 0.4)

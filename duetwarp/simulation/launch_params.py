@@ -16,6 +16,7 @@ def action_params(cfg: EnvConfig, leg_scale: wp.array) -> K.ActionParams:
     ap = K.ActionParams()
     ap.leg_scale, ap.arm_scale, ap.clip_actions = leg_scale, a.arm_action_scale, a.clip_actions
     ap.guidance_scale = a.guidance_scale
+    ap.store_clipped = int(a.store_clipped_actions)
     ap.pitch_clip, ap.roll_clip = wp.vec2(*a.guidance_pitch_clip), wp.vec2(*a.guidance_roll_clip)
     return ap
 
