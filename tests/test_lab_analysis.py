@@ -649,3 +649,22 @@ def test_zeta_ratio_rows_paper_columns_and_wrap_check(tmp_path: Path, capsys) ->
     assert "| ours: learned | 1 |" in zr.report(rows, zr.paper_rows(), [w])
     assert zr.main(["--roots", str(tmp_path / "nowhere")]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_ab_compare_learner_health_per_chunk() -> None:
+    """learner_health counts, over each chunk's own stage-2 iterations, the updates whose KL exceeds 0.1 and whose lr
+    sits at its 1e-5 floor, per policy, with the largest KL; the summary shows them as percentages."""
+    ab = script("ab_compare", ANALYSIS)
+    rows = [{"iteration": i, "stage": 2, "loco/kl": 0.5 if i in (3, 4, 12) else 0.01,
+             "loco/lr": 1e-5 if i in (4, 5) else 3e-4, "arm/kl": 0.012, "arm/lr": 2.6e-4} for i in range(1, 21)]
+    rows += [{"iteration": 21, "stage": 1, "loco/kl": 9.0, "loco/lr": 1e-5}]  # stage 1: left out
+    chunks = [{"iteration": 10, "name": "c1"}, {"iteration": 21, "name": "c2"}, {"iteration": 30, "name": "c3"}]
+    h = ab.learner_health(rows, chunks)
+    assert h[0]["n"] == 10 and h[0]["loco_spike"] == pytest.approx(0.2) and h[0]["loco_floor"] == pytest.approx(0.2)
+    assert h[0]["loco_max"] == 0.5 and h[0]["arm_spike"] == 0.0 and h[0]["arm_max"] == pytest.approx(0.012)
+    assert h[1]["n"] == 10 and h[1]["loco_spike"] == pytest.approx(0.1) and h[1]["loco_floor"] == 0.0
+    assert h[2] is None
+    arms = {"a": [{**c, "modes": None} for c in chunks]}
+    md = ab.summary_markdown(arms, {}, metrics={"a": rows})
+    assert "| a | c1 | 10 | 20.0 | 20.0 | 0.5 | 0.0 | 0.0 | 0.012 |" in md
+    assert "| a | c2 | 10 | 10.0 | 0.0 | 0.5 |" in md and "| a | c3 |" not in md

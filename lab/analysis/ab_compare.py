@@ -248,6 +248,40 @@ def training_means(rows: list[dict[str, Any]], chunks: list[dict[str, Any]], key
     return out
 
 
+KL_SPIKE = 0.1
+"""A PPO update's mean KL above this counts as a spike (10x the adaptive lr's 0.01 target)."""
+LR_FLOOR = 1e-5
+"""The adaptive lr's lower bound (PPO lr_bounds[0]); an iteration whose lr is within 1 % of it counts as at the floor."""
+HEALTH_POLICIES: tuple[str, ...] = ("loco", "arm")
+"""Learners the health table reads (metrics keys ``<policy>/kl``, ``<policy>/lr``)."""
+
+
+def learner_health(rows: list[dict[str, Any]], chunks: list[dict[str, Any]]) -> list[dict[str, float] | None]:
+    """Per chunk, over its own stage-2 iterations (after the previous chunk's iteration; the first chunk from the
+    rows' first iteration on): per policy in HEALTH_POLICIES the share of iterations whose mean KL exceeds KL_SPIKE
+    (``<p>_spike``), the share whose lr sits at LR_FLOOR (``<p>_floor``), the largest KL (``<p>_max``), and the
+    iteration count (``n``); None for a chunk without such rows."""
+    out: list[dict[str, float] | None] = []
+    prev = min((int(r.get("iteration", 0)) for r in rows), default=1) - 1
+    for c in chunks:
+        own = [r for r in rows if prev < int(r.get("iteration", -1)) <= c["iteration"] and r.get("stage", 2) == 2]
+        prev = c["iteration"]
+        if not own:
+            out.append(None)
+            continue
+        h: dict[str, float] = {"n": float(len(own))}
+        for p in HEALTH_POLICIES:
+            kl = [float(r[f"{p}/kl"]) for r in own if f"{p}/kl" in r]
+            lr = [float(r[f"{p}/lr"]) for r in own if f"{p}/lr" in r]
+            if kl:
+                h[f"{p}_spike"] = sum(k > KL_SPIKE for k in kl) / len(kl)
+                h[f"{p}_max"] = max(kl)
+            if lr:
+                h[f"{p}_floor"] = sum(x <= LR_FLOOR * 1.01 for x in lr) / len(lr)
+        out.append(h)
+    return out
+
+
 def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, list[dict[str, float]]],
                      lows: dict[str, dict[str, dict[str, dict[str, float]]]] | None = None,
                      transfers: dict[str, dict[str, Any]] | None = None,
@@ -318,6 +352,24 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
                   "the loco follows the guidance when the first column is small):", "",
                   "| arm | chunk | iteration | " + " | ".join(h for _, h in TRAINING_TERMS) + " |",
                   "|---|---|---|" + "---|" * len(TRAINING_TERMS)] + train_rows
+    health_rows = []
+    for arm, chunks in arms.items():
+        for c, h in zip(chunks, learner_health((metrics or {}).get(arm, []), chunks)):
+            if h is None:
+                continue
+            cells = []
+            for p in HEALTH_POLICIES:
+                cells += [f"{100 * h[f'{p}_spike']:.1f}" if f"{p}_spike" in h else "–",
+                          f"{100 * h[f'{p}_floor']:.1f}" if f"{p}_floor" in h else "–",
+                          f"{h[f'{p}_max']:.3g}" if f"{p}_max" in h else "–"]
+            health_rows.append(f"| {arm} | {c['name']} | {h['n']:.0f} | " + " | ".join(cells) + " |")
+    if health_rows:
+        lines += ["", f"Learner health over each chunk's own stage-2 iterations (metrics.jsonl): the share of PPO "
+                  f"updates whose mean KL exceeds {KL_SPIKE:g} and of those whose adaptive lr sits at its {LR_FLOOR:g} "
+                  "floor, and the largest KL:", "",
+                  "| arm | chunk | iterations | " + " | ".join(f"{p} KL > {KL_SPIKE:g} [%] | {p} lr at floor [%] | "
+                                                              f"{p} max KL" for p in HEALTH_POLICIES) + " |",
+                  "|---|---|---|" + "---|" * (3 * len(HEALTH_POLICIES))] + health_rows
     if lows:
         lines += ["", "Low targets, last chunk (`error_breakdown.py`'s height bands; D over the samples without "
                   "self-collision, as the evaluation averages it):", "",
