@@ -668,3 +668,31 @@ def test_ab_compare_learner_health_per_chunk() -> None:
     md = ab.summary_markdown(arms, {}, metrics={"a": rows})
     assert "| a | c1 | 10 | 20.0 | 20.0 | 0.5 | 0.0 | 0.0 | 0.012 |" in md
     assert "| a | c2 | 10 | 10.0 | 0.0 | 0.5 |" in md and "| a | c3 |" not in md
+
+
+def test_update_kl_records_every_minibatch_step(tmp_path) -> None:
+    """update_kl.py resumes a checkpoint for one iteration and records each learner's 5 x 4 minibatch steps: the
+    first step of an update runs on the rollout policy, so its KL is zero up to rounding, and later steps move; the
+    worst sample's observation has the loco's width; an existing --out is refused."""
+    uk = script("update_kl", ANALYSIS)
+    ck = REPO / "checkpoints" / "training" / "original_recipe_lean.pt"
+    if not ck.is_file():
+        pytest.skip("checkpoints/training/original_recipe_lean.pt is not in this working tree")
+    out = tmp_path / "kl"
+    assert uk.main(["--checkpoint", str(ck), "--iterations", "1", "--num-envs", "8", "--out", str(out)]) == 0
+    steps = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    for name in ("loco", "arm"):
+        own = [s for s in steps if s["policy"] == name]
+        assert [s["step"] for s in own] == list(range(20))
+        assert abs(own[0]["mean"]) < 1e-5 and own[0]["dmu_max"] < 1e-4  # the rollout policy itself
+        assert max(s["mean"] for s in own[1:]) > 10 * abs(own[0]["mean"])  # the update moves it
+        assert all(s["max"] >= s["q999"] >= s["q500"] for s in own)
+    worst = json.loads((out / "worst_obs.json").read_text())
+    loco = [w for w in worst if w["policy"] == "loco"]
+    assert len(loco) == 1 and len(loco[0]["obs"]) == 56 and len(loco[0]["mu_old"]) == 12  # 47 + the 9 target inputs
+    from duetwarp.checkpoint import load_checkpoint
+
+    it = int(load_checkpoint(ck)["iteration"]) + 1
+    md = (out / "summary.md").read_text()
+    assert f"| loco | {it} |" in md and f"| arm | {it} |" in md
+    assert uk.main(["--checkpoint", str(ck), "--iterations", "1", "--out", str(out)]) == 2
