@@ -365,7 +365,7 @@ def summary_markdown(arms: dict[str, list[dict[str, Any]]], probes: dict[str, li
             health_rows.append(f"| {arm} | {c['name']} | {h['n']:.0f} | " + " | ".join(cells) + " |")
     if health_rows:
         lines += ["", f"Learner health over each chunk's own stage-2 iterations (metrics.jsonl): the share of PPO "
-                  f"updates whose mean KL exceeds {KL_SPIKE:g} and of those whose adaptive lr sits at its {LR_FLOOR:g} "
+                  f"updates whose mean KL exceeds {KL_SPIKE:g}, the share whose adaptive lr sits at its {LR_FLOOR:g} "
                   "floor, and the largest KL:", "",
                   "| arm | chunk | iterations | " + " | ".join(f"{p} KL > {KL_SPIKE:g} [%] | {p} lr at floor [%] | "
                                                               f"{p} max KL" for p in HEALTH_POLICIES) + " |",
