@@ -696,3 +696,5 @@ def test_update_kl_records_every_minibatch_step(tmp_path) -> None:
     md = (out / "summary.md").read_text()
     assert f"| loco | {it} |" in md and f"| arm | {it} |" in md
     assert uk.main(["--checkpoint", str(ck), "--iterations", "1", "--out", str(out)]) == 2
+    assert uk.main(["--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "kl2")]) == 2
+    assert not (tmp_path / "kl2").exists()

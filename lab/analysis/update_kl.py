@@ -124,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="output folder (refused if it exists)")
     a = ap.parse_args(argv)
     out = Path(a.out)
+    if not Path(a.checkpoint).is_file():
+        print(f"error: --checkpoint {a.checkpoint}: no such file", file=sys.stderr)
+        return 2
     if out.exists():
         print(f"error: --out {out} exists (nothing overwritten)", file=sys.stderr)
         return 2
