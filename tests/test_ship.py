@@ -88,13 +88,17 @@ def test_metadata_describes_the_file_and_the_run(shipped) -> None:
 
 
 def test_metadata_names_the_training_recipe(tmp_path: Path) -> None:
-    """The original-recipe run's committed checkpoint ships with recipe "original" and no switch left out, as its
-    config has them; the iteration-20200 checkpoint, from before recipes, ships without the keys."""
+    """The main line's committed checkpoint ships with its recipe (an original-based one, since 2026-12-25's chunk19
+    ``original_rotation``) and no switch left out, as its config has them; the iteration-20200 checkpoint, from
+    before recipes, ships without the keys."""
+    from duetwarp.recipes import RECIPE_NAMES
+
     ck = REPO / "checkpoints" / "training" / "original_recipe_lean.pt"
     cfg = torch.load(ck, map_location="cpu", weights_only=False)["config"]
     meta = SH.ship(ck, tmp_path / "orig" / "p.pt")
-    assert (meta["recipe"], meta["recipe_without"]) == (cfg["recipe"], cfg["recipe_without"]) == ("original", [])
-    assert json.loads((tmp_path / "orig" / "p.json").read_text())["recipe"] == "original"
+    assert (meta["recipe"], meta["recipe_without"]) == (cfg["recipe"], cfg["recipe_without"])
+    assert cfg["recipe"] in RECIPE_NAMES and cfg["recipe"].startswith("original") and cfg["recipe_without"] == []
+    assert json.loads((tmp_path / "orig" / "p.json").read_text())["recipe"] == cfg["recipe"]
     assert "recipe" not in torch.load(LEAN, map_location="cpu", weights_only=False)["config"]
     assert "recipe" not in SH.ship(LEAN, tmp_path / "old" / "p.pt")
 
