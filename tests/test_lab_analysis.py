@@ -698,3 +698,38 @@ def test_update_kl_records_every_minibatch_step(tmp_path) -> None:
     assert uk.main(["--checkpoint", str(ck), "--iterations", "1", "--out", str(out)]) == 2
     assert uk.main(["--checkpoint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "kl2")]) == 2
     assert not (tmp_path / "kl2").exists()
+
+
+def test_zeta_ratio_error_structure_against_scipy(tmp_path: Path) -> None:
+    """error_structure: ζ and the included-angle errors of hand-built rotations against scipy; errors about a random
+    axis give the reference's ratio, errors about the EE x axis (which leave α untouched) a higher one; the rotation
+    helpers equal scipy's."""
+    from scipy.spatial.transform import Rotation
+
+    zr = _zeta_ratio()
+    rng = np.random.default_rng(1)
+    n = 4000
+    targets = Rotation.random(n, random_state=2)
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = rng.uniform(0.1, 1.2, n)
+    np.testing.assert_allclose(zr.axis_angle_matrix(axis, angle), Rotation.from_rotvec(axis * angle[:, None]).as_matrix(),
+                               atol=1e-12)
+
+    def npz(name, achieved):
+        p = tmp_path / name
+        np.savez(p, self_collision=np.zeros(n, bool), target_quat=targets.as_quat(), final_rot=achieved.as_matrix())
+        return p
+
+    random_err = targets * Rotation.from_rotvec(axis * angle[:, None])  # errors in the EE frame
+    e = zr.error_structure(npz("random.npz", random_err), seed=5)
+    assert e["n"] == n and e["zeta"] == pytest.approx(angle.mean(), rel=1e-9)
+    ref_abg = np.abs(zr.M.wrap_to_pi(zr.M.included_angles_of_matrix(random_err.as_matrix())
+                                     - zr.M.included_angles_of_matrix(targets.as_matrix()))).mean()
+    assert e["abg"] == pytest.approx(ref_abg, rel=1e-9)
+    assert e["ratio"] == pytest.approx(e["ratio_random"], rel=0.05)  # random errors look like the reference
+    x_err = targets * Rotation.from_rotvec(np.outer(angle, [1.0, 0.0, 0.0]))
+    x = zr.error_structure(npz("x.npz", x_err), seed=5)
+    assert x["zeta"] == pytest.approx(angle.mean(), rel=1e-9) and x["ratio"] > x["ratio_random"] + 0.15
+    md = zr.report([{"kind": "learned", "zeta": 0.8, "ratio": 2.0}], zr.paper_rows(), [], [x])
+    assert "Error structure" in md and f"| {x['ratio']:.2f} | {x['abg_random']:.3f} |" in md

@@ -8,7 +8,8 @@ atan2 angles (the original's order differs; the mean of the three does not).
 
 ``--per-sample NPZ`` (``evaluate.py --per-sample`` arrays) adds the wrap check: the released script takes |u − u*|
 unwrapped, we wrap it to [0, π]. At the window's last step, on the samples without self-collision, it gives both
-readings' means and the share of samples whose unwrapped difference passes π.
+readings' means and the share of samples whose unwrapped difference passes π; and, where the file has the targets'
+quaternions, the error structure: the policy's ratio beside that of random-axis errors of the same per-sample ζ.
 
     python lab/analysis/zeta_ratio.py --roots benchmarks/results \\
         --per-sample .device/ab_rottang_2026-12-25/main/c3/eval/samples_go1_arx5_still.npz \\
@@ -96,13 +97,56 @@ def wrap_check(npz: Path) -> dict[str, Any]:
             "zeta_window": float(np.mean(d["err_zeta"][ok]))}
 
 
+def rotation_angle(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
+    """Angle [rad] of the rotation from r_a to r_b (..., 3, 3): arccos((trace(r_aᵀ r_b) - 1) / 2)."""
+    tr = np.einsum("...ji,...ji->...", r_a, r_b)
+    return np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) about unit axes (n, 3) by angles (n,) [rad] (Rodrigues)."""
+    k = np.zeros(axis.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    k = k - np.swapaxes(k, -1, -2)
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def error_structure(npz: Path, seed: int = 0) -> dict[str, Any]:
+    """Whether a policy's orientation errors keep the included angles: at the window's last step, on the samples
+    without self-collision, the rotation angle ζ from target to achieved, the mean wrapped |Δα|, |Δβ|, |Δγ| and their
+    ratio, beside the same for a reference that turns each target by the sample's own ζ about a random axis (in the
+    EE frame, uniform on the sphere, ``seed``). A policy ratio above the reference's means errors that the three
+    angles see less than chance would: rotations that leave α, β, γ nearly right."""
+    d = np.load(npz)
+    ok = ~np.asarray(d["self_collision"], bool)
+    r_t = M.quat_to_matrix(np.asarray(d["target_quat"], np.float64)[ok])
+    r_a = np.asarray(d["final_rot"], np.float64)[ok]
+    zeta = rotation_angle(r_t, r_a)
+    abg_t = M.included_angles_of_matrix(r_t)
+
+    def abg_err(r: np.ndarray) -> float:
+        return float(np.abs(M.wrap_to_pi(M.included_angles_of_matrix(r) - abg_t)).mean())
+
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=(len(zeta), 3))
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    r_ref = r_t @ axis_angle_matrix(axis, zeta)
+    pol, ref = abg_err(r_a), abg_err(r_ref)
+    z = float(zeta.mean())
+    return {"file": str(npz), "n": int(ok.sum()), "zeta": z, "abg": pol, "ratio": z / pol, "abg_random": ref,
+            "ratio_random": float(rotation_angle(r_t, r_ref).mean()) / ref}
+
+
 def _span(rows: list[dict[str, Any]]) -> str:
     r = np.array([x["ratio"] for x in rows])
     return f"{r.min():.2f} | {np.median(r):.2f} | {r.max():.2f}"
 
 
-def report(rows: list[dict[str, Any]], paper: list[dict[str, Any]], wraps: list[dict[str, Any]]) -> str:
-    """The markdown summary: the ratio's span per kind of controller, the paper's columns, the wrap check."""
+def report(rows: list[dict[str, Any]], paper: list[dict[str, Any]], wraps: list[dict[str, Any]],
+           structures: list[dict[str, Any]] | None = None) -> str:
+    """The markdown summary: the ratio's span per kind of controller, the paper's columns, the wrap check and the
+    error structure (error_structure) of the per-sample files that have the targets' quaternions."""
     lines = ["| controller | evaluations (modes) | ζ span [rad] | ζ / mean(α, β, γ): min | median | max |",
              "|---|---|---|---|---|---|"]
     for kind in sorted({r["kind"] for r in rows}, key=lambda k: (k != "learned", k)):
@@ -122,6 +166,14 @@ def report(rows: list[dict[str, Any]], paper: list[dict[str, Any]], wraps: list[
             f3 = lambda v, p=3: " / ".join(f"{x:.{p}f}" for x in v)  # noqa: E731
             lines.append(f"| `{w['file']}` | {w['n']} | {f3(w['wrapped'])} | {f3(w['unwrapped'])} | "
                          f"{f3(w['crossing_pct'], 1)} |")
+    if structures:
+        lines += ["", "Error structure, last window step, samples without self-collision: the policy's ζ / mean(α, β, "
+                  "γ) beside a reference that turns each target by the sample's own ζ about a random axis (a ratio "
+                  "above the reference's: rotations the three angles see less than chance would):", "",
+                  "| per-sample file | n | ζ [rad] | mean(α, β, γ) [rad] | ratio | random axis: mean(α, β, γ) [rad] "
+                  "| random axis: ratio |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| `{e['file']}` | {e['n']} | {e['zeta']:.3f} | {e['abg']:.3f} | {e['ratio']:.2f} | "
+                  f"{e['abg_random']:.3f} | {e['ratio_random']:.2f} |" for e in structures]
     return "\n".join(lines) + "\n"
 
 
@@ -141,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: no eval.json with alpha, beta, gamma and zeta under {', '.join(map(str, a.roots))}",
               file=sys.stderr)
         return 2
-    text = report(rows, paper_rows(), [wrap_check(p) for p in a.per_sample])
+    structures = [error_structure(p) for p in a.per_sample if "target_quat" in np.load(p).files]
+    text = report(rows, paper_rows(), [wrap_check(p) for p in a.per_sample], structures)
     if a.out is None:
         print(text, end="")
         return 0
