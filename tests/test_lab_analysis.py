@@ -532,7 +532,7 @@ def test_ee_pose_estimators_history_frames_and_a_tiny_rollout(tmp_path: Path) ->
     from scipy.spatial.transform import Rotation
     a = Rotation.from_rotvec([[0.0, 0.0, 0.3], [0.2, -0.1, 0.4]]).as_matrix()
     b = Rotation.from_rotvec([[0.0, 0.0, 0.0], [0.2, -0.1, 0.4]]).as_matrix()
-    np.testing.assert_allclose(ep.rotation_angle(a, b), [0.3, 0.0], atol=1e-6)
+    np.testing.assert_allclose(ep.matrix_geodesic_distance(a, b), [0.3, 0.0], atol=1e-6)  # the angle it reports
     six = np.concatenate([a[..., :, 0], a[..., :, 1]], axis=-1)
     np.testing.assert_allclose(ep.rot6d_to_mat(six), a, atol=1e-12)
 

@@ -200,6 +200,9 @@ def test_zeta_theta_known_rotations() -> None:
     qb = Rotation.random(300, random_state=2)
     zeta = M.quat_geodesic_distance(qa.as_quat(), qb.as_quat())
     np.testing.assert_allclose(zeta, (qa.inv() * qb).magnitude(), atol=1e-9)
+    # its matrix form: the same angle from the rotation matrices (scipy's), either order
+    np.testing.assert_allclose(M.matrix_geodesic_distance(qa.as_matrix(), qb.as_matrix()), zeta, atol=1e-6)
+    np.testing.assert_allclose(M.matrix_geodesic_distance(qb.as_matrix(), qa.as_matrix()), zeta, atol=1e-6)
     theta = M.axis_angle_error(qa.as_quat(), qb.as_quat())
     ref = np.arccos(np.clip(np.sum(qa.apply([0, 0, 1]) * qb.apply([0, 0, 1]), 1), -1, 1))
     np.testing.assert_allclose(theta, ref, atol=1e-7)

@@ -13,7 +13,8 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from duetwarp.ppo import (PPO, ActorCritic, CooperativePPO, EmpiricalNormalizer, RolloutStorage,
-                          UnifiedActorCritic, adaptive_lr, gaussian_kl, mix_advantages)
+                          UnifiedActorCritic, adaptive_lr, gaussian_kl, gaussian_kl_per_sample,
+                          mix_advantages)
 from duetwarp.ppo.distributed import free_port, shutdown
 
 torch.set_num_threads(1)  # tiny nets: threading only adds overhead
@@ -209,6 +210,9 @@ def test_gaussian_kl_closed_form() -> None:
     ref = torch.distributions.kl_divergence(torch.distributions.Normal(mu0, s0),
                                             torch.distributions.Normal(mu1, s1)).sum(-1).mean()
     assert gaussian_kl(mu0, s0, mu1, s1).item() == pytest.approx(ref.item(), rel=1e-5)
+    per = torch.distributions.kl_divergence(torch.distributions.Normal(mu0, s0),
+                                            torch.distributions.Normal(mu1, s1)).sum(-1)
+    torch.testing.assert_close(gaussian_kl_per_sample(mu0, s0, mu1, s1), per, rtol=1e-5, atol=1e-6)
 
 
 def test_update_divides_lr_when_kl_large() -> None:

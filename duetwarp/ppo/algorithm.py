@@ -46,12 +46,18 @@ def adaptive_lr(lr: torch.Tensor, kl: torch.Tensor, desired_kl: float,
     return new
 
 
+def gaussian_kl_per_sample(mu_old: torch.Tensor, sigma_old: torch.Tensor, mu: torch.Tensor,
+                           sigma: torch.Tensor) -> torch.Tensor:
+    """KL(old || new) of each sample's diagonal Gaussians [B, A] -> [B] (summed over action dims) [nats]."""
+    kl = (torch.log(sigma / sigma_old)
+          + (sigma_old.square() + (mu_old - mu).square()) / (2.0 * sigma.square()) - 0.5)
+    return kl.sum(-1)
+
+
 def gaussian_kl(mu_old: torch.Tensor, sigma_old: torch.Tensor, mu: torch.Tensor,
                 sigma: torch.Tensor) -> torch.Tensor:
     """Mean over the batch of KL(old || new) for diagonal Gaussians [B, A] (summed over action dims)."""
-    kl = (torch.log(sigma / sigma_old)
-          + (sigma_old.square() + (mu_old - mu).square()) / (2.0 * sigma.square()) - 0.5)
-    return kl.sum(-1).mean()
+    return gaussian_kl_per_sample(mu_old, sigma_old, mu, sigma).mean()
 
 
 def clipped_surrogate(adv: torch.Tensor, ratio: torch.Tensor, clip: float) -> torch.Tensor:

@@ -41,6 +41,7 @@ __all__ = [
     "lpy_to_xyz",
     "euler_zyx_to_quat",
     "quat_to_matrix",
+    "matrix_geodesic_distance",
     "included_angles",
     "included_angles_of_matrix",
     "velocity_errors",
@@ -326,6 +327,13 @@ def quat_geodesic_distance(q_target: np.ndarray, q_achieved: np.ndarray) -> np.n
     qt_conj = qt * np.array([-1.0, -1.0, -1.0, 1.0])
     rel = _quat_mul(qt_conj, qa)
     return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))
+
+
+def matrix_geodesic_distance(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
+    """Angle (rad, in [0, pi]) of the rotation between rotation matrices r_a and r_b (..., 3, 3):
+    arccos((trace(r_a^T r_b) - 1) / 2), the matrix form of quat_geodesic_distance."""
+    c = 0.5 * (np.einsum("...ij,...ij->...", np.asarray(r_a, np.float64), np.asarray(r_b, np.float64)) - 1.0)
+    return np.arccos(np.clip(c, -1.0, 1.0))
 
 
 def axis_angle_error(

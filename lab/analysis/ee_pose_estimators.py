@@ -38,6 +38,7 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))  # source checkout without install
 
 from duetwarp.deployment.sim2sim.protocol import rot6d_to_mat  # noqa: E402  (6D -> rotation, Gram-Schmidt)
+from duetwarp.tables.metrics import matrix_geodesic_distance  # noqa: E402
 
 HISTORY_FRAMES = 30
 """Frames of the learned estimator's input history, the current one included (the original's 30)."""
@@ -88,12 +89,6 @@ def collect(checkpoint: str, *, envs: int, steps: int, warmup: int, seed: int) -
             new_episode = v.dones.numpy().astype(bool)  # auto-reset: the next frame starts an episode
     return {"arm_obs": np.stack(obs), "pos": np.stack(pos), "rot": np.stack(rot),
             "first": np.stack(first), "iteration": int(ck["iteration"]), "robot": str(ck["robot"])}
-
-
-def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """Angle [rad] of the rotation between Ra and Rb [..., 3, 3]."""
-    c = (np.einsum("...ij,...ij->...", Ra, Rb) - 1.0) / 2.0
-    return np.arccos(np.clip(c, -1.0, 1.0))
 
 
 def histories(arm_obs: np.ndarray, first: np.ndarray, frames: int) -> np.ndarray:
@@ -171,7 +166,7 @@ def errors(pos_est: np.ndarray, rot_est: np.ndarray, pos: np.ndarray, rot: np.nd
     """Mean and 95th percentile of the position error [m] and the orientation error angle [rad] over the frames
     where keep is True."""
     dp = np.linalg.norm(pos_est - pos, axis=-1)[keep]
-    da = rotation_angle(rot_est, rot)[keep]
+    da = matrix_geodesic_distance(rot_est, rot)[keep]
     return {"pos_mean_m": float(dp.mean()), "pos_p95_m": float(np.percentile(dp, 95)),
             "rot_mean_rad": float(da.mean()), "rot_p95_rad": float(np.percentile(da, 95))}
 

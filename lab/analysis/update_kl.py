@@ -38,13 +38,17 @@ QUANTILES = (0.5, 0.99, 0.999)
 
 
 class Recorder:
-    """Wraps duetwarp.ppo.algorithm's gaussian_kl and PPO._mb_step to record each step's per-sample KL."""
+    """Wraps duetwarp.ppo.algorithm's gaussian_kl and PPO._mb_step to record each step's per-sample KL (the
+    library's own gaussian_kl_per_sample, so the numbers are the ones the adaptive lr reads)."""
 
-    def __init__(self, policies: dict[int, str]) -> None:
-        """policies: {action dim: policy name} (the learners are told apart by their action count)."""
+    def __init__(self, policies: dict[int, str], steps_per_update: int) -> None:
+        """policies: {action dim: policy name} (the learners are told apart by their action count);
+        steps_per_update: minibatch steps of one update (epochs x mini_batches)."""
         self.policies = policies
+        self.steps_per_update = steps_per_update
         self.steps: list[dict[str, Any]] = []
         self.worst: dict[tuple[str, int], dict[str, Any]] = {}
+        """(policy, update) -> the observation of the update's sample with the largest |mu_old|."""
         self._mb: Any = None
         self._count: dict[str, int] = {}
 
@@ -54,7 +58,7 @@ class Recorder:
 
         import duetwarp.ppo.algorithm as A
 
-        original_kl, original_step = A.gaussian_kl, A.PPO._mb_step
+        original_step = A.PPO._mb_step
         rec = self
 
         def step(ppo: Any, mb: Any, *args: Any, **kwargs: Any) -> Any:
@@ -62,11 +66,10 @@ class Recorder:
             return original_step(ppo, mb, *args, **kwargs)
 
         def kl(mu_old: torch.Tensor, sigma_old: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor) -> torch.Tensor:
+            per = A.gaussian_kl_per_sample(mu_old, sigma_old, mu, sigma)
             with torch.no_grad():
-                per = (torch.log(sigma / sigma_old)
-                       + (sigma_old.square() + (mu_old - mu).square()) / (2.0 * sigma.square()) - 0.5).sum(-1)
                 rec.record(per, mu_old, mu)
-            return original_kl(mu_old, sigma_old, mu, sigma)
+            return per.mean()
 
         A.gaussian_kl, A.PPO._mb_step = kl, step
 
@@ -83,9 +86,10 @@ class Recorder:
                **{f"q{round(p * 1000)}": float(v) for p, v in zip(QUANTILES, q)},
                "dmu_max": float((mu_old - mu).abs().max()), "mu_old_absmax": float(big.max())}
         self.steps.append(row)
-        j = int(big.argmax())
-        if self._mb is not None:
-            self.worst[(name, k)] = {"policy": name, "step": k, "mu_old_absmax": row["mu_old_absmax"],
+        key = (name, k // self.steps_per_update)
+        if self._mb is not None and (key not in self.worst or row["mu_old_absmax"] > self.worst[key]["mu_old_absmax"]):
+            j = int(big.argmax())
+            self.worst[key] = {"policy": name, "step": k, "mu_old_absmax": row["mu_old_absmax"],
                                "mu_old": mu_old[j].tolist(), "obs": self._mb.actor_obs[j].tolist()}
 
 
@@ -134,7 +138,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --iterations must be >= 1 (got {a.iterations})", file=sys.stderr)
         return 2
     from duetwarp.checkpoint import load_checkpoint
-    from duetwarp.ppo.algorithm import PPO  # noqa: F401  (imported before patching)
     from duetwarp.tables.obs_layout import ARM_ACTION_DIM, LEG_ACTION_DIM
 
     ck = load_checkpoint(a.checkpoint)
@@ -142,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = ck.get("config") or {}
     ppo = cfg.get("ppo") or cfg
     steps_per_update = int(ppo.get("epochs", 5)) * int(ppo.get("mini_batches", 4))
-    rec = Recorder({LEG_ACTION_DIM: "loco", ARM_ACTION_DIM: "arm"})
+    rec = Recorder({LEG_ACTION_DIM: "loco", ARM_ACTION_DIM: "arm"}, steps_per_update)
     rec.install()
     import train
 
@@ -161,12 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     with (out / "steps.jsonl").open("w") as f:
         for s in rec.steps:
             f.write(json.dumps(s) + "\n")
-    worst = {}
-    for (name, k), w in rec.worst.items():
-        it = k // steps_per_update
-        if (name, it) not in worst or w["mu_old_absmax"] > worst[(name, it)]["mu_old_absmax"]:
-            worst[(name, it)] = {**w, "iteration": start + 1 + it}
-    (out / "worst_obs.json").write_text(json.dumps(list(worst.values())))
+    worst = [{**w, "iteration": start + 1 + update} for (_, update), w in rec.worst.items()]
+    (out / "worst_obs.json").write_text(json.dumps(worst))
     per = _per_iteration(rec.steps, steps_per_update)
     (out / "summary.md").write_text(summary_markdown(per, start + 1))
     print(f"wrote {out}/ (steps.jsonl, worst_obs.json, summary.md)")

@@ -97,12 +97,6 @@ def wrap_check(npz: Path) -> dict[str, Any]:
             "zeta_window": float(np.mean(d["err_zeta"][ok]))}
 
 
-def rotation_angle(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
-    """Angle [rad] of the rotation from r_a to r_b (..., 3, 3): arccos((trace(r_aᵀ r_b) - 1) / 2)."""
-    tr = np.einsum("...ji,...ji->...", r_a, r_b)
-    return np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
-
-
 def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """Rotation matrices (n, 3, 3) about unit axes (n, 3) by angles (n,) [rad] (Rodrigues)."""
     k = np.zeros(axis.shape[:-1] + (3, 3))
@@ -122,7 +116,7 @@ def error_structure(npz: Path, seed: int = 0) -> dict[str, Any]:
     ok = ~np.asarray(d["self_collision"], bool)
     r_t = M.quat_to_matrix(np.asarray(d["target_quat"], np.float64)[ok])
     r_a = np.asarray(d["final_rot"], np.float64)[ok]
-    zeta = rotation_angle(r_t, r_a)
+    zeta = M.matrix_geodesic_distance(r_t, r_a)
     abg_t = M.included_angles_of_matrix(r_t)
 
     def abg_err(r: np.ndarray) -> float:
@@ -135,7 +129,7 @@ def error_structure(npz: Path, seed: int = 0) -> dict[str, Any]:
     pol, ref = abg_err(r_a), abg_err(r_ref)
     z = float(zeta.mean())
     return {"file": str(npz), "n": int(ok.sum()), "zeta": z, "abg": pol, "ratio": z / pol, "abg_random": ref,
-            "ratio_random": float(rotation_angle(r_t, r_ref).mean()) / ref}
+            "ratio_random": float(M.matrix_geodesic_distance(r_t, r_ref).mean()) / ref}
 
 
 def _span(rows: list[dict[str, Any]]) -> str:
