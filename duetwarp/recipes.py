@@ -140,7 +140,8 @@ EVAL_ORIENTATION_RANGES = RecipeSwitch(
     "+-0.33 pi, yaw +-0.42 pi, which leave about half of the evaluation's targets outside the trained orientations "
     "(BENCHMARKS.md, 2026-12-25); positions keep the recipe's ranges",
     env=tuple((f"ranges.{name}", _EVAL_RANGES[name]) for name in ("alpha", "beta", "gamma")))
-"""An A/B candidate on the main line (2026-12-25): train on the orientations the evaluation asks for."""
+"""Train on the orientations the evaluation asks for (2026-12-25): tried as a main-line candidate, not better after
+133 M env-steps of its own (BENCHMARKS.md, fourteenth session)."""
 
 RECIPES: dict[str, tuple[RecipeSwitch, ...]] = {
     "paper": (), "original": ORIGINAL_SWITCHES,
