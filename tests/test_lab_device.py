@@ -111,16 +111,18 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
     tp = script("training_progress", DEVICE)
     metrics = ("D", "zeta", "theta", "success", "survival", "workspace", "vx", "vy", "wz", "self_collision")
 
-    def chunk(name: str, iteration: int, scale: float, drop: tuple[str, ...] = ()) -> None:
+    def chunk(name: str, iteration: int, scale: float, drop: tuple[str, ...] = (), newer: bool = False) -> None:
         d = tmp_path / name
         (d / "eval").mkdir(parents=True)
-        (d / "progress.json").write_text(json.dumps({"iteration": iteration, "stage": 2, "env_steps": iteration * 1e5,
-                                                     "train_seconds": iteration * 0.3, "device": "cpu"}))
+        prog = {"iteration": iteration, "stage": 2, "env_steps": iteration * 1e5, "train_seconds": iteration * 0.3,
+                "device": "cpu"}
+        (d / "progress.json").write_text(json.dumps({**prog, "gpu_share": 1 / 3} if newer else prog))
         modes = {m: {k: [scale * (i + 1) + (m == "move"), 0.0] for i, k in enumerate(metrics) if k not in drop}
                  for m in ("still", "move")}
-        (d / "eval" / "eval.json").write_text(json.dumps({"results": {"default": {"modes": modes}}}))
+        ev = {"results": {"default": {"modes": modes}}}
+        (d / "eval" / "eval.json").write_text(json.dumps({**ev, "config": {"samples": 4096}} if newer else ev))
 
-    chunk("chunk02", 2000, 0.2)
+    chunk("chunk02", 2000, 0.2, newer=True)
     chunk("chunk01", 1000, 0.1, drop=("theta", "success"))
     (tmp_path / "chunk03").mkdir()  # no files: skipped
     rows = tp.read_chunks(tmp_path)
@@ -134,6 +136,9 @@ def test_training_progress_table_from_hand_made_chunks(tmp_path: Path, capsys) -
     assert c1[head.index("θ still [rad]")] == "" and c2[head.index("θ still [rad]")] == "0.600"
     assert c2[head.index("succ. move [%]")] == "1.800"
     assert c2[head.index("self-coll. move [%]")] == "3.000"  # beside D and ζ, which average the samples without it
+    # the GPU share and the evaluation's sample count where the chunk's files have them, blank where they predate them
+    assert c2[head.index("GPU share")] == "0.33" and c2[head.index("eval samples")] == "4,096"
+    assert c1[head.index("GPU share")] == "" and c1[head.index("eval samples")] == ""
     assert md[-1].startswith("| paper (RoboDuet) |") and "0.111" in md[-1]
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -531,7 +536,7 @@ def test_install_wheels_reassembles_installs_and_checks_imports(tmp_path: Path) 
 
 def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_path: Path) -> None:
     """lab/device/ab_chunk.sh with a stand-in train_chunk.sh: each arm runs with its own TRAIN_FLAGS and, where given,
-    its own INIT / INIT_LOCO / EVAL_FLAGS (the common ones otherwise); its lean checkpoint comes back as <arm>.lean.pt
+    its own INIT / INIT_LOCO / EVAL_FLAGS (the common ones otherwise) and GPU_SHARE 1 / arms; its lean checkpoint comes back as <arm>.lean.pt
     beside <arm>.tar.gz of the rest; a bad arm name is refused before anything runs. lab/device/ab_unpack.sh turns
     the files into DEST/<arm>/<chunk>/ with lean.pt, and refuses to unpack over an existing chunk folder."""
     import shutil
@@ -541,7 +546,8 @@ def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_
     (repo / "lab" / "device").mkdir(parents=True)
     shutil.copy(DEVICE / "ab_chunk.sh", repo / "lab" / "device")
     (repo / "lab" / "device" / "train_chunk.sh").write_text(
-        '#!/usr/bin/env bash\nprintf "%s|%s|%s|%s" "$TRAIN_FLAGS" "${INIT:-}" "${INIT_LOCO:-}" "${EVAL_FLAGS:-}" '
+        '#!/usr/bin/env bash\nprintf "%s|%s|%s|%s|%s" "$TRAIN_FLAGS" "${INIT:-}" "${INIT_LOCO:-}" "${EVAL_FLAGS:-}" '
+        '"${GPU_SHARE:-}" '
         '> "$OUT/settings.txt"\nprintf "lean of %s" "$RUN" > "$OUT/lean.pt"\n')
     out = tmp_path / "out"
     out.mkdir()
@@ -557,8 +563,8 @@ def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_
             settings[arm] = tar.extractfile("./settings.txt").read().decode()
             assert "./lean.pt" not in tar.getnames()
         assert (out / f"{arm}.lean.pt").read_text() == f"lean of /tmp/ab_{arm}"
-    assert settings["main"] == "|.device/training/lean.pt|prior.pt|--per-sample"
-    assert settings["abl"] == "--recipe original --recipe-without x|none|prior.pt|--seed 1"
+    assert settings["main"] == "|.device/training/lean.pt|prior.pt|--per-sample|0.5000"  # two arms: half the GPU each
+    assert settings["abl"] == "--recipe original --recipe-without x|none|prior.pt|--seed 1|0.5000"
     bad = subprocess.run(["bash", str(repo / "lab" / "device" / "ab_chunk.sh")], capture_output=True, text=True,
                          env={**env, "AB_ARMS": "ok no-dash", "OUT": str(tmp_path / "nope")}, timeout=60)
     assert bad.returncode == 2 and "no-dash" in bad.stderr

@@ -19,6 +19,9 @@ final_out=$OUT
 for arm in ${AB_ARMS:-off fk}; do
   [[ "$arm" =~ ^[A-Za-z0-9_]+$ ]] || { echo "error: arm name '$arm': letters, digits and _ only" >&2; exit 2; }
 done
+arms=(${AB_ARMS:-off fk})
+export GPU_SHARE
+GPU_SHARE=$(awk -v n="${#arms[@]}" 'BEGIN {printf "%.4f", 1 / n}')  # each arm's share, in its progress.json
 for arm in ${AB_ARMS:-off fk}; do
   flags_var="AB_FLAGS_$arm" init_var="AB_INIT_$arm" loco_var="AB_INIT_LOCO_$arm" eval_var="AB_EVAL_FLAGS_$arm"
   (

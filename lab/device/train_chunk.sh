@@ -29,6 +29,8 @@
 # CALL_S=590 trains 6.8 minutes, so the session's last call spends the budget it has instead of leaving it unspent.
 # EVAL_SAMPLES (20000), EVAL_FLAGS (extra evaluate.py flags, e.g. --per-sample), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
+# GPU_SHARE (1; lab/device/ab_chunk.sh sets 1 / its arms): written to progress.json as gpu_share, the GPU fraction
+# the chunk had, so the progress table can tell GPU-minutes from the arm's wall minutes.
 # The FK arm input on the committed run, without losing its training: INIT=checkpoints/training/lean.pt
 #   TRAIN_FLAGS=--arm-fk-orientation (--init-from widens the arm actor with zero-weighted FK inputs); the
 #   orientation-error input on top of it: TRAIN_FLAGS="--arm-fk-orientation --arm-orientation-error".
@@ -95,6 +97,7 @@ import json, os, torch
 ck = torch.load(os.environ["OUT"] + "/lean.pt", map_location="cpu", weights_only=True)  # format 2: plain data
 dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
 p = {k: ck[k] for k in ("iteration", "stage", "env_steps", "train_seconds", "num_envs")}
+p["gpu_share"] = float(os.environ.get("GPU_SHARE") or 1.0)  # ab_chunk.sh: 1 / its arms (they share one GPU)
 json.dump({**p, "device": dev}, open(os.environ["OUT"] + "/progress.json", "w"), indent=1); print("progress", p)
 PY
 eval_timeout=$(( call_end - $(date +%s) - 10 ))

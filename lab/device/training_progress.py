@@ -66,8 +66,9 @@ def _chunk_row(d: Path, name: str) -> dict[str, Any] | None:
     if not (prog.is_file() and ev.is_file()):
         return None
     p = json.loads(prog.read_text())
-    modes = json.loads(ev.read_text())["results"]["default"]["modes"]
-    row = {"chunk": name, **p}
+    ev_d = json.loads(ev.read_text())
+    modes = ev_d["results"]["default"]["modes"]
+    row = {"chunk": name, **p, "eval_samples": (ev_d.get("config") or {}).get("samples")}
     for key, mode, _, scale in COLUMNS:
         row[f"{key}_{mode}"] = float(modes[mode][key][0]) * scale if key in modes[mode] else float("nan")
     return row
@@ -115,16 +116,22 @@ def paper_row() -> dict[str, float]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    """The progress table (one row per chunk, then the paper's RoboDuet row)."""
-    head = ["chunk", "device", "envs", "iteration", "stage", "env-steps [M]", "train [min]"] + [c[2] for c in COLUMNS]
+    """The progress table (one row per chunk, then the paper's RoboDuet row). "train [min]" is the run's cumulative
+    training wall time; "GPU share" the fraction of the GPU its chunk had (progress.json's gpu_share: 1 / the arms of
+    a lab/device/ab_chunk.sh call, 1 alone; blank where the chunk's file predates it); "eval samples" the chunk's
+    evaluation's samples per mode (its eval.json config)."""
+    head = ["chunk", "device", "envs", "iteration", "stage", "env-steps [M]", "train [min]", "GPU share",
+            "eval samples"] + [c[2] for c in COLUMNS]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
+        share, n_eval = r.get("gpu_share"), r.get("eval_samples")
         cells = [r["chunk"], r.get("device", "?"), str(r.get("num_envs", "?")), str(r["iteration"]), str(r["stage"]),
-                 f"{r['env_steps'] / 1e6:.0f}", f"{r['train_seconds'] / 60:.1f}"]
+                 f"{r['env_steps'] / 1e6:.0f}", f"{r['train_seconds'] / 60:.1f}",
+                 "" if share is None else f"{float(share):.2f}", "" if n_eval is None else f"{int(n_eval):,}"]
         cells += ["" if r[f"{k}_{m}"] != r[f"{k}_{m}"] else f"{r[f'{k}_{m}']:.3f}" for k, m, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     p = paper_row()
-    lines.append("| paper (RoboDuet) | | 4096 | 50000 | 2 | 4915 | | " + " | ".join(
+    lines.append("| paper (RoboDuet) | | 4096 | 50000 | 2 | 4915 | | | 200,000 | " + " | ".join(
         "" if p[f"{k}_{m}"] != p[f"{k}_{m}"] else f"{p[f'{k}_{m}']:.3f}" for k, m, _, _ in COLUMNS) + " |")
     return "\n".join(lines) + "\n"
 
