@@ -713,7 +713,7 @@ def test_zeta_ratio_error_structure_against_scipy(tmp_path: Path) -> None:
     axis = rng.normal(size=(n, 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     angle = rng.uniform(0.1, 1.2, n)
-    np.testing.assert_allclose(zr.axis_angle_matrix(axis, angle), Rotation.from_rotvec(axis * angle[:, None]).as_matrix(),
+    np.testing.assert_allclose(zr.M.axis_angle_matrix(axis, angle), Rotation.from_rotvec(axis * angle[:, None]).as_matrix(),
                                atol=1e-12)
 
     def npz(name, achieved):

@@ -27,6 +27,7 @@ import newton
 import newton.ik as ik
 
 from duetwarp.kernels import ik_kernels as IK
+from duetwarp.tables.metrics import axis_angle_matrix
 from duetwarp.tables.robot_spec import RobotSpec
 
 ARM_MJCF = "arx5.xml"
@@ -185,13 +186,6 @@ def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
-def _axis_angle(axis: np.ndarray, a: float) -> np.ndarray:
-    """Rotation matrix of angle a (rad) about a unit axis (Rodrigues)."""
-    k = axis / np.linalg.norm(axis)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
-
-
 def numpy_arm_fk(mjcf: Path, q: np.ndarray, ee_offset=(0.1, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """EE point [m] and link6 rotation matrix in the arm_base frame for joint angles q (6,) rad, read from the
     MJCF body tree (pos/quat/hinge axis), independent of Newton."""
@@ -212,7 +206,7 @@ def numpy_arm_fk(mjcf: Path, q: np.ndarray, ee_offset=(0.1, 0.0, 0.0)) -> tuple[
         R = R @ _quat_wxyz_to_matrix(quat)
         j = child.find("joint")
         axis = np.array([float(v) for v in j.get("axis").split()])
-        R = R @ _axis_angle(axis, float(q[k]))
+        R = R @ axis_angle_matrix(axis, float(q[k]))
         k += 1
         body = child
     return p + R @ np.asarray(ee_offset, np.float64), R

@@ -42,6 +42,7 @@ __all__ = [
     "euler_zyx_to_quat",
     "quat_to_matrix",
     "matrix_geodesic_distance",
+    "axis_angle_matrix",
     "included_angles",
     "included_angles_of_matrix",
     "velocity_errors",
@@ -334,6 +335,18 @@ def matrix_geodesic_distance(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
     arccos((trace(r_a^T r_b) - 1) / 2), the matrix form of quat_geodesic_distance."""
     c = 0.5 * (np.einsum("...ij,...ij->...", np.asarray(r_a, np.float64), np.asarray(r_b, np.float64)) - 1.0)
     return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of angles (...,) [rad] about axes (..., 3) (normalised first; Rodrigues:
+    R = I + sin(a) K + (1 - cos(a)) K^2, K the axis' cross-product matrix)."""
+    k = np.asarray(axis, np.float64)
+    k = k / np.linalg.norm(k, axis=-1, keepdims=True)
+    K = np.zeros(k.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    a = np.asarray(angle, np.float64)[..., None, None]
+    return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * (K @ K)
 
 
 def axis_angle_error(

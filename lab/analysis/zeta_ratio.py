@@ -97,15 +97,6 @@ def wrap_check(npz: Path) -> dict[str, Any]:
             "zeta_window": float(np.mean(d["err_zeta"][ok]))}
 
 
-def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) about unit axes (n, 3) by angles (n,) [rad] (Rodrigues)."""
-    k = np.zeros(axis.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
-    k = k - np.swapaxes(k, -1, -2)
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
-
-
 def error_structure(npz: Path, seed: int = 0) -> dict[str, Any]:
     """Whether a policy's orientation errors keep the included angles: at the window's last step, on the samples
     without self-collision, the rotation angle ζ from target to achieved, the mean wrapped |Δα|, |Δβ|, |Δγ| and their
@@ -125,7 +116,7 @@ def error_structure(npz: Path, seed: int = 0) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     axis = rng.normal(size=(len(zeta), 3))
     axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
-    r_ref = r_t @ axis_angle_matrix(axis, zeta)
+    r_ref = r_t @ M.axis_angle_matrix(axis, zeta)
     pol, ref = abg_err(r_a), abg_err(r_ref)
     z = float(zeta.mean())
     return {"file": str(npz), "n": int(ok.sum()), "zeta": z, "abg": pol, "ratio": z / pol, "abg_random": ref,

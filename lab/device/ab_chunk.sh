@@ -16,13 +16,13 @@
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 final_out=$OUT
-for arm in ${AB_ARMS:-off fk}; do
+arms=(${AB_ARMS:-off fk})
+for arm in "${arms[@]}"; do
   [[ "$arm" =~ ^[A-Za-z0-9_]+$ ]] || { echo "error: arm name '$arm': letters, digits and _ only" >&2; exit 2; }
 done
-arms=(${AB_ARMS:-off fk})
 export GPU_SHARE
 GPU_SHARE=$(awk -v n="${#arms[@]}" 'BEGIN {printf "%.4f", 1 / n}')  # each arm's share, in its progress.json
-for arm in ${AB_ARMS:-off fk}; do
+for arm in "${arms[@]}"; do
   flags_var="AB_FLAGS_$arm" init_var="AB_INIT_$arm" loco_var="AB_INIT_LOCO_$arm" eval_var="AB_EVAL_FLAGS_$arm"
   (
     export OUT="/tmp/ab_out_$arm" RUN="/tmp/ab_$arm" TRAIN_FLAGS="${!flags_var:-}"
