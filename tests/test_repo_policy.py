@@ -34,6 +34,9 @@ ALLOWED_LARGE: dict[str, int] = {
     # arm and its chunk), replaced at most once per session, removed when that A/B decides (first rot's chunk15,
     # removed the next session when rot replaced main; absent until the next arm needs one)
     "checkpoints/training/candidate_lean.pt": 12 * MIB,
+    # 9.0 MiB (2026-12-25): the main line's best evaluated policy when it is not the resume point (chunk23), kept for
+    # the 200,000-sample evaluation and the shipping; replaced at most once per session, removed when shipped
+    "checkpoints/training/best_lean.pt": 12 * MIB,
     "checkpoints/go1_arx5_roboduet.pt": 4 * MIB,  # 3.0 MiB: the shipped policy, weights only
     # the ablation table's other three rows (issue 48), shipped like the RoboDuet policy: weights only, one each;
     # the unified actor (1024-512-256) and its two critics come to 8.7 MiB
@@ -65,11 +68,11 @@ MODEL_SUFFIXES = (".pt", ".pth", ".ckpt", ".onnx", ".safetensors")
 """Model files: committed only under checkpoints/ (and the two frozen ones of ALLOWED_LARGE)."""
 CHECKPOINT_FILES = {"checkpoints/go1_arx5_roboduet.pt", "checkpoints/go1_arx5_roboduet.json",
                     "checkpoints/training/lean.pt", "checkpoints/training/original_recipe_lean.pt",
-                    "checkpoints/training/candidate_lean.pt",
+                    "checkpoints/training/candidate_lean.pt", "checkpoints/training/best_lean.pt",
                     *(f"checkpoints/go1_arx5_{v}.{ext}" for v in ("unified", "two_stage", "cooperated")
                       for ext in ("pt", "json"))}
 """Everything checkpoints/ may hold: the shipped policy, its metadata and its training checkpoint, the main run's and
-the candidate arm's resume points (docs/RESULTS_POLICY.md), and the ablation
+the candidate arm's resume points and the main line's best evaluated policy (docs/RESULTS_POLICY.md), and the ablation
 table's three other variants (issue 48), each a weights-only policy with its metadata (no training checkpoint)."""
 
 
