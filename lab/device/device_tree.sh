@@ -14,9 +14,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 archives() {  # result archives and JSON summaries, the viewer's HTML pages, and the original-recipe run's and the
-  # candidate arm's committed resume points (a call that continues them carries them from .device/): nothing a call reads
+  # candidate arm's committed resume points and the main line's best evaluated policy (a call that continues or
+  # evaluates them carries them from .device/): nothing a call reads
   { git ls-files benchmarks/results | grep -E '\.(gz|npz|pt|json)$|/metrics\.jsonl$'; git ls-files docs/media | grep -E '\.html$'
-    git ls-files checkpoints/training/original_recipe_lean.pt checkpoints/training/candidate_lean.pt
+    git ls-files checkpoints/training/original_recipe_lean.pt checkpoints/training/candidate_lean.pt \
+      checkpoints/training/best_lean.pt
     # the shipped policy's training checkpoint: with SLIM_SHIPPED=1 (A/B and training calls do not read it; the
     # evaluation of gpu_session.sh does), and always for restore
     if [ "${1:-}" = all ] || [ "${SLIM_SHIPPED:-0}" = 1 ]; then git ls-files checkpoints/training/lean.pt; fi; } || true
