@@ -74,9 +74,13 @@ if [[ "$what" == *" viewer "* ]]; then  # issue 50: the viewer's server on the G
     | tee "$OUT/viewer_check.log" | grep -v "^Module\|linesearch\|To disable\|^   " | tail -6
 fi
 if [[ "$what" == *" eval "* ]]; then
-  # progress lines (batch, samples, elapsed s) go to $OUT as they come, so a call cut short still shows the rate
+  # progress lines (batch, samples, elapsed s) go to $OUT as they come, so a call cut short still shows the rate;
+  # EVAL_CK: the checkpoint (default the shipped policy's training checkpoint; a slimmed one, e.g. best_lean.pt, is
+  # carried from .device/: cp checkpoints/training/best_lean.pt .device/training/best_lean.pt)
+  ck=${EVAL_CK:-checkpoints/training/lean.pt}
+  [ -f "$ck" ] || { echo "error: EVAL_CK=$ck: no such file (carry it)" >&2; exit 2; }
   timeout 420 python3 evaluate.py --samples 200000 \
-    --checkpoint checkpoints/training/lean.pt --output "$OUT/eval" 2>&1 | grep --line-buffered -v \
+    --checkpoint "$ck" --output "$OUT/eval" 2>&1 | grep --line-buffered -v \
     "^Module\|linesearch\|To disable\|^   " | tee "$OUT/eval_progress.log" | tail -4
   python3 -c "import json,sys; r=json.load(open('$OUT/eval/eval.json'))['results']['default']; print('eval elapsed_s', r['elapsed_s'], 'samples/s', r['samples_per_s'])"
 fi
