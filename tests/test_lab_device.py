@@ -578,6 +578,54 @@ def test_ab_chunk_passes_per_arm_settings_and_ab_unpack_makes_chunk_folders(tmp_
     assert again.returncode == 2 and "exists already" in again.stderr
 
 
+def test_ab_chunk_cuts_files_above_the_return_limit_and_ab_unpack_joins_them(tmp_path: Path) -> None:
+    """A returned file may have at most 16 MiB (the unified variant's lean checkpoint has ~27 MB): ab_chunk.sh cuts
+    every output file above AB_PART_BYTES into <file>.part<k>of<n> and keeps a copy of the call's files in
+    /tmp/ab_files for a follow-up call; ab_unpack.sh joins the parts back byte for byte (also with the parts in two
+    folders' worth of files put together) and refuses, before unpacking anything, when a part is missing."""
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "lab" / "device").mkdir(parents=True)
+    shutil.copy(DEVICE / "ab_chunk.sh", repo / "lab" / "device")
+    big = bytes(range(256)) * 40 + b"tail"  # 10,244 bytes: 3 parts of <= 4,096
+    (tmp_path / "big.bin").write_bytes(big)
+    (repo / "lab" / "device" / "train_chunk.sh").write_text(
+        '#!/usr/bin/env bash\necho "$RUN" > "$OUT/settings.txt"\n'
+        f'if [ "$RUN" = /tmp/ab_unified ]; then cp {tmp_path / "big.bin"} "$OUT/lean.pt"; '
+        'else printf "small lean" > "$OUT/lean.pt"; fi\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    env = {**os.environ, "OUT": str(out), "AB_ARMS": "unified small", "AB_PART_BYTES": "4096"}
+    r = subprocess.run(["bash", str(repo / "lab" / "device" / "ab_chunk.sh")], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["small.lean.pt", "small.tar.gz", "unified.lean.pt.part1of3", "unified.lean.pt.part2of3",
+                     "unified.lean.pt.part3of3", "unified.tar.gz"], names
+    assert all((out / n).stat().st_size <= 4096 for n in names)
+    assert sorted(p.name for p in Path("/tmp/ab_files").iterdir()) == names
+    # the parts of one call split over its own return and a follow-up fetch, put together in one folder
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for n in names:
+        shutil.copy(out / n, raw / n)
+        (raw / n).chmod(0o444)  # files_at is read-only
+    dest = tmp_path / "ab"
+    u = subprocess.run(["bash", str(DEVICE / "ab_unpack.sh"), str(raw), str(dest), "c1"], capture_output=True,
+                       text=True, timeout=60)
+    assert u.returncode == 0, u.stderr
+    assert (dest / "unified" / "c1" / "lean.pt").read_bytes() == big
+    assert (dest / "small" / "c1" / "lean.pt").read_text() == "small lean"
+    assert sorted(p.name for p in raw.iterdir()) == names  # FILES_AT itself is left as it was
+    (raw / "unified.lean.pt.part2of3").chmod(0o644)
+    (raw / "unified.lean.pt.part2of3").unlink()
+    miss = subprocess.run(["bash", str(DEVICE / "ab_unpack.sh"), str(raw), str(tmp_path / "ab2"), "c1"],
+                          capture_output=True, text=True, timeout=60)
+    assert miss.returncode == 2 and "part 2 of 3 missing" in miss.stderr
+    assert not (tmp_path / "ab2").exists()
+
+
 def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
     """lab/device/train_chunk.sh with stand-ins for train.py and the evaluation (a python3 on PATH that records its
     arguments): CHUNK_MINUTES=fill gives train.py --max-minutes (CALL_S - elapsed - EVAL_RESERVE_S - 60 s) / 60, a

@@ -5,7 +5,11 @@
 # is done its lean checkpoint goes to $OUT/<arm>.lean.pt and everything else it wrote (metrics, progress, logs,
 # 20k-sample evaluation, per-sample arrays) to $OUT/<arm>.tar.gz, so an arm that finishes before the time limit
 # still lands and up to 4 arms fit the 8 files a call brings back (16 MiB each, 64 MiB in all: ~9 MiB + ~10 MiB an
-# arm with --per-sample, ~9 + ~3 without). lab/device/ab_unpack.sh turns a call's files into chunk folders.
+# arm with --per-sample, ~9 + ~3 without). A file above AB_PART_BYTES (default 15 MiB, under the 16 MiB a returned
+# file may have: the unified variant's lean checkpoint is ~27 MB, its Adam state twice its 2.3 M weights) comes back
+# cut into <file>.part<k>of<n> (k = 1..n); more than 8 files or 64 MiB in all need a second call on the warm machine
+# that copies the rest from /tmp/ab_files to $OUT. lab/device/ab_unpack.sh joins the parts and turns a call's files
+# into chunk folders.
 # Run it after the wheel bundles are installed (see train_chunk.sh's header). Settings (environment):
 #   AB_ARMS   names of the arms ("off fk"; letters, digits and _)
 #   AB_FLAGS_<arm>  TRAIN_FLAGS of that arm (e.g. AB_FLAGS_fk=--arm-fk-orientation; empty if unset)
@@ -37,4 +41,14 @@ for arm in "${arms[@]}"; do
   ) &
 done
 wait
+part_bytes=${AB_PART_BYTES:-15728640}
+for f in "$final_out"/*; do
+  [ -f "$f" ] && [ "$(stat -c %s "$f")" -gt "$part_bytes" ] || continue
+  rm -f "$f".part*
+  split -b "$part_bytes" -d -a 3 "$f" "$f.cut"
+  cuts=("$f".cut*)
+  for i in "${!cuts[@]}"; do mv "${cuts[$i]}" "$f.part$((i + 1))of${#cuts[@]}"; done
+  rm "$f" && echo "$(basename "$f"): above $part_bytes bytes, cut into ${#cuts[@]} parts"
+done
+rm -rf /tmp/ab_files && mkdir -p /tmp/ab_files && cp "$final_out"/* /tmp/ab_files/  # for a second call when not all come back
 ls -la "$final_out"
