@@ -117,6 +117,49 @@ def test_training_minutes_per_device_from_hand_made_chunks(tmp_path: Path) -> No
         SH.training_minutes_by_device(tmp_path / "chunk01")
 
 
+def test_training_minutes_follow_the_runs_lineage_and_stop_at_the_checkpoints_iteration(tmp_path: Path) -> None:
+    """A run that continues another (its landing.json's "earlier": folder and chunk names, in order) counts those
+    chunks first; up_to_iteration leaves out the run's chunks past a checkpoint's iteration; a named earlier chunk
+    without progress.json is refused."""
+    def chunk(folder: Path, name: str, it: int, sec: float, dev: str) -> None:
+        (folder / name).mkdir(parents=True)
+        (folder / name / "progress.json").write_text(json.dumps({"iteration": it, "train_seconds": sec, "device": dev}))
+
+    first, run = tmp_path / "first", tmp_path / "run"
+    chunk(first, "chunk01", 100, 600.0, "A")
+    chunk(first, "chunk02", 200, 1200.0, "A")
+    chunk(first, "chunk03", 300, 9999.0, "A")  # not in the lineage: the run continued from chunk02
+    chunk(first / "side_runs", "x_chunk03", 300, 1800.0, "B")
+    chunk(run, "chunk04", 400, 2400.0, "B")
+    chunk(run, "chunk05", 500, 3000.0, "A")
+    (run / "landing.json").write_text(json.dumps({"earlier": [
+        {"label": "first", "folder": "../first", "chunks": ["chunk01", "chunk02"]},
+        {"label": "x", "folder": "../first/side_runs", "chunks": ["x_chunk03"]}]}))
+    assert SH.training_minutes_by_device(run) == {"A": 30.0, "B": 20.0}
+    assert SH.training_minutes_by_device(run, up_to_iteration=400) == {"A": 20.0, "B": 20.0}
+    assert SH.training_minutes_by_device(run, up_to_iteration=200) == {"A": 20.0}
+    (run / "landing.json").write_text(json.dumps({"earlier": [{"label": "f", "folder": "../first",
+                                                               "chunks": ["chunk09"]}]}))
+    with pytest.raises(SH.ShipError, match="without progress.json"):
+        SH.training_minutes_by_device(run)
+
+
+def test_metadata_names_the_loco_prior(tmp_path: Path) -> None:
+    """--loco-prior records the checkpoint the run's loco started from (its training is outside the run's
+    counters): its file hash, iteration, env-steps and minutes, read here from the file itself."""
+    out = tmp_path / "p.pt"
+    prior = REPO / "checkpoints" / "training" / "best_lean.pt"  # another run's checkpoint than the one shipped
+    meta = SH.ship(LEAN, out, loco_prior=prior)
+    raw = torch.load(prior, map_location="cpu", weights_only=False)
+    assert raw["env_steps"] != torch.load(LEAN, map_location="cpu", weights_only=False)["env_steps"]
+    assert meta["loco_prior"] == {"file": str(prior), "sha256": _sha(prior), "iteration": raw["iteration"],
+                                  "env_steps": raw["env_steps"],
+                                  "training_minutes": round(raw["train_seconds"] / 60.0, 2)}
+    assert json.loads(SH.metadata_path(out).read_text())["loco_prior"] == meta["loco_prior"]
+    assert f"a policy of {raw['env_steps'] / 1e6:.0f} M env-steps" in SH.describe(meta)
+    assert "loco_prior" not in SH.ship(LEAN, tmp_path / "q.pt")
+
+
 def test_ship_refuses_mismatched_inputs_with_one_line(tmp_path: Path, capsys) -> None:
     """An evaluation of another iteration, chunk minutes of another run, or a non-.pt output: exit 2, one error
     line, nothing written."""

@@ -68,20 +68,44 @@ def policy_only(ck: dict[str, Any], source: str | os.PathLike = "checkpoint") ->
     return out
 
 
-def training_minutes_by_device(chunks_root: str | os.PathLike) -> dict[str, float]:
-    """Training wall minutes per GPU name from a chunk folder's chunkNN/progress.json files (cumulative
-    train_seconds and the device of each chunk; a chunk's minutes are its increase over the previous one).
+def chunk_progress_files(chunks_root: str | os.PathLike) -> list[Path]:
+    """A run's chunkNN/progress.json files in training order: first the chunks of the earlier runs it continues, as
+    its landing.json names them ("earlier": [{"folder": relative to the run's folder, "chunks": [names]}, ...], in
+    order; lab/device/land_chunk.sh, lab/device/training_progress.py), then its own chunk*/ folders."""
+    root = Path(chunks_root)
+    files: list[Path] = []
+    landing = root / "landing.json"
+    if landing.is_file():
+        try:
+            earlier = json.loads(landing.read_text()).get("earlier", [])
+            files = [root / part["folder"] / name / "progress.json" for part in earlier for name in part["chunks"]]
+        except (ValueError, KeyError, TypeError, AttributeError):
+            raise ShipError(f"{landing}: its \"earlier\" entries need a folder and chunk names") from None
+        missing = [f for f in files if not f.is_file()]
+        if missing:
+            raise ShipError(f"{landing} names a chunk without progress.json: {missing[0]}")
+    return files + sorted(root.glob("chunk*/progress.json"))
+
+
+def training_minutes_by_device(chunks_root: str | os.PathLike, *,
+                               up_to_iteration: int | None = None) -> dict[str, float]:
+    """Training wall minutes per GPU name from a run's chunk progress files (chunk_progress_files: the earlier runs
+    it continues first; cumulative train_seconds and the device of each chunk; a chunk's minutes are its increase
+    over the previous one). up_to_iteration: leave out the chunks past that iteration (those that name one), for a
+    checkpoint of an earlier chunk than the run's last.
 
     The layout is the one lab/device/train_chunk.sh writes and lab/device/land_chunk.sh lands (lab/device/README.md);
     the reader stays here because the installed library never imports the lab."""
     root = Path(chunks_root)
-    files = sorted(root.glob("chunk*/progress.json"))
+    files = chunk_progress_files(root)
     if not files:
         raise ShipError(f"{root}: no chunk*/progress.json files")
     out: dict[str, float] = {}
     prev = 0.0
     for f in files:
         p = json.loads(f.read_text())
+        if up_to_iteration is not None and int(p.get("iteration", up_to_iteration)) > up_to_iteration:
+            break
         sec = float(p["train_seconds"])
         if sec < prev:
             raise ShipError(f"{f}: train_seconds {sec} is below the previous chunk's {prev} (not one run)")
@@ -118,19 +142,28 @@ def git_commit(repo: str | os.PathLike) -> str | None:
 
 
 def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: str | os.PathLike | None = None,
-         chunks: str | os.PathLike | None = None, note: str = "") -> dict[str, Any]:
+         chunks: str | os.PathLike | None = None, note: str = "",
+         loco_prior: str | os.PathLike | None = None) -> dict[str, Any]:
     """Write the weights-only policy to out and its metadata JSON beside it; returns the metadata.
 
     The evaluation must be of this very checkpoint (its checkpoint_sha256, or the same iteration when it
-    evaluated the run's lean.pt under another path)."""
+    evaluated the run's lean.pt under another path). loco_prior: the checkpoint the run's loco policy started from
+    (train.py --init-loco-from), whose training the run's own counters leave out; the metadata's "loco_prior" gives
+    its iteration, env-steps and training minutes."""
     src = Path(checkpoint)
     ck = load_checkpoint(src)
+    prior = None
+    if loco_prior is not None:
+        pk = load_checkpoint(loco_prior)
+        prior = {"file": str(loco_prior), "sha256": file_sha256(loco_prior), "iteration": int(pk["iteration"]),
+                 "env_steps": int(pk.get("env_steps", 0)),
+                 "training_minutes": round(float(pk.get("train_seconds", 0.0)) / 60.0, 2)}
     summary = eval_summary(eval_json) if eval_json else None
     if summary is not None and summary["checkpoint_sha256"] != file_sha256(src) \
             and summary["iteration"] != ck["iteration"]:
         raise ShipError(f"{eval_json} evaluated iteration {summary['iteration']}, the checkpoint is at "
                         f"{ck['iteration']}")
-    minutes = training_minutes_by_device(chunks) if chunks else None
+    minutes = training_minutes_by_device(chunks, up_to_iteration=int(ck["iteration"])) if chunks else None
     if minutes is not None and abs(sum(minutes.values()) - ck.get("train_seconds", 0.0) / 60.0) > 0.05:
         raise ShipError(f"{chunks}: chunk minutes sum to {sum(minutes.values()):.2f}, the checkpoint has "
                         f"{ck.get('train_seconds', 0.0) / 60.0:.2f}")
@@ -159,6 +192,7 @@ def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: st
         "env_steps": int(ck.get("env_steps", 0)),
         "training_minutes": round(float(ck.get("train_seconds", 0.0)) / 60.0, 2),
         "training_minutes_by_device": minutes,
+        **({"loco_prior": prior} if prior is not None else {}),
         "git_commit": git_commit(Path(__file__).resolve().parent),
         "source_checkpoint_sha256": file_sha256(src),
         "evaluation": summary,
@@ -214,6 +248,10 @@ def describe(meta: dict[str, Any]) -> str:
     line = (f"shipped policy: {meta['robot']} {meta['variant']}, iteration {meta['iteration']} of "
             f"{s['total_iterations']}, {meta['env_steps'] / 1e6:.0f} M env-steps, {meta['training_minutes']:.1f} "
             f"training min")
+    lp = meta.get("loco_prior")
+    if lp:
+        line += (f" (its loco started from a policy of {lp['env_steps'] / 1e6:.0f} M env-steps, "
+                 f"{lp['training_minutes']:.1f} min)")
     ev = meta.get("evaluation")
     if ev:
         parts = [f"{m} D {v['D']:.3f} m zeta {v['zeta']:.2f} rad" for m, v in ev["modes"].items()
@@ -232,12 +270,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunks", help="folder of chunkNN/progress.json, as lab/device/land_chunk.sh lands them "
                     "(training minutes per device)")
     ap.add_argument("--note", default="", help="free text stored in the metadata")
+    ap.add_argument("--loco-prior", help="the checkpoint the run's loco policy started from (train.py "
+                    "--init-loco-from), whose training the run's counters leave out")
     a = ap.parse_args(argv)
     if Path(a.out).suffix != ".pt":
         print(f"error: --out must end in .pt, got {a.out}", file=sys.stderr)
         return 2
     try:
-        meta = ship(a.checkpoint, a.out, eval_json=a.eval_json, chunks=a.chunks, note=a.note)
+        meta = ship(a.checkpoint, a.out, eval_json=a.eval_json, chunks=a.chunks, note=a.note, loco_prior=a.loco_prior)
     except (ShipError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
