@@ -138,6 +138,14 @@ def test_training_minutes_follow_the_runs_lineage_and_stop_at_the_checkpoints_it
     assert SH.training_minutes_by_device(run) == {"A": 30.0, "B": 20.0}
     assert SH.training_minutes_by_device(run, up_to_iteration=400) == {"A": 20.0, "B": 20.0}
     assert SH.training_minutes_by_device(run, up_to_iteration=200) == {"A": 20.0}
+    assert SH.gpu_minutes(run) is None  # no chunk records its GPU share
+    for f, share in ((first / "chunk01", 0.5), (first / "chunk02", 0.5), (first / "side_runs" / "x_chunk03", 1 / 3),
+                     (run / "chunk04", 1.0), (run / "chunk05", 0.25)):
+        d = json.loads((f / "progress.json").read_text())
+        (f / "progress.json").write_text(json.dumps({**d, "gpu_share": share}))
+    # minutes 10, 10, 10, 10, 10 at shares 1/2, 1/2, 1/3, 1, 1/4
+    assert SH.gpu_minutes(run) == pytest.approx(5 + 5 + 10 / 3 + 10 + 2.5, abs=0.01)
+    assert SH.gpu_minutes(run, up_to_iteration=400) == pytest.approx(5 + 5 + 10 / 3 + 10, abs=0.01)
     (run / "landing.json").write_text(json.dumps({"earlier": [{"label": "f", "folder": "../first",
                                                                "chunks": ["chunk09"]}]}))
     with pytest.raises(SH.ShipError, match="without progress.json"):

@@ -87,12 +87,12 @@ def chunk_progress_files(chunks_root: str | os.PathLike) -> list[Path]:
     return files + sorted(root.glob("chunk*/progress.json"))
 
 
-def training_minutes_by_device(chunks_root: str | os.PathLike, *,
-                               up_to_iteration: int | None = None) -> dict[str, float]:
-    """Training wall minutes per GPU name from a run's chunk progress files (chunk_progress_files: the earlier runs
-    it continues first; cumulative train_seconds and the device of each chunk; a chunk's minutes are its increase
-    over the previous one). up_to_iteration: leave out the chunks past that iteration (those that name one), for a
-    checkpoint of an earlier chunk than the run's last.
+def chunk_increments(chunks_root: str | os.PathLike, *,
+                     up_to_iteration: int | None = None) -> list[tuple[dict[str, Any], float]]:
+    """(progress.json dict, its training seconds) per chunk of a run (chunk_progress_files: the earlier runs it
+    continues first), a chunk's seconds being its cumulative train_seconds' increase over the previous chunk's.
+    up_to_iteration: leave out the chunks past that iteration (those that name one), for a checkpoint of an earlier
+    chunk than the run's last. ShipError without chunks or where train_seconds falls (not one run).
 
     The layout is the one lab/device/train_chunk.sh writes and lab/device/land_chunk.sh lands (lab/device/README.md);
     the reader stays here because the installed library never imports the lab."""
@@ -100,7 +100,7 @@ def training_minutes_by_device(chunks_root: str | os.PathLike, *,
     files = chunk_progress_files(root)
     if not files:
         raise ShipError(f"{root}: no chunk*/progress.json files")
-    out: dict[str, float] = {}
+    out: list[tuple[dict[str, Any], float]] = []
     prev = 0.0
     for f in files:
         p = json.loads(f.read_text())
@@ -109,9 +109,27 @@ def training_minutes_by_device(chunks_root: str | os.PathLike, *,
         sec = float(p["train_seconds"])
         if sec < prev:
             raise ShipError(f"{f}: train_seconds {sec} is below the previous chunk's {prev} (not one run)")
-        out[p["device"]] = out.get(p["device"], 0.0) + (sec - prev) / 60.0
+        out.append((p, sec - prev))
         prev = sec
+    return out
+
+
+def training_minutes_by_device(chunks_root: str | os.PathLike, *,
+                               up_to_iteration: int | None = None) -> dict[str, float]:
+    """Training wall minutes per GPU name over a run's chunks (chunk_increments), summed by each chunk's device."""
+    out: dict[str, float] = {}
+    for p, sec in chunk_increments(chunks_root, up_to_iteration=up_to_iteration):
+        out[p["device"]] = out.get(p["device"], 0.0) + sec / 60.0
     return {k: round(v, 2) for k, v in out.items()}
+
+
+def gpu_minutes(chunks_root: str | os.PathLike, *, up_to_iteration: int | None = None) -> float | None:
+    """GPU-minutes of a run's chunks: each chunk's training minutes times the share of the GPU it had (progress.json
+    gpu_share: 1 / the arms an A/B call ran side by side), summed; None when a chunk does not record its share."""
+    parts = chunk_increments(chunks_root, up_to_iteration=up_to_iteration)
+    if any("gpu_share" not in p for p, _ in parts):
+        return None
+    return round(sum(float(p["gpu_share"]) * sec / 60.0 for p, sec in parts), 2)
 
 
 def eval_summary(eval_json: str | os.PathLike) -> dict[str, Any]:
@@ -164,6 +182,7 @@ def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: st
         raise ShipError(f"{eval_json} evaluated iteration {summary['iteration']}, the checkpoint is at "
                         f"{ck['iteration']}")
     minutes = training_minutes_by_device(chunks, up_to_iteration=int(ck["iteration"])) if chunks else None
+    gpu_min = gpu_minutes(chunks, up_to_iteration=int(ck["iteration"])) if chunks else None
     if minutes is not None and abs(sum(minutes.values()) - ck.get("train_seconds", 0.0) / 60.0) > 0.05:
         raise ShipError(f"{chunks}: chunk minutes sum to {sum(minutes.values()):.2f}, the checkpoint has "
                         f"{ck.get('train_seconds', 0.0) / 60.0:.2f}")
@@ -192,6 +211,7 @@ def ship(checkpoint: str | os.PathLike, out: str | os.PathLike, *, eval_json: st
         "env_steps": int(ck.get("env_steps", 0)),
         "training_minutes": round(float(ck.get("train_seconds", 0.0)) / 60.0, 2),
         "training_minutes_by_device": minutes,
+        "gpu_minutes": gpu_min,  # training minutes x GPU share (A/B arms shared one GPU); None if not recorded
         **({"loco_prior": prior} if prior is not None else {}),
         "git_commit": git_commit(Path(__file__).resolve().parent),
         "source_checkpoint_sha256": file_sha256(src),
