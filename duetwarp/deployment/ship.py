@@ -68,22 +68,36 @@ def policy_only(ck: dict[str, Any], source: str | os.PathLike = "checkpoint") ->
     return out
 
 
-def chunk_progress_files(chunks_root: str | os.PathLike) -> list[Path]:
-    """A run's chunkNN/progress.json files in training order: first the chunks of the earlier runs it continues, as
-    its landing.json names them ("earlier": [{"folder": relative to the run's folder, "chunks": [names]}, ...], in
-    order; lab/device/land_chunk.sh, lab/device/training_progress.py), then its own chunk*/ folders."""
+def earlier_chunk_dirs(chunks_root: str | os.PathLike) -> list[tuple[str, Path]]:
+    """("label/name", folder) of each chunk of the earlier runs a run continues, in training order, as its
+    landing.json names them ("earlier": [{"label": ..., "folder": relative to the run's folder, "chunks": [names]},
+    ...]; lab/device/land_chunk.sh, lab/device/training_progress.py); [] without a landing.json. ShipError for a
+    malformed entry."""
     root = Path(chunks_root)
-    files: list[Path] = []
     landing = root / "landing.json"
-    if landing.is_file():
-        try:
-            earlier = json.loads(landing.read_text()).get("earlier", [])
-            files = [root / part["folder"] / name / "progress.json" for part in earlier for name in part["chunks"]]
-        except (ValueError, KeyError, TypeError, AttributeError):
-            raise ShipError(f"{landing}: its \"earlier\" entries need a folder and chunk names") from None
-        missing = [f for f in files if not f.is_file()]
-        if missing:
-            raise ShipError(f"{landing} names a chunk without progress.json: {missing[0]}")
+    if not landing.is_file():
+        return []
+    try:
+        earlier = json.loads(landing.read_text()).get("earlier", [])
+    except (ValueError, AttributeError):
+        raise ShipError(f"{landing} is not a landing.json object") from None
+    out = []
+    for part in earlier:
+        if not (isinstance(part, dict) and {"label", "folder", "chunks"} <= set(part)):
+            raise ShipError(f"{landing}: each \"earlier\" entry needs label, folder and chunks, got {part!r}")
+        folder = (root / part["folder"]).resolve()
+        out += [(f"{part['label']}/{name}", folder / name) for name in part["chunks"]]
+    return out
+
+
+def chunk_progress_files(chunks_root: str | os.PathLike) -> list[Path]:
+    """A run's chunkNN/progress.json files in training order: first the chunks of the earlier runs it continues
+    (earlier_chunk_dirs), then its own chunk*/ folders."""
+    root = Path(chunks_root)
+    files = [d / "progress.json" for _, d in earlier_chunk_dirs(root)]
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        raise ShipError(f"{root / 'landing.json'} names a chunk without progress.json: {missing[0]}")
     return files + sorted(root.glob("chunk*/progress.json"))
 
 

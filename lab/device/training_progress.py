@@ -33,6 +33,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from duetwarp.deployment.ship import ShipError, earlier_chunk_dirs
 from duetwarp.tables.paper_results import paper_ablation_si
 
 COLUMNS: tuple[tuple[str, str, str, float], ...] = (
@@ -76,20 +77,18 @@ def _chunk_row(d: Path, name: str) -> dict[str, Any] | None:
 
 def earlier_chunks(root: Path) -> list[dict[str, Any]]:
     """The rows of the chunks root's landing.json names under "earlier" (another run's line this one continues), in
-    its order, each named label/chunk; ValueError for a named chunk that has no progress.json and eval/eval.json."""
-    landing = root / "landing.json"
-    if not landing.is_file():
-        return []
+    its order, each named label/chunk (duetwarp.deployment.ship.earlier_chunk_dirs reads the file); ValueError for
+    a malformed entry or a named chunk that has no progress.json and eval/eval.json."""
+    try:
+        dirs = earlier_chunk_dirs(root)
+    except ShipError as exc:
+        raise ValueError(str(exc)) from None
     rows = []
-    for part in json.loads(landing.read_text()).get("earlier", []):
-        if not (isinstance(part, dict) and {"label", "folder", "chunks"} <= set(part)):
-            raise ValueError(f"{landing}: each \"earlier\" entry needs label, folder and chunks, got {part!r}")
-        folder = (root / part["folder"]).resolve()
-        for name in part["chunks"]:
-            row = _chunk_row(folder / name, f"{part['label']}/{name}")
-            if row is None:
-                raise ValueError(f"{landing}: earlier chunk {folder / name} has no progress.json and eval/eval.json")
-            rows.append(row)
+    for label, folder in dirs:
+        row = _chunk_row(folder, label)
+        if row is None:
+            raise ValueError(f"{root / 'landing.json'}: earlier chunk {folder} has no progress.json and eval/eval.json")
+        rows.append(row)
     return rows
 
 
