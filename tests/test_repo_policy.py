@@ -32,7 +32,7 @@ ALLOWED_LARGE: dict[str, int] = {
     "checkpoints/training/original_recipe_lean.pt": 12 * MIB,
     # 9.0 MiB (2026-12-25): the resume point of the A/B arm on trial to replace the main line (BENCHMARKS.md names the
     # arm and its chunk), replaced at most once per session, removed when that A/B decides (first rot's chunk15,
-    # removed the next session when rot replaced main; absent until the next arm needs one)
+    # removed the next session when rot replaced main; since the sixteenth session ent003's c1)
     "checkpoints/training/candidate_lean.pt": 12 * MIB,
     # 9.0 MiB (2026-12-25): the main line's best evaluated policy when it is not the resume point (chunk23), kept for
     # the 200,000-sample evaluation and the shipping; replaced at most once per session, removed when shipped
