@@ -630,7 +630,8 @@ def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
     """lab/device/train_chunk.sh with stand-ins for train.py and the evaluation (a python3 on PATH that records its
     arguments): CHUNK_MINUTES=fill gives train.py --max-minutes (CALL_S - elapsed - EVAL_RESERVE_S - 60 s) / 60, a
     number of minutes passes through, and a chunk under a minute (a call too short for it) or a word other than fill
-    is one error line with rc 2 before train.py runs."""
+    is one error line with rc 2 before train.py runs. The evaluation gets EVAL_SAMPLES (default 20000) samples;
+    EVAL_SAMPLES=0 trains without one (eval.log says so), and a non-number is one error line before train.py runs."""
     import shutil
     import time
 
@@ -644,12 +645,14 @@ def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
         '#!/usr/bin/env bash\n'
         'if [ "$1" = train.py ]; then echo "$@" > "$CALLS"; mkdir -p "$RUN/checkpoints";\n'
         '  echo lean > "$RUN/checkpoints/lean.pt"; echo "{}" > "$RUN/metrics.jsonl";\n'
+        'elif [ "$1" = evaluate.py ]; then echo "$@" > "$CALLS.eval";\n'
         'elif [ "$1" = - ]; then cat > /dev/null; fi\n')
     (bin_dir / "python3").chmod(0o755)
 
     def run(**settings: str) -> tuple[subprocess.CompletedProcess, str]:
         calls, out = tmp_path / "calls.txt", tmp_path / "out"
         calls.unlink(missing_ok=True)
+        (tmp_path / "calls.txt.eval").unlink(missing_ok=True)
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir()
         env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "OUT": str(out), "CALLS": str(calls),
@@ -669,6 +672,17 @@ def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
     assert r.returncode == 0 and max_minutes(argv) in (3.1, 3.2)
     r, argv = run(CHUNK_MINUTES="4.5")
     assert r.returncode == 0 and max_minutes(argv) == 4.5
+    evaluated = tmp_path / "calls.txt.eval"
+    assert "--samples 20000 " in evaluated.read_text()
+    r, argv = run(CHUNK_MINUTES="4.5", EVAL_SAMPLES="0")
+    assert r.returncode == 0 and max_minutes(argv) == 4.5 and not evaluated.exists()
+    assert (tmp_path / "out" / "eval.log").read_text() == "evaluation skipped: EVAL_SAMPLES=0\n"
+    assert (tmp_path / "out" / "lean.pt").read_text() == "lean\n"
+    r, argv = run(CHUNK_MINUTES="4.5", EVAL_SAMPLES="4096")
+    assert r.returncode == 0 and "--samples 4096 " in evaluated.read_text()
+    r, argv = run(CHUNK_MINUTES="4.5", EVAL_SAMPLES="lots")
+    errs = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]
+    assert r.returncode == 2 and len(errs) == 1 and "EVAL_SAMPLES" in errs[0] and argv == ""
     for bad in ({"CHUNK_MINUTES": "fill", "CALL_S": "250"}, {"CHUNK_MINUTES": "six"}, {"CHUNK_MINUTES": "0.5"}):
         r, argv = run(**bad)
         errs = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]

@@ -27,7 +27,9 @@
 # CHUNK_MINUTES=fill: the longest chunk the call leaves room for (CALL_S − elapsed − EVAL_RESERVE_S − FILL_STARTUP_S
 # (60)); with EVAL_RESERVE_S=120 (a 20k evaluation took 65-80 s on 2026-12-24, two arms sharing the GPU) a call of
 # CALL_S=590 trains 6.8 minutes, so the session's last call spends the budget it has instead of leaving it unspent.
-# EVAL_SAMPLES (20000), EVAL_FLAGS (extra evaluate.py flags, e.g. --per-sample), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
+# EVAL_SAMPLES (20000; 0 = no evaluation: a call that only trains, e.g. the first of two on one machine when four
+# arms share it, with a small EVAL_RESERVE_S; the next call resumes exactly and evaluates), EVAL_FLAGS (extra
+# evaluate.py flags, e.g. --per-sample), TRAIN_FLAGS (extra train.py flags of the first chunk, e.g. --arm-fk-orientation; later
 # chunks resume with the run's own settings, so the flag may stay).
 # GPU_SHARE (1; lab/device/ab_chunk.sh sets 1 / its arms): written to progress.json as gpu_share, the GPU fraction
 # the chunk had, so the progress table can tell GPU-minutes from the arm's wall minutes.
@@ -51,6 +53,11 @@ elif [ -n "${INIT_LOCO:-}" ]; then
   how=(--init-loco-from "$INIT_LOCO")
 else
   how=()
+fi
+eval_samples=${EVAL_SAMPLES:-20000}
+if ! [[ "$eval_samples" =~ ^[0-9]+$ ]]; then
+  echo "error: EVAL_SAMPLES=$eval_samples: give a number of samples per mode (0 = no evaluation)" >&2
+  exit 2
 fi
 t0=$(date +%s)
 call_end=$(( ${CALL_T0:-$t0} + ${CALL_S:-600} ))
@@ -103,10 +110,14 @@ PY
 eval_timeout=$(( call_end - $(date +%s) - 10 ))
 [ "$eval_timeout" -gt 240 ] && eval_timeout=240
 echo "evaluation timeout ${eval_timeout} s" >> "$OUT/train.log"
+if [ "$eval_samples" = 0 ]; then
+  echo "evaluation skipped: EVAL_SAMPLES=0" | tee "$OUT/eval.log"
+  exit 0
+fi
 if [ "$eval_timeout" -lt 20 ]; then
   echo "evaluation skipped: ${eval_timeout} s of the call left" | tee "$OUT/eval.log"
   exit 0
 fi
-timeout "$eval_timeout" python3 evaluate.py --samples "${EVAL_SAMPLES:-20000}" --checkpoint "$OUT/lean.pt" \
+timeout "$eval_timeout" python3 evaluate.py --samples "$eval_samples" --checkpoint "$OUT/lean.pt" \
   --output "$OUT/eval" ${EVAL_FLAGS:-} 2>&1 | quiet | tail -30 > "$OUT/eval.log"
 tail -22 "$OUT/eval.log"
