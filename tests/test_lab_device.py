@@ -631,7 +631,8 @@ def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
     arguments): CHUNK_MINUTES=fill gives train.py --max-minutes (CALL_S - elapsed - EVAL_RESERVE_S - 60 s) / 60, a
     number of minutes passes through, and a chunk under a minute (a call too short for it) or a word other than fill
     is one error line with rc 2 before train.py runs. The evaluation gets EVAL_SAMPLES (default 20000) samples;
-    EVAL_SAMPLES=0 trains without one (eval.log says so), and a non-number is one error line before train.py runs."""
+    EVAL_SAMPLES=0 trains without one (eval.log says so), and a non-number is one error line before train.py runs;
+    the evaluation's timeout is what the call leaves, capped at EVAL_MAX_S (240 s unless given)."""
     import shutil
     import time
 
@@ -680,9 +681,15 @@ def test_train_chunk_fill_sizes_the_chunk_to_the_call(tmp_path: Path) -> None:
     assert (tmp_path / "out" / "lean.pt").read_text() == "lean\n"
     r, argv = run(CHUNK_MINUTES="4.5", EVAL_SAMPLES="4096")
     assert r.returncode == 0 and "--samples 4096 " in evaluated.read_text()
-    r, argv = run(CHUNK_MINUTES="4.5", EVAL_SAMPLES="lots")
-    errs = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]
-    assert r.returncode == 2 and len(errs) == 1 and "EVAL_SAMPLES" in errs[0] and argv == ""
+    log = tmp_path / "out" / "train.log"
+    r, argv = run(CHUNK_MINUTES="4.5", CALL_S="2000")  # the evaluation's time: what the call leaves, at most 240 s
+    assert r.returncode == 0 and "evaluation timeout 240 s" in log.read_text()
+    r, argv = run(CHUNK_MINUTES="4.5", CALL_S="2000", EVAL_MAX_S="300")
+    assert r.returncode == 0 and "evaluation timeout 300 s" in log.read_text()
+    for name in ("EVAL_SAMPLES", "EVAL_MAX_S"):
+        r, argv = run(CHUNK_MINUTES="4.5", **{name: "lots"})
+        errs = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]
+        assert r.returncode == 2 and len(errs) == 1 and name in errs[0] and argv == "", name
     for bad in ({"CHUNK_MINUTES": "fill", "CALL_S": "250"}, {"CHUNK_MINUTES": "six"}, {"CHUNK_MINUTES": "0.5"}):
         r, argv = run(**bad)
         errs = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]

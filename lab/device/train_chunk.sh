@@ -21,7 +21,8 @@
 # CALL_T0 (epoch seconds when the device call began, before the install: `export CALL_T0=$(date +%s)` first; default
 # this script's start) and CALL_S (the call's limit, 600): training is stopped (SIGTERM: exact checkpoint and lean.pt)
 # early enough to leave EVAL_RESERVE_S (150) for the copies and the evaluation, so a slow start cannot lose the
-# chunk to the call's own kill, and the evaluation gets what is left (at most 240 s). When the session has less
+# chunk to the call's own kill, and the evaluation gets what is left (at most EVAL_MAX_S, default 240 s: four arms'
+# evaluations at once may need more). When the session has less
 # device time left than a full call, the device tool cuts the call at that budget: set CALL_S to the budget left
 # at the call (less ~40 s for the transfers) so the chunk still lands.
 # CHUNK_MINUTES=fill: the longest chunk the call leaves room for (CALL_S − elapsed − EVAL_RESERVE_S − FILL_STARTUP_S
@@ -57,6 +58,10 @@ fi
 eval_samples=${EVAL_SAMPLES:-20000}
 if ! [[ "$eval_samples" =~ ^[0-9]+$ ]]; then
   echo "error: EVAL_SAMPLES=$eval_samples: give a number of samples per mode (0 = no evaluation)" >&2
+  exit 2
+fi
+if ! [[ "${EVAL_MAX_S:-240}" =~ ^[0-9]+$ ]]; then
+  echo "error: EVAL_MAX_S=${EVAL_MAX_S}: give the evaluation's longest time in seconds" >&2
   exit 2
 fi
 t0=$(date +%s)
@@ -108,7 +113,8 @@ p["gpu_share"] = float(os.environ.get("GPU_SHARE") or 1.0)  # ab_chunk.sh: 1 / i
 json.dump({**p, "device": dev}, open(os.environ["OUT"] + "/progress.json", "w"), indent=1); print("progress", p)
 PY
 eval_timeout=$(( call_end - $(date +%s) - 10 ))
-[ "$eval_timeout" -gt 240 ] && eval_timeout=240
+eval_max=${EVAL_MAX_S:-240}
+[ "$eval_timeout" -gt "$eval_max" ] && eval_timeout=$eval_max
 echo "evaluation timeout ${eval_timeout} s" >> "$OUT/train.log"
 if [ "$eval_samples" = 0 ]; then
   echo "evaluation skipped: EVAL_SAMPLES=0" | tee "$OUT/eval.log"
