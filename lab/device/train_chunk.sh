@@ -60,8 +60,9 @@ if ! [[ "$eval_samples" =~ ^[0-9]+$ ]]; then
   echo "error: EVAL_SAMPLES=$eval_samples: give a number of samples per mode (0 = no evaluation)" >&2
   exit 2
 fi
-if ! [[ "${EVAL_MAX_S:-240}" =~ ^[0-9]+$ ]]; then
-  echo "error: EVAL_MAX_S=${EVAL_MAX_S}: give the evaluation's longest time in seconds" >&2
+eval_max=${EVAL_MAX_S:-240}
+if ! [[ "$eval_max" =~ ^[0-9]+$ ]]; then
+  echo "error: EVAL_MAX_S=$eval_max: give the evaluation's longest time in seconds" >&2
   exit 2
 fi
 t0=$(date +%s)
@@ -113,7 +114,6 @@ p["gpu_share"] = float(os.environ.get("GPU_SHARE") or 1.0)  # ab_chunk.sh: 1 / i
 json.dump({**p, "device": dev}, open(os.environ["OUT"] + "/progress.json", "w"), indent=1); print("progress", p)
 PY
 eval_timeout=$(( call_end - $(date +%s) - 10 ))
-eval_max=${EVAL_MAX_S:-240}
 [ "$eval_timeout" -gt "$eval_max" ] && eval_timeout=$eval_max
 echo "evaluation timeout ${eval_timeout} s" >> "$OUT/train.log"
 if [ "$eval_samples" = 0 ]; then
